@@ -1,0 +1,1 @@
+"""Thin rclpy adapters, one node per block of the control loop."""

@@ -1,0 +1,78 @@
+"""ament_python package neuro_mrac.
+
+`ros2 run neuro_mrac <node>` looks for an executable named <node> under
+``<prefix>/lib/neuro_mrac/``. A wheel installs console scripts in ``bin/`` only,
+so each node also ships as a small POSIX-shell launcher installed as a data
+file into ``lib/neuro_mrac/``. The launcher runs the interpreter of its own
+prefix when there is one (a virtualenv), else ``python3`` (a colcon install).
+"""
+
+import os
+import stat
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'neuro_mrac'
+
+# executable name -> module providing main(); one source of truth for the launchers.
+NODE_EXECUTABLES = {
+    'plant_sim': 'neuro_mrac.nodes.plant_sim',
+    'reference_model': 'neuro_mrac.nodes.reference_model',
+    'identifier': 'neuro_mrac.nodes.identifier',
+    'controller': 'neuro_mrac.nodes.controller',
+    'augmented_output': 'neuro_mrac.nodes.augmented_output',
+    'sensitivity': 'neuro_mrac.nodes.sensitivity',
+    'recorder': 'neuro_mrac.nodes.recorder',
+    'replay': 'neuro_mrac.nodes.replay',
+}
+
+LAUNCHER = """#!/bin/sh
+# ros2 run launcher for {module}
+prefix="$(cd "$(dirname "$0")/../.." && pwd)"
+if [ -x "$prefix/bin/python3" ]; then py="$prefix/bin/python3"; else py=python3; fi
+exec "$py" -m {module} "$@"
+"""
+
+
+def _write_launchers() -> list[str]:
+    out_dir = os.path.join('build', 'ros2_run_launchers')
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    for exe, module in NODE_EXECUTABLES.items():
+        path = os.path.join(out_dir, exe)
+        with open(path, 'w') as f:
+            f.write(LAUNCHER.format(module=module))
+        os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+        paths.append(path)
+    return paths
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/paper', glob('config/paper/*.yaml')),
+        ('lib/' + package_name, _write_launchers()),
+    ],
+    install_requires=['numpy>=1.24', 'PyYAML>=6', 'mcap>=1.2', 'mcap-ros2-support>=0.5',
+                      'matplotlib>=3.7', 'setuptools'],
+    extras_require={
+        'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
+        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff'],
+    },
+    zip_safe=True,
+    maintainer='neuro_mrac maintainers',
+    maintainer_email='neuro-mrac@example.com',
+    description='Online neuro-adaptive model-reference control as a ROS 2 node graph.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'neuro-mrac = neuro_mrac.cli:main',
+        ],
+    },
+)
