@@ -1,0 +1,51 @@
+# Example 1 (section 5.1) with the paper's values as printed.
+# Plant eq 17-18, reference r = sin t, switching reference model eq 19-20.
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 20.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+    safe_command: 0.0
+plant_sim:
+  ros__parameters:
+    model: example1
+reference_model:
+  ros__parameters:
+    signal: sin
+    amplitude: 1.0
+    frequency: 1.0
+    model: difference
+    a: [0.2, 0.2]
+    b: [1.0]
+    switch_time: 8.0
+    a_after: [0.5]
+    b_after: [0.5]
+augmented_output:
+  ros__parameters:
+    A: [0.01]
+    B: [0.001]
+identifier:
+  ros__parameters:
+    hidden: 5
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.002
+    momentum: 0.01
+controller:
+  ros__parameters:
+    hidden: 8
+    y_taps: 2
+    u_taps: 2
+    r_taps: 2
+    rate_a0: 0.0003
+    rate_a1: 0.3
+    momentum: 0.01
+    warmup: 0.2
+    excitation: uniform
+    excitation_amplitude: 1.0
+orchestrator:
+  ros__parameters:
+    plant: sim

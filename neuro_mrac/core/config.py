@@ -1,0 +1,344 @@
+"""Experiment configuration: the parameter schema of every node, and its validation.
+
+A config file is a ROS 2 params file: one section per node name
+(``identifier: ros__parameters: {...}``) plus ``/**`` for values every node
+shares, so ``ros2 run neuro_mrac identifier --ros-args --params-file FILE``
+reads the same file the in-process loop and the orchestrator read. The
+``orchestrator`` section holds what only the orchestrator uses.
+
+``SCHEMA`` is the one source of truth for every parameter: its default, range
+and meaning. Nodes declare their ROS parameters from it, and ``load_config``
+rejects unknown keys and out-of-range values with one line naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from neuro_mrac.errors import UsageError
+
+
+class ConfigError(UsageError, ValueError):
+    """A config that cannot run: the message names the file, section and key."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: default (its type is the parameter's type), meaning and bounds."""
+
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] | None = None
+    shared: bool = False  # lives in `/**`: every node that declares it reads the same value
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+
+def _p(default: Any, description: str, lo: float | None = None, hi: float | None = None,
+       choices: tuple[str, ...] | None = None) -> Param:
+    return Param(default, description, lo, hi, choices)
+
+
+# Values every node may read; one copy in `/**`.
+SHARED: dict[str, Param] = {
+    "sample_time": Param(1e-3, "sample time Ts in seconds", 1e-5, 10.0, shared=True),
+    "seed": Param(0, "seed of every random generator (weights, excitation, disturbance)",
+                  0, 2**31 - 1, shared=True),
+    "duration": Param(20.0, "length of the experiment in seconds", 0.0, 1e6, shared=True),
+    "mode": Param("lockstep", "lockstep: every block waits for its inputs of sample k; "
+                  "realtime: the plant samples on its own clock", shared=True,
+                  choices=("lockstep", "realtime")),
+    "pipelined": Param(False, "the controller learns with the Jacobian of sample k-2 instead "
+                       "of k-1, so it never waits for the sensitivity", shared=True),
+    "u_min": Param(-1e3, "actuator lower limit", -1e9, 1e9, shared=True),
+    "u_max": Param(1e3, "actuator upper limit", -1e9, 1e9, shared=True),
+    "safe_command": Param(0.0, "command applied when the controller or the link fails",
+                          -1e9, 1e9, shared=True),
+}
+
+PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
+                "two_tank_rig")
+
+_NETWORK_NORMALISATION = {
+    "y_offset": _p(0.0, "plant output normalisation offset (Remark 2)", -1e9, 1e9),
+    "y_scale": _p(1.0, "plant output normalisation scale (Remark 2)", 1e-12, 1e9),
+    "u_offset": _p(0.0, "command normalisation offset (Remark 2)", -1e9, 1e9),
+    "u_scale": _p(1.0, "command normalisation scale (Remark 2)", 1e-12, 1e9),
+    "init_scale": _p(1.0, "initial weights uniform in +-init_scale/sqrt(fan_in)", 0.0, 100.0),
+}
+
+SCHEMA: dict[str, dict[str, Param]] = {
+    "plant_sim": {
+        "model": _p("example1", "built-in plant (" + ", ".join(PLANT_MODELS) + ") or a user "
+                    "plant 'package.module:Class'"),
+        "y0": _p(0.0, "initial output y(0)", -1e9, 1e9),
+        "disturbance_amplitude": _p(0.0, "example3: D ~ U(-a, a) added to y(k+1)", 0.0, 1e9),
+        "disturbance_period": _p(3.0, "example3: seconds between redraws of D", 1e-6, 1e9),
+        "lti_num": _p([2.0, 0.0], "lti: numerator of G(s), highest power first"),
+        "lti_den": _p([1.0, 0.0, -1.0], "lti: denominator of G(s), highest power first"),
+        "noise_input": _p(0.0, "two_tank_noisy: std of D1, the relative pump-gain noise (eq 37)",
+                          0.0, 10.0),
+        "noise_output": _p(0.0, "two_tank_noisy: std of D2, additive level noise (eq 37)",
+                           0.0, 1e3),
+        "noise_hold": _p(0.01, "band-limited noise: seconds each noise value is held",
+                         1e-6, 1e3),
+        "capacity": _p(10.0, "two_tank_rig: fill-tank capacity (gallons)", 1e-6, 1e9),
+        "dead_band": _p(1.0, "two_tank_rig: DC pump dead band (V)", 0.0, 10.0),
+        "autostart": _p(False, "lockstep: start publishing y(0) once every link of this node "
+                        "matched, without waiting for graph/start (for ros2 run)"),
+        "watchdog_timeout": _p(0.5, "seconds without a valid command before the plant "
+                               "applies safe_command (realtime mode; 0 disables)", 0.0, 1e3),
+        **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
+                                  "safe_command")},
+    },
+    "reference_model": {
+        "signal": _p("sin", "reference input r(t)", choices=("sin", "example3", "example4",
+                                                             "steps")),
+        "amplitude": _p(1.0, "sin: amplitude of r", -1e9, 1e9),
+        "frequency": _p(1.0, "sin: angular frequency of r (rad/s)", 0.0, 1e9),
+        "levels": _p([1.0], "steps: levels r takes in turn"),
+        "step_period": _p(2.0, "steps: seconds each level is held", 1e-6, 1e9),
+        "model": _p("difference", "reference model: difference (eq 19/20, optionally switching),"
+                    " static_sin (yd = gain sin r, eq 28/32), identity (yd = r), state_space "
+                    "(eq 6)", choices=("difference", "static_sin", "identity", "state_space")),
+        "a": _p([0.2, 0.2], "difference: yd(k+1) = sum a_i yd(k-i) + sum b_i r(k-i)"),
+        "b": _p([1.0], "difference: input coefficients b_0, b_1, ..."),
+        "switch_time": _p(-1.0, "difference: from this time on use a_after/b_after "
+                          "(negative: never)", -1.0, 1e9),
+        "a_after": _p([0.5], "difference: output coefficients after switch_time"),
+        "b_after": _p([0.5], "difference: input coefficients after switch_time"),
+        "gain": _p(1.0, "static_sin: yd = gain sin(r)", -1e9, 1e9),
+        "ss_A": _p([0.5], "state_space: A (n x n, row-major)"),
+        "ss_B": _p([0.5], "state_space: B (n x 1)"),
+        "ss_C": _p([1.0], "state_space: C (1 x n)"),
+        **{k: SHARED[k] for k in ("sample_time", "duration", "mode")},
+    },
+    "augmented_output": {
+        "A": _p([0.01], "eq 4: A (n x n, row-major); roots of z^2 - A z - B inside the unit "
+                "disc"),
+        "B": _p([0.001], "eq 4: B (n x n, row-major)"),
+        **{k: SHARED[k] for k in ("mode",)},
+    },
+    "identifier": {
+        "hidden": _p(5, "hidden tanh units of NNI", 1, 1000),
+        "y_taps": _p(3, "past outputs in the regressor: y(k) .. y(k-y_taps+1)", 1, 100),
+        "u_taps": _p(2, "past commands in the regressor: u(k) .. u(k-u_taps+1)", 1, 100),
+        "learning_rate": _p(0.002, "alpha_i of eq 8", 0.0, 100.0),
+        "momentum": _p(0.01, "gamma_i of eq 8", 0.0, 0.999),
+        **_NETWORK_NORMALISATION,
+        **{k: SHARED[k] for k in ("seed", "mode")},
+    },
+    "sensitivity": {
+        **{k: SHARED[k] for k in ("mode",)},
+    },
+    "controller": {
+        "hidden": _p(8, "hidden tanh units of NNC", 1, 1000),
+        "y_taps": _p(2, "past outputs in the regressor: y(k) ..", 1, 100),
+        "u_taps": _p(2, "past commands in the regressor: u(k-1) ..", 0, 100),
+        "r_taps": _p(2, "reference inputs in the regressor: r(k) ..", 0, 100),
+        "rate_a0": _p(3e-4, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
+        "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
+        "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999),
+        "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)",
+                     0.0, 1e6),
+        "excitation": _p("uniform", "warm-up excitation: uniform (new value every hold) or "
+                         "prbs (+-amplitude)", choices=("uniform", "prbs")),
+        "excitation_amplitude": _p(1.0, "warm-up excitation amplitude around "
+                                   "excitation_center", 0.0, 1e9),
+        "excitation_center": _p(0.0, "warm-up excitation centre", -1e9, 1e9),
+        "excitation_hold": _p(1, "samples each excitation value is held", 1, 1000000),
+        "r_offset": _p(0.0, "reference normalisation offset (Remark 2)", -1e9, 1e9),
+        "r_scale": _p(1.0, "reference normalisation scale (Remark 2)", 1e-12, 1e9),
+        **_NETWORK_NORMALISATION,
+        **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "pipelined", "u_min", "u_max",
+                                  "safe_command")},
+    },
+    "orchestrator": {
+        "plant": _p("sim", "sim: start plant_sim; external: wait for a plant that honours the "
+                    "plant topics", choices=("sim", "external")),
+        "record": _p(True, "record every run to a bag"),
+        "bag_dir": _p("bags", "directory the bags are written under"),
+        "ready_timeout": _p(20.0, "seconds to wait for every link of the graph to match",
+                            0.1, 1e4),
+        "stall_timeout": _p(5.0, "seconds a lockstep run may make no progress", 0.1, 1e4),
+        **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "pipelined")},
+    },
+}
+NODE_NAMES = tuple(n for n in SCHEMA if n != "orchestrator")
+
+
+def check_value(where: str, name: str, spec: Param, value: Any) -> Any:
+    """Validate one value against its spec; return it coerced to the spec's type."""
+    kind = spec.kind
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: '{name}' must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: '{name}' must be an integer, got {value!r}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: '{name}' must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: '{name}' must be finite, got {value!r}")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: '{name}' must be a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(f"{where}: '{name}' must be one of {', '.join(spec.choices)}; "
+                              f"got {value!r}")
+        return value
+    elif kind is list:
+        if not isinstance(value, list | tuple) or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"{where}: '{name}' must be a list of numbers, got {value!r}")
+        value = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in value):
+            raise ConfigError(f"{where}: '{name}' must hold finite numbers, got {value!r}")
+        return value
+    if spec.minimum is not None and value < spec.minimum:
+        raise ConfigError(f"{where}: '{name}' = {value!r} is below its minimum {spec.minimum}")
+    if spec.maximum is not None and value > spec.maximum:
+        raise ConfigError(f"{where}: '{name}' = {value!r} is above its maximum {spec.maximum}")
+    return value
+
+
+def resolve(node: str, given: dict[str, Any], where: str | None = None) -> dict[str, Any]:
+    """Defaults of ``node`` overlaid with ``given``, every key checked.
+
+    Raises
+    ------
+    ConfigError
+        An unknown key or a bad value, naming it.
+    """
+    if node not in SCHEMA:
+        raise ConfigError(f"unknown node section '{node}' (known: {', '.join(SCHEMA)})")
+    where = where or node
+    schema = SCHEMA[node]
+    out = {k: (list(p.default) if isinstance(p.default, list) else p.default)
+           for k, p in schema.items()}
+    for key, value in given.items():
+        if key not in schema:
+            raise ConfigError(f"{where}: unknown parameter '{key}' (known: "
+                              f"{', '.join(sorted(schema))})")
+        out[key] = check_value(where, key, schema[key], value)
+    _check_cross(where, out)
+    return out
+
+
+def _check_cross(where: str, p: dict[str, Any]) -> None:
+    if "u_min" in p and p["u_min"] >= p["u_max"]:
+        raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
+    if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
+        raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
+                          f"[u_min, u_max]")
+
+
+@dataclass
+class Config:
+    """A loaded, validated experiment: every node's resolved parameters."""
+
+    path: Path | None
+    sections: dict[str, dict[str, Any]] = field(default_factory=dict)
+    text: str = ""
+
+    @property
+    def name(self) -> str:
+        """The experiment name: the config file's stem."""
+        return self.path.stem if self.path else "config"
+
+    def params(self, node: str) -> dict[str, Any]:
+        """Resolved parameters of ``node`` (a copy)."""
+        return dict(self.sections[node])
+
+    @property
+    def experiment(self) -> dict[str, Any]:
+        """The orchestrator's parameters (shared values included)."""
+        return self.params("orchestrator")
+
+    @property
+    def samples(self) -> int:
+        """Number of plant samples in the run: y(0) .. y(N-1)."""
+        e = self.experiment
+        return max(1, int(round(e["duration"] / e["sample_time"])))
+
+
+def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
+              overrides: dict[str, Any] | None = None) -> Config:
+    """Validate a params-file dictionary (already parsed) into a ``Config``."""
+    where_file = str(path) if path else "config"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where_file}: expected a mapping of node sections")
+    shared: dict[str, Any] = {}
+    sections: dict[str, dict[str, Any]] = {}
+    for section, body in raw.items():
+        if section != "/**" and section.lstrip("/") not in SCHEMA:
+            raise ConfigError(f"{where_file}: unknown section '{section}' (known: /**, "
+                              f"{', '.join(SCHEMA)})")
+        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
+                body["ros__parameters"], dict):
+            raise ConfigError(f"{where_file}: section '{section}' must hold exactly "
+                              f"'ros__parameters:' with a mapping under it")
+        values = body["ros__parameters"]
+        if section == "/**":
+            for key, value in values.items():
+                if key not in SHARED:
+                    raise ConfigError(f"{where_file}: /**: '{key}' is not a shared parameter "
+                                      f"(shared: {', '.join(SHARED)}); put it in its node's "
+                                      "section")
+                shared[key] = check_value(f"{where_file}: /**", key, SHARED[key], value)
+        else:
+            sections[section.lstrip("/")] = dict(values)
+    for key, value in (overrides or {}).items():
+        shared[key] = check_value("command line", key, SHARED[key], value)
+    resolved = {}
+    for node, schema in SCHEMA.items():
+        given = {k: v for k, v in shared.items() if k in schema}
+        given.update(sections.get(node, {}))
+        for key, value in (overrides or {}).items():
+            if key in schema:
+                given[key] = value  # the command line wins over a node section too
+        resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
+    return Config(path, resolved, text)
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+    """Read and validate a ROS 2 params file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The params file.
+    overrides : dict, optional
+        Shared values that win over the file (``seed``, ``duration``, ``mode``, ...).
+
+    Raises
+    ------
+    ConfigError
+        Missing file, bad YAML, unknown section or key, bad value: one line naming it.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{at}") from None
+    return from_dict(raw or {}, path, text, overrides)

@@ -1,0 +1,106 @@
+"""Reference inputs r(t) and reference models producing the desired output yd.
+
+The reference model is driven by k alone (it does not see y), so the
+reference-model node can run a sample ahead of the plant.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from neuro_mrac.core.config import ConfigError
+
+
+def reference_input(params: dict[str, Any], t: float) -> float:
+    """r(t) for the configured ``signal``.
+
+    ``sin``: ``amplitude sin(frequency t)`` (Examples 1-2); ``example3``:
+    ``0.5 (0.5 sin t + cos 0.2t)`` (eq 27); ``example4``: ``0.5 sin t + cos 0.2t``
+    (eq 31); ``steps``: ``levels`` in turn, each for ``step_period`` seconds.
+    """
+    signal = params["signal"]
+    if signal == "sin":
+        return params["amplitude"] * math.sin(params["frequency"] * t)
+    if signal == "example3":
+        return 0.5 * (0.5 * math.sin(t) + math.cos(0.2 * t))
+    if signal == "example4":
+        return 0.5 * math.sin(t) + math.cos(0.2 * t)
+    levels = params["levels"]
+    return levels[int(t / params["step_period"] + 1e-9) % len(levels)]
+
+
+class ReferenceModel:
+    """Desired output yd(k) of a stable reference model driven by r(k).
+
+    ``model``:
+
+    - ``difference``: ``yd(k+1) = sum_i a_i yd(k-i) + sum_j b_j r(k-j)``; with
+      ``switch_time >= 0`` the coefficients become ``a_after``/``b_after`` from then
+      on (Example 1, eq 19-20).
+    - ``static_sin``: ``yd(k) = gain sin(r(k))`` (eq 28, eq 32).
+    - ``identity``: ``yd(k) = r(k)`` (Example 5: no reference model).
+    - ``state_space``: ``x(k+1) = A x(k) + B r(k)``, ``yd(k) = C x(k)`` (eq 6).
+
+    Call ``sample(k)`` with k = 0, 1, 2, ... in order.
+    """
+
+    def __init__(self, params: dict[str, Any]) -> None:
+        self.params = params
+        self.ts = float(params["sample_time"])
+        self.kind = params["model"]
+        self.k = 0
+        if self.kind == "state_space":
+            B = np.asarray(params["ss_B"], dtype=float)
+            n = len(B)
+            A = np.asarray(params["ss_A"], dtype=float)
+            C = np.asarray(params["ss_C"], dtype=float)
+            if A.size != n * n or C.size != n:
+                raise ConfigError(f"reference_model: ss_A must be {n}x{n} and ss_C 1x{n} for "
+                                  f"an ss_B of {n} entries")
+            self.A, self.B, self.C = A.reshape(n, n), B, C
+            self.x = np.zeros(n)
+        elif self.kind == "difference":
+            for key in ("a", "b", "a_after", "b_after"):
+                if not params[key] and key.startswith("b"):
+                    raise ConfigError(f"reference_model: '{key}' needs at least one entry")
+            depth = max(len(params["a"]), len(params["a_after"]))
+            rdepth = max(len(params["b"]), len(params["b_after"]))
+            self.yd_hist = [0.0] * max(depth, 1)   # yd(k), yd(k-1), ...
+            self.r_hist = [0.0] * max(rdepth, 1)   # r(k), r(k-1), ...
+        self.yd = self._output_at(0)
+        self.r_next = reference_input(params, 0.0)
+
+    def _output_at(self, k: int) -> float:
+        if self.kind == "static_sin":
+            return self.params["gain"] * math.sin(reference_input(self.params, k * self.ts))
+        if self.kind == "identity":
+            return reference_input(self.params, k * self.ts)
+        if self.kind == "state_space":
+            return float(self.C @ self.x)
+        return self.yd_hist[0]
+
+    def sample(self, k: int) -> tuple[float, float, float]:
+        """``(r(k), yd(k), yd(k+1))`` for the next sample index (must equal the count so far)."""
+        if k != self.k:
+            raise ValueError(f"reference sample {k} requested, expected {self.k}")
+        r = reference_input(self.params, k * self.ts)
+        yd = self.yd
+        if self.kind == "difference":
+            after = 0.0 <= self.params["switch_time"] <= k * self.ts
+            a = self.params["a_after" if after else "a"]
+            b = self.params["b_after" if after else "b"]
+            self.r_hist = [r] + self.r_hist[:-1]
+            yd_next = (sum(ai * yi for ai, yi in zip(a, self.yd_hist, strict=False))
+                       + sum(bj * rj for bj, rj in zip(b, self.r_hist, strict=False)))
+            self.yd_hist = [yd_next] + self.yd_hist[:-1]
+        elif self.kind == "state_space":
+            self.x = self.A @ self.x + self.B * r
+            yd_next = float(self.C @ self.x)
+        else:
+            yd_next = self._output_at(k + 1)
+        self.yd = yd_next
+        self.k += 1
+        return r, yd, yd_next
