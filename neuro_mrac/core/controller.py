@@ -86,21 +86,19 @@ class Controller:
             x[ny + nu:] = (r - self.r_offset) / self.r_scale
             x[ny:ny + nu] = (self.u_prev - self.u_offset) / self.u_scale
             return
-        x[1:ny] = x[:ny - 1].copy()
+        # One shift of all three tap lines; the head of each is then overwritten.
+        x[1:] = x[:-1]
         x[0] = (y - self.y_offset) / self.y_scale
         if nu:
-            x[ny + 1:ny + nu] = x[ny:ny + nu - 1].copy()
             x[ny] = (self.u_prev - self.u_offset) / self.u_scale
         if self.nr:
-            x[ny + nu + 1:] = x[ny + nu:-1].copy()
             x[ny + nu] = (r - self.r_offset) / self.r_scale
 
     def learn(self, e: float, eps: float, jacobian: float) -> None:
         """One momentum-BP step of NNC at x_c(k-1) for eps(k) and J(k-1) (eq 7, 8, 11)."""
         self.learning_rate = self.rate_a0 * math.exp(min(self.rate_a1 * abs(e), 50.0))
         dF_du = controller_error_gradient(eps / self.y_scale, jacobian)
-        self.net.backward(dF_du * self.u_scale)   # d out -> d u is u_scale
-        self.net.momentum_step(self.learning_rate, self.momentum)
+        self.net.train_step(dF_du * self.u_scale, self.learning_rate, self.momentum)
 
     def _fail(self, reason: str) -> None:
         self.safe = True
@@ -118,8 +116,6 @@ class Controller:
                     and k > self.warmup_samples)
         if learning:
             self.learn(e, ym - y, jacobian)
-            if not np.isfinite(self.net.params).all():
-                self._fail("controller weights became non-finite")
         self._regressor(y, r)
         out = self.u_offset + self.u_scale * float(self.net.forward(self.x)[0])
         if self.safe:
@@ -127,6 +123,7 @@ class Controller:
         elif k < self.warmup_samples:
             u = self.excitation(k)
         elif not math.isfinite(out):
+            # Non-finite weights show here first: any NaN weight reaches the output.
             self._fail("controller output became non-finite")
             u = self.safe_command
         else:

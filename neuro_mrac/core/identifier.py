@@ -60,12 +60,10 @@ class Identifier:
             y_hat = self.predict(x)
             err = (y - y_hat) / self.y_scale
             self.last_error = y - y_hat
-            self.net.backward(-2.0 * err)   # s2 = dF_i/d(out), F_i = err^2
-            self.net.momentum_step(self.learning_rate, self.momentum)
+            self.net.train_step(-2.0 * err, self.learning_rate, self.momentum)  # F_i = err^2
             # Shift: x(k) = [y(k), y(k-1).., u(k)=?, u(k-1)..]
-            x[1:self.ny] = x[:self.ny - 1].copy()
+            x[1:] = x[:-1]    # one shift of both tap lines (numpy handles the overlap)
             x[0] = yn
-            x[self.ny + 1:] = x[self.ny:-1].copy()
         x[self.ny] = 0.0
         self.k += 1
         return y_hat
@@ -73,6 +71,6 @@ class Identifier:
     def weights_payload(self) -> np.ndarray:
         """W1, b1, W2, b2, x(k) (u(k) entry 0), and (u slot, u offset, u scale, y scale)."""
         n = self.net.size
-        self._payload[:n] = self.net.params
+        self.net.write_weights(self._payload[:n])
         self._payload[n:n + len(self.x)] = self.x
         return self._payload

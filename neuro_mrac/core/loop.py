@@ -138,14 +138,11 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     ident, ctrl, sens, aug, ref, plant = (b.identifier, b.controller, b.sensitivity,
                                           b.augmented, b.reference, b.plant)
     shapes = ident.weights_shapes
-    nan = np.nan
-    sig = {t.name: np.full((n, len(t.fields)), nan) for t in topics.DATA_TOPICS
-           if t is not topics.IDENTIFIER_WEIGHTS}
-    out_y, cmd, refs, augm = (sig["plant/output"], sig["plant/command"], sig["reference"],
-                              sig["augmented_output"])
-    pred, sens_s, status = (sig["identifier/prediction"], sig["sensitivity"],
-                            sig["controller/status"])
-    weights = np.full((n, sum(int(np.prod(s)) for s in shapes)), nan) if record_weights else None
+    # Rows are appended as tuples and stacked once at the end: cheaper per
+    # sample than writing into numpy rows.
+    rows: dict[str, list] = {t.name: [] for t in topics.DATA_TOPICS}
+    out_y, cmd, refs, augm, pred, weights, sens_s, status = (
+        rows[t.name] for t in topics.DATA_TOPICS)
     failure = None
     y = float(plant.reset())
     u_prev = 0.0
@@ -153,22 +150,22 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     j_prev = j_prev2 = None
     start = time.perf_counter()
     for k in range(n):
-        out_y[k, 0], out_y[k, 1] = y, u_prev
+        out_y.append((y, u_prev))
         r, yd, yd_next = ref.sample(k)
-        refs[k] = (r, yd, yd_next)
+        refs.append((r, yd, yd_next))
         y_hat = ident.observe(y, u_prev)
         if y_hat is not None:
-            pred[k - 1, 0] = y_hat
+            pred.append((y_hat,))
         w = ident.weights_payload()
-        if weights is not None:
-            weights[k] = w
+        if record_weights:
+            weights.append(w.copy())
         ym_next = aug.update(y, yd, yd_next)
-        augm[k, 0] = ym_next
+        augm.append((ym_next,))
         u = ctrl.step(k, y, r, yd, ym_k, j_prev2 if pipelined else j_prev)
-        cmd[k, 0] = u
-        status[k] = ctrl.status
+        cmd.append((u,))
+        status.append(ctrl.status)
         j = sens.jacobian(w, u, shapes)
-        sens_s[k, 0] = j
+        sens_s.append((j,))
         if ctrl.failure and failure is None:
             failure = ctrl.failure
         if k == n - 1:
@@ -176,10 +173,18 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         y = float(plant.step(u))
         if not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT:
             failure = failure or f"plant output ran away at sample {k + 1} (y = {y!r})"
-            out_y[k + 1, 0], out_y[k + 1, 1] = y, u
+            out_y.append((y, u))
             break
         u_prev, ym_k, j_prev2, j_prev = u, ym_next, j_prev, j
     wall = time.perf_counter() - start
-    if weights is not None:
-        sig["identifier/weights"] = weights
+    width = {t.name: len(t.fields) for t in topics.DATA_TOPICS}
+    width["identifier/weights"] = sum(int(np.prod(s)) for s in shapes)
+    sig = {}
+    for name, rs in rows.items():
+        if name == "identifier/weights" and not record_weights:
+            continue
+        a = np.full((n, width[name]), np.nan)
+        if rs:
+            a[:len(rs)] = rs
+        sig[name] = a
     return Trajectory(float(exp["sample_time"]), sig, n, wall, failure, shapes)

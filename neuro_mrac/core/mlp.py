@@ -1,9 +1,13 @@
 """One-hidden-layer perceptron with momentum back-propagation (section 2.2, eq 8-10).
 
-``out = W2 tanh(W1 x + b1) + b2``: tanh hidden units, linear output. All four
-parameter blocks are views into one flat vector, and their momentum terms into
-another, so one momentum step (eq 8) updates every weight with three in-place
-vector operations and allocates nothing.
+``out = W2 tanh(W1 x + b1) + b2``: tanh hidden units, linear output.
+
+Layout, chosen so one sample costs a handful of numpy calls and no allocation:
+each layer's weights and bias sit side by side, ``[W1 | b1]`` acting on
+``[x; 1]`` and ``[W2 | b2]`` on ``[a1; 1]``, so a layer is one product and its
+gradient one outer product; both layers live in one flat vector (and their
+momentum terms in another), so eq 8 updates every parameter with three
+in-place vector operations.
 """
 
 from __future__ import annotations
@@ -35,31 +39,34 @@ class MLP:
         for name, v in (("n_in", n_in), ("hidden", hidden), ("n_out", n_out)):
             if int(v) < 1:
                 raise ValueError(f"{name} must be >= 1, got {v!r}")
-        self.n_in, self.hidden, self.n_out = int(n_in), int(hidden), int(n_out)
-        h, n, m = self.hidden, self.n_in, self.n_out
+        self.n_in, self.hidden, self.n_out = n, h, m = int(n_in), int(hidden), int(n_out)
+        # Shapes of W1, b1, W2, b2 as they travel (row-major, in that order).
         self.shapes = ((h, n), (h,), (m, h), (m,))
-        self.size = h * n + h + m * h + m
+        self.size = h * (n + 1) + m * (h + 1)
         self.params = np.zeros(self.size)
         self.velocity = np.zeros(self.size)   # ΔW(k-1) of eq 8
         self.grad = np.zeros(self.size)
-        self.W1, self.b1, self.W2, self.b2 = self._views(self.params)
-        self.gW1, self.gb1, self.gW2, self.gb2 = self._views(self.grad)
+        self.L1, self.L2 = self._layers(self.params)      # [W1|b1], [W2|b2]
+        self.G1, self.G2 = self._layers(self.grad)
+        self.W1, self.b1 = self.L1[:, :n], self.L1[:, n]
+        self.W2, self.b2 = self.L2[:, :h], self.L2[:, h]
         self.W1[:] = rng.uniform(-init_scale, init_scale, (h, n)) / np.sqrt(n)
         self.W2[:] = rng.uniform(-init_scale, init_scale, (m, h)) / np.sqrt(h)
-        # Work buffers of the last forward pass, reused by backward/jacobian.
-        self.x = np.zeros(n)
-        self.a1 = np.zeros(h)
-        self.d1 = np.zeros(h)        # tanh'(z) = 1 - a1^2
+        # Work buffers of the last forward pass, reused by backward and the Jacobian.
+        self.xa = np.ones(n + 1)             # [x; 1]
+        self.x = self.xa[:n]
+        self.aa = np.ones(h + 1)             # [a1; 1]
+        self.a1 = self.aa[:h]
+        self.d1 = np.zeros(h)                # tanh'(z) = 1 - a1^2
         self.out = np.zeros(m)
-        self._s1 = np.zeros(h)
+        self.s1 = np.zeros(h)
+        self.s2 = np.zeros(m)
+        self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
+        self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
 
-    def _views(self, flat: np.ndarray) -> tuple[np.ndarray, ...]:
-        out, i = [], 0
-        for shape in self.shapes:
-            n = int(np.prod(shape))
-            out.append(flat[i:i + n].reshape(shape))
-            i += n
-        return tuple(out)
+    def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h, n, m = self.hidden, self.n_in, self.n_out
+        return (flat[:h * (n + 1)].reshape(h, n + 1), flat[h * (n + 1):].reshape(m, h + 1))
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Network output for input ``x``; keeps the activations for ``backward``.
@@ -67,46 +74,48 @@ class MLP:
         The returned array is a work buffer, overwritten by the next call.
         """
         self.x[:] = x
-        np.dot(self.W1, self.x, out=self.a1)
-        self.a1 += self.b1
+        np.dot(self.L1, self.xa, out=self.a1)
         np.tanh(self.a1, out=self.a1)
         np.multiply(self.a1, self.a1, out=self.d1)
         np.subtract(1.0, self.d1, out=self.d1)
-        np.dot(self.W2, self.a1, out=self.out)
-        self.out += self.b2
+        np.dot(self.L2, self.aa, out=self.out)
         return self.out
 
-    def backward(self, s2: np.ndarray | float) -> np.ndarray:
+    def backward(self, s2: np.ndarray | float, scale: float = 1.0) -> np.ndarray:
         """Gradient of the loss w.r.t. every parameter, for the last forward pass.
 
         Notes
         -----
-        ``s2 = dF/d(out)`` is the output sensitivity (linear output layer);
+        ``s2 = dF/d(out)`` is the output sensitivity (linear output layer, eq 9);
         the hidden sensitivity is eq 10, ``s1 = (1 - a1∘a1) ∘ (W2^T s2)``, and
         the gradients are ``dF/dW^m = s^m (a^(m-1))^T``, ``dF/db^m = s^m``.
-        Returns the flat gradient (a work buffer).
+        Returns the flat gradient times ``scale`` (a work buffer).
         """
-        s2 = np.atleast_1d(s2)
-        np.dot(self.W2.T, s2, out=self._s1)
-        self._s1 *= self.d1
-        np.outer(self._s1, self.x, out=self.gW1)
-        self.gb1[:] = self._s1
-        np.outer(s2, self.a1, out=self.gW2)
-        self.gb2[:] = s2
+        self.s2[:] = s2
+        if scale != 1.0:
+            self.s2 *= scale
+        if self.n_out == 1:
+            np.multiply(self.W2[0], self.s2[0], out=self.s1)
+        else:
+            np.dot(self.W2.T, self.s2, out=self.s1)
+        self.s1 *= self.d1
+        np.multiply(self._s1_col, self._xa_row, out=self.G1)
+        np.multiply(self._s2_col, self._aa_row, out=self.G2)
         return self.grad
 
-    def momentum_step(self, learning_rate: float, momentum: float,
-                      grad: np.ndarray | None = None) -> None:
-        """Apply one momentum back-propagation step, eq 8.
+    def train_step(self, s2: np.ndarray | float, learning_rate: float,
+                   momentum: float) -> None:
+        """Back-propagate ``s2 = dF/d(out)`` and apply one momentum step, eq 8.
 
         Notes
         -----
         ``ΔW(k) = γ ΔW(k-1) - (1-γ) α dF/dW``, then ``W(k+1) = W(k) + ΔW(k)``,
         for every weight and bias at once (``α`` = learning_rate, ``γ`` = momentum).
+        The factor ``(1-γ) α`` is folded into ``s2``: the gradient is linear in it.
         """
-        g = self.grad if grad is None else grad
+        self.backward(s2, (1.0 - momentum) * learning_rate)
         self.velocity *= momentum
-        self.velocity -= ((1.0 - momentum) * learning_rate) * g
+        self.velocity -= self.grad
         self.params += self.velocity
 
     def input_jacobian(self) -> np.ndarray:
@@ -116,12 +125,24 @@ class MLP:
         """
         return (self.W2 * self.d1) @ self.W1
 
-    def flat_weights(self) -> np.ndarray:
-        """W1, b1, W2, b2 flattened row-major and concatenated (a view)."""
-        return self.params
+    def write_weights(self, out: np.ndarray) -> None:
+        """Write W1, b1, W2, b2 row-major and concatenated (the wire layout) into ``out``."""
+        h, n, m = self.hidden, self.n_in, self.n_out
+        i = h * n
+        out[:i].reshape(h, n)[:] = self.W1
+        out[i:i + h] = self.b1
+        i += h
+        out[i:i + m * h].reshape(m, h)[:] = self.W2
+        out[i + m * h:i + m * h + m] = self.b2
 
-    def load_flat_weights(self, flat: np.ndarray) -> None:
-        """Overwrite every parameter from a flat vector laid out as ``flat_weights``."""
+    def read_weights(self, flat: np.ndarray) -> None:
+        """Overwrite every parameter from a vector in the wire layout of ``write_weights``."""
         if flat.shape != (self.size,):
-            raise ValueError(f"flat weights have shape {flat.shape}, expected ({self.size},)")
-        self.params[:] = flat
+            raise ValueError(f"weights have shape {flat.shape}, expected ({self.size},)")
+        h, n, m = self.hidden, self.n_in, self.n_out
+        i = h * n
+        self.W1[:] = flat[:i].reshape(h, n)
+        self.b1[:] = flat[i:i + h]
+        i += h
+        self.W2[:] = flat[i:i + m * h].reshape(m, h)
+        self.b2[:] = flat[i + m * h:i + m * h + m]

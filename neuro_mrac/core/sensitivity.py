@@ -35,7 +35,26 @@ class Sensitivity:
     """Completes the identifier's regressor with u(k) and returns dy_hat(k+1)/du(k)."""
 
     def __init__(self, params: dict[str, Any] | None = None) -> None:
-        self._layout: tuple[int, int] | None = None
+        self._buf: np.ndarray | None = None
+        self._views: tuple = ()
+
+    def _parse(self, payload: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> tuple:
+        # Views into the payload, cached while the caller reuses one buffer (the
+        # in-process loop does; a node decodes a fresh buffer per message).
+        if payload is self._buf and self._views:
+            return self._views
+        (h, n), _, (m, _), _, _, _ = shapes
+        i = h * n
+        W1 = payload[:i].reshape(h, n)
+        b1 = payload[i:i + h]
+        i += h
+        w2 = payload[i:i + h]        # first output row of W2 (SISO)
+        i += m * h + m
+        x_src = payload[i:i + n]
+        meta = payload[i + n:i + n + 4]
+        self._buf = payload
+        self._views = (W1, b1, w2, x_src, meta, np.empty(n), np.empty(h))
+        return self._views
 
     def jacobian(self, weights_payload: np.ndarray, u: float,
                  shapes: tuple[tuple[int, ...], ...]) -> float:
@@ -44,16 +63,16 @@ class Sensitivity:
         ``shapes`` are the payload's block shapes (W1, b1, W2, b2, x, u_slot), as
         the weights message's layout carries them.
         """
-        (h, n), _, (m, _), _, _, _ = shapes
-        i = 0
-        W1 = weights_payload[i:i + h * n].reshape(h, n)
-        i += h * n
-        b1 = weights_payload[i:i + h]
-        i += h
-        W2 = weights_payload[i:i + m * h].reshape(m, h)
-        i += m * h + m
-        x = weights_payload[i:i + n].copy()
-        slot, u_offset, u_scale, y_scale = weights_payload[i + n:i + n + 4]
+        W1, b1, w2, x_src, meta, x, a1 = self._parse(weights_payload, shapes)
+        slot, u_offset, u_scale, y_scale = meta.tolist()
         slot = int(slot)
+        x[:] = x_src
         x[slot] = (u - u_offset) / u_scale
-        return identifier_jacobian(W1, b1, W2, x, slot, u_scale, y_scale)
+        # identifier_jacobian, in place (this runs every sample).
+        np.dot(W1, x, out=a1)
+        a1 += b1
+        np.tanh(a1, out=a1)
+        np.multiply(a1, a1, out=a1)
+        np.subtract(1.0, a1, out=a1)
+        a1 *= w2
+        return y_scale / u_scale * float(np.dot(a1, W1[:, slot]))

@@ -1,0 +1,99 @@
+"""``neuro-mrac sim``: the closed loop in one process, with summary, JSON and plot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.loop import Trajectory, run_loop
+
+SUMMARY_ORDER = ("samples", "rmse", "rmse_last_third", "max_abs_error_last_third",
+                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
+                 "diverged", "failure", "wall_s", "samples_per_s")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``sim``."""
+    parser.add_argument("config", help="experiment params file (e.g. config/example1.yaml)")
+    add_run_overrides(parser)
+    parser.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    parser.add_argument("--plot", metavar="FILE", help="draw y, yd, e and u (PNG, SVG, PDF)")
+    parser.add_argument("--quiet", action="store_true", help="print nothing on success")
+
+
+def add_run_overrides(parser: argparse.ArgumentParser) -> None:
+    """``--seed`` and ``--duration``, shared by every command that runs the loop."""
+    parser.add_argument("--seed", type=int, help="override the experiment seed")
+    parser.add_argument("--duration", type=float, help="override the duration (s)")
+
+
+def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
+    """Shared-parameter overrides named on the command line."""
+    return {k: getattr(args, k) for k in ("seed", "duration", "mode", "pipelined")
+            if getattr(args, k, None) is not None}
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as aligned ``key  value`` lines."""
+    lines = []
+    for key in SUMMARY_ORDER + tuple(k for k in summary if k not in SUMMARY_ORDER):
+        if key not in summary:
+            continue
+        v = summary[key]
+        lines.append(f"  {key:<36} {v:.6g}" if isinstance(v, float) else f"  {key:<36} {v}")
+    return "\n".join(lines)
+
+
+def plot_trajectory(t: Any, y: Any, yd: Any, u: Any, path: str | Path, title: str = "") -> None:
+    """Three stacked axes like the paper's Figs. 9-16: y and yd, e = yd - y, and u."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6.5), constrained_layout=True)
+    axes[0].plot(t, yd, "--", color="tab:orange", lw=1.2, label="yd (reference model)")
+    axes[0].plot(t, y, color="tab:blue", lw=1.0, label="y (plant)")
+    axes[0].set_ylabel("output")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].plot(t, yd - y, color="tab:red", lw=0.8)
+    axes[1].set_ylabel("e = yd - y")
+    axes[2].plot(t, u, color="tab:green", lw=0.8)
+    axes[2].set_ylabel("u")
+    axes[2].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if title:
+        axes[0].set_title(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def simulate(config_path: str, overrides: dict[str, Any] | None = None) -> Trajectory:
+    """Load, validate and run one experiment in process."""
+    return run_loop(load_config(config_path, overrides), record_weights=False)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``sim``; exit 1 if the loop diverged."""
+    config = load_config(args.config, overrides_from(args))
+    traj = run_loop(config, record_weights=False)
+    summary = {"config": str(args.config), "seed": config.experiment["seed"],
+               **traj.summary()}
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        plot_trajectory(traj.t, traj.y, traj.yd, traj.u, args.plot,
+                        f"{config.name}, seed {summary['seed']}: rmse(last third) "
+                        f"{summary['rmse_last_third']:.4g}")
+    if not args.quiet:
+        print(f"neuro-mrac sim {args.config} (seed {summary['seed']})")
+        print(format_summary(summary))
+    if summary["diverged"]:
+        print(f"neuro-mrac sim: the loop diverged: {traj.failure or 'output ran away'}",
+              file=sys.stderr)
+        return 1
+    return 0
