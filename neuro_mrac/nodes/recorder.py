@@ -1,0 +1,373 @@
+"""The recorder node: every loop topic, raw, into a rosbag2/MCAP bag.
+
+``ros2 run neuro_mrac recorder --ros-args -p bag_path:=bags/run1 -p config_path:=cfg.yaml
+-p seed:=0 -p node_parameters_json:='{...}'``
+
+Messages are never decoded: the serialized bytes go straight to the
+:class:`~neuro_mrac.bag.writer.BagWriter` with the middleware's receive
+timestamp (log time) and source timestamp (publish time). A topic's channel is
+created at its first message, with the QoS its publishers offer (what rosbag2
+records and what ``replay`` republishes with).
+
+Spinning: rclpy's executor costs ~250 us CPU per message here (it rebuilds its
+wait set and wraps each callback in a task); at ~5000 messages/s that is more
+than a core. The recorder instead waits on a wait set of its subscriptions and
+drains each ready one with ``take_message(raw=True)``; the stock
+``SingleThreadedExecutor`` still serves the parameter services
+(``NEURO_MRAC_SPIN=executor`` uses it for everything).
+
+SIGINT/SIGTERM: stop taking new work, drain what the middleware already
+delivered (until 0.2 s pass without a message, at most 2 s; a second signal
+cuts this short), close the bag, and print one line
+``NEURO_MRAC_STATS {"node": "recorder", "recorded": {...}, "bag": "..."}``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac import topics
+from neuro_mrac.errors import UsageError
+
+STATS_PREFIX = "NEURO_MRAC_STATS "
+NODE_NAME = "recorder"
+_WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are seen this fast
+_READY_POLL_S = 0.1
+_DRAIN_IDLE_S = 0.2
+_DRAIN_MAX_S = 2.0
+
+
+def _qos(spec: dict[str, Any]):  # -> rclpy.qos.QoSProfile
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(
+        reliability={"reliable": ReliabilityPolicy.RELIABLE,
+                     "best_effort": ReliabilityPolicy.BEST_EFFORT}[spec["reliability"]],
+        durability={"volatile": DurabilityPolicy.VOLATILE,
+                    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[spec["durability"]],
+        history={"keep_last": HistoryPolicy.KEEP_LAST,
+                 "keep_all": HistoryPolicy.KEEP_ALL}[spec["history"]],
+        depth=int(spec["depth"]),
+    )
+
+
+def _policy_name(value: Any) -> str:
+    name = getattr(value, "name", str(value)).lower()
+    return {"system_default": "system_default"}.get(name, name)
+
+
+def _ns(duration: Any) -> int:
+    return int(getattr(duration, "nanoseconds", 0))
+
+
+def offered_qos(endpoint_infos: list[Any]) -> list[dict[str, Any]]:
+    """rosbag2-style QoS dicts of the publishers found on a topic."""
+    from neuro_mrac.bag.writer import qos_profile_dict
+    out = []
+    for info in endpoint_infos:
+        q = info.qos_profile
+        out.append(qos_profile_dict(
+            reliability=_policy_name(q.reliability), durability=_policy_name(q.durability),
+            history=_policy_name(q.history), depth=int(q.depth),
+            deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
+            liveliness=_policy_name(q.liveliness),
+            liveliness_lease_duration_ns=_ns(q.liveliness_lease_duration),
+            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+    return out
+
+
+class Recorder:
+    """Subscriptions, the bag writer and the spin loop of the recorder process."""
+
+    def __init__(self, node: Any) -> None:
+        from rcl_interfaces.msg import ParameterDescriptor
+        from std_msgs.msg import Float64MultiArray, String
+
+        from neuro_mrac.bag.writer import BagWriter
+
+        self.node = node
+        self._stop = 0
+        self.failure: str | None = None
+
+        def declare(name: str, default: Any, text: str) -> Any:
+            return node.declare_parameter(
+                name, default, ParameterDescriptor(description=text)).value
+
+        bag_path = declare("bag_path", "", "output bag directory (created; must not exist "
+                                           "or be empty); default bags/rosbag2_<time>")
+        config_path = declare("config_path", "", "config file copied into the bag")
+        seed = declare("seed", -1, "the run's seed, stored in the bag (-1: not given)")
+        params_json = declare("node_parameters_json", "",
+                              "JSON object: every node's resolved parameters, stored in "
+                              "the bag")
+        depth = declare("qos_depth", 1000, "history depth of the recorder's subscriptions "
+                                           "(deeper than the loop's, to absorb bursts)")
+        flush_period = declare("flush_period", 0.05, "seconds between chunk flushes: the "
+                                                     "most a SIGKILL loses")
+        compression = declare("compression", "none", "chunk compression: none, zstd or lz4 "
+                                                     "(rosbag2 default: none)")
+
+        if not bag_path:
+            bag_path = os.path.join("bags", time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
+        config_text = None
+        if config_path:
+            try:
+                config_text = Path(config_path).read_text()
+            except OSError as exc:
+                raise UsageError(f"config_path {config_path}: {exc.strerror}") from None
+        from mcap.writer import CompressionType
+        try:
+            ctype = {"none": CompressionType.NONE, "": CompressionType.NONE,
+                     "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}[compression]
+        except KeyError:
+            raise UsageError(f"compression {compression!r}: use none, zstd or lz4") from None
+        node_parameters = None
+        if params_json:
+            try:
+                node_parameters = json.loads(params_json)
+            except ValueError as exc:
+                raise UsageError(f"node_parameters_json is not JSON: {exc}") from None
+            if not isinstance(node_parameters, dict):
+                raise UsageError("node_parameters_json must be a JSON object")
+        self.writer = BagWriter(
+            bag_path, flush_period=float(flush_period), config_text=config_text,
+            config_path=config_path or None, node_parameters=node_parameters,
+            seed=None if int(seed) < 0 else int(seed), compression=ctype)
+
+        loop = dict(topics.LOOP_QOS, depth=max(int(depth), topics.LOOP_QOS["depth"]))
+        qos = _qos(loop)
+        self._fallback_qos = loop
+        # (relative name, subscription, message type name)
+        self.subs: list[tuple[str, Any, str]] = []
+        for t in topics.DATA_TOPICS:
+            sub = node.create_subscription(Float64MultiArray, t.name, self._noop, qos,
+                                           raw=True)
+            self.subs.append((t.name, sub, topics.MSG_TYPE))
+        sub = node.create_subscription(String, topics.GRAPH_STATUS, self._noop, qos, raw=True)
+        self.subs.append((topics.GRAPH_STATUS, sub, topics.STATUS_TYPE))
+        self._channel: dict[str, int] = {}
+        self.recorded: dict[str, int] = {name: 0 for name, _, _ in self.subs}
+        self._ready_pub = node.create_publisher(String, topics.GRAPH_READY,
+                                                _qos(topics.READY_QOS))
+        self._string = String
+        self.ready = False
+        self._next_ready_poll = 0.0
+
+    @staticmethod
+    def _noop(msg: Any) -> None:
+        """Subscriptions are drained by the wait-set loop, not by executor callbacks."""
+
+    def request_stop(self) -> None:
+        """First call: drain and close; second call: close now."""
+        self._stop += 1
+
+    # -- per message ------------------------------------------------------------------
+    def _open_channel(self, name: str, sub: Any, msgtype: str) -> int:
+        resolved = sub.topic_name
+        try:
+            profiles = offered_qos(self.node.get_publishers_info_by_topic(resolved))
+        except Exception:  # noqa: BLE001 - graph query failed: record the loop's QoS
+            profiles = []
+        if not profiles:
+            from neuro_mrac.bag.writer import qos_profile_dict
+            q = self._fallback_qos
+            profiles = [qos_profile_dict(q["reliability"], q["durability"], q["history"],
+                                         topics.LOOP_QOS["depth"])]
+        cid = self.writer.add_topic(resolved, msgtype, profiles)
+        self._channel[name] = cid
+        return cid
+
+    def _take_all(self, name: str, sub: Any, msgtype_cls: Any, msgtype: str) -> int:
+        """Take every message waiting on one subscription; returns how many."""
+        handle = sub.handle
+        writer = self.writer
+        cid = self._channel.get(name)
+        n = 0
+        while True:
+            got = handle.take_message(msgtype_cls, True)
+            if got is None:
+                break
+            raw, info = got
+            if cid is None:
+                cid = self._open_channel(name, sub, msgtype)
+            recv = info.get("received_timestamp") or time.time_ns()
+            writer.write(cid, recv, raw, info.get("source_timestamp") or recv,
+                         (info.get("publication_sequence_number") or 0) & 0xFFFFFFFF)
+            n += 1
+        if n:
+            self.recorded[name] += n
+        return n
+
+    # -- readiness ----------------------------------------------------------------------
+    def _poll_ready(self) -> None:
+        now = time.monotonic()
+        if self.ready or now < self._next_ready_poll:
+            return
+        self._next_ready_poll = now + _READY_POLL_S
+        # graph/status is supervisory (its publisher may come later): data links only.
+        counts = {name: sub.get_publisher_count() for name, sub, t in self.subs
+                  if t == topics.MSG_TYPE}
+        if all(c > 0 for c in counts.values()):
+            self.ready = True
+            msg = self._string()
+            msg.data = json.dumps({"node": self.node.get_name(), "ready": True,
+                                   "publishers": counts})
+            self._ready_pub.publish(msg)
+            self.node.get_logger().info(f"ready: recording into {self.writer.bag_dir}")
+
+    # -- spinning -----------------------------------------------------------------------
+    def spin(self) -> None:
+        """Record until stopped, then drain what was already delivered."""
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor()
+        executor.add_node(self.node)
+        try:
+            if os.environ.get("NEURO_MRAC_SPIN", "") == "executor":
+                self._spin_executor(executor)
+            else:
+                self._spin_waitset(executor)
+        finally:
+            executor.remove_node(self.node)
+            executor.shutdown(timeout_sec=0.1)
+
+    def _spin_executor(self, executor: Any) -> None:
+        # The executor path: same drain-by-take, driven from its timer-free spin_once.
+        for name, sub, msgtype in self.subs:
+            sub.callback = (lambda raw, info, n=name, s=sub, t=msgtype:
+                            self._on_executor_msg(n, s, t, raw, info))
+        deadline = None
+        while True:
+            if self._stop and deadline is None:
+                deadline = time.monotonic() + _DRAIN_MAX_S
+            if self._stop > 1 or (deadline is not None and time.monotonic() > deadline):
+                break
+            before = sum(self.recorded.values())
+            executor.spin_once(timeout_sec=_DRAIN_IDLE_S if self._stop else _WAIT_S)
+            self.writer.tick()
+            self._poll_ready()
+            if self._stop and sum(self.recorded.values()) == before:
+                break
+
+    def _on_executor_msg(self, name: str, sub: Any, msgtype: str, raw: bytes,
+                         info: dict) -> None:
+        cid = self._channel.get(name)
+        if cid is None:
+            cid = self._open_channel(name, sub, msgtype)
+        recv = info.get("received_timestamp") or time.time_ns()
+        self.writer.write(cid, recv, raw, info.get("source_timestamp") or recv,
+                          (info.get("publication_sequence_number") or 0) & 0xFFFFFFFF)
+        self.recorded[name] += 1
+
+    def _spin_waitset(self, executor: Any) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from std_msgs.msg import Float64MultiArray
+        classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: self._string}
+        data = [(name, sub, sub.handle, classes[t], t) for name, sub, t in self.subs]
+        services = [s.handle for s in self.node.services]
+        ctx = self.node.context
+        ws = _rclpy.WaitSet(len(data), 0, 0, 0, len(services), 0, ctx.handle)
+        drain_deadline = None
+        last_msg = time.monotonic()
+        while ctx.ok():
+            if self._stop:
+                now = time.monotonic()
+                if drain_deadline is None:
+                    drain_deadline = now + _DRAIN_MAX_S
+                if self._stop > 1 or now > drain_deadline or now - last_msg > _DRAIN_IDLE_S:
+                    break
+            ws.clear_entities()
+            for _, _, h, _, _ in data:
+                ws.add_subscription(h)
+            for h in services:
+                ws.add_service(h)
+            ws.wait(int(_WAIT_S * 1e9))
+            ready = ws.get_ready_entities("subscription")
+            if ready:
+                for name, sub, h, cls, t in data:
+                    if h.pointer in ready and self._take_all(name, sub, cls, t):
+                        last_msg = time.monotonic()
+            if services and ws.get_ready_entities("service"):
+                executor.spin_once(timeout_sec=0.0)
+            self.writer.tick()
+            if not self.ready:
+                self._poll_ready()
+
+    def close(self) -> None:
+        """Close the bag (summary, footer, metadata.yaml)."""
+        self.writer.close()
+
+    def stats(self) -> dict[str, Any]:
+        """The counters printed on exit."""
+        out: dict[str, Any] = {"node": NODE_NAME, "recorded": dict(self.recorded),
+                               "bag": str(self.writer.bag_dir)}
+        if self.failure:
+            out["failure"] = self.failure
+        return out
+
+
+def run(args: list[str] | None = None) -> int:
+    """Init rclpy, record until SIGINT/SIGTERM, close the bag; return the exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    ref: list[Recorder | None] = [None]
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if ref[0] is None:
+            raise KeyboardInterrupt
+        ref[0].request_stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rec: Recorder | None = None
+    code = 0
+    try:
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node(NODE_NAME)
+        try:
+            rec = Recorder(node)
+        except UsageError as exc:
+            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        ref[0] = rec
+        rec.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except Exception as exc:  # a crash still closes the bag and reports its counters
+        if rec is None:
+            raise
+        rec.failure = f"{type(exc).__name__}: {exc}"
+        import traceback
+        traceback.print_exc()
+        code = 1
+    finally:
+        if rec is not None:
+            # Signals during close would leave the footer half written: ignore them now.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            try:
+                rec.close()
+            finally:
+                print(STATS_PREFIX + json.dumps(rec.stats(), sort_keys=True), flush=True)
+            try:
+                rec.node.destroy_node()
+            except Exception:  # noqa: BLE001 - shutting down anyway
+                pass
+        rclpy.try_shutdown()
+    return code
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run neuro_mrac recorder``."""
+    sys.exit(run(args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,418 @@
+"""Synthetic node graph for the bag tests: publishes every loop topic through real rclpy.
+
+Not a pytest module. Modes:
+
+``python test/make_sample_bag.py sample [OUT]``
+    Regenerate ``test/data/sample_example1.bag``: starts the real recorder process
+    and a publisher process of synthetic-but-plausible messages (paper example 1
+    plant, a switching-free reference model, a tracking controller, a tiny online
+    MLP identifier), then stops the recorder with SIGINT.
+``python test/make_sample_bag.py publish --samples N --rate R [--topics ...] [--log F]``
+    The publisher process alone (tests and the benchmark use it).
+``python test/make_sample_bag.py stub-identifier``
+    A stand-in identifier node: learns from ``plant/output`` and ``plant/command``
+    with the same tiny online model the publisher uses and publishes
+    ``identifier/weights`` k once it has y(k) and u(k-1).
+
+Everything is deterministic: ``SyntheticGraph(seed).sample(k)`` gives the bytes
+of every message of sample k, so tests compare what a reader returns with what
+was published.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from neuro_mrac import topics  # noqa: E402
+from neuro_mrac.wire import Codec  # noqa: E402
+
+SAMPLE_TIME = 0.01
+SAMPLE_BAG = ROOT / "test" / "data" / "sample_example1.bag"
+# Shapes of the weights message fields this model fills; a field the contract adds
+# later travels as one zero.
+SHAPES = {"W1": (2, 3), "b1": (2,), "W2": (1, 2), "b2": (1,), "regressor": (3,),
+          "history": (3,), "u_slot": (3,)}
+CONFIG_TEXT = f"""\
+# Synthetic stand-in for a run of paper example 1, written by test/make_sample_bag.py.
+/**:
+  ros__parameters:
+    sample_time: {SAMPLE_TIME}
+    seed: 7
+    duration: 3.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+plant_sim:
+  ros__parameters:
+    model: example1
+reference_model:
+  ros__parameters:
+    signal: sin
+    amplitude: 1.0
+    frequency: 0.5
+    model: difference
+    a: [0.2, 0.2]
+    b: [1.0]
+identifier:
+  ros__parameters:
+    hidden: 2
+    learning_rate: 0.05
+synthetic_generator:
+  ros__parameters:
+    script: test/make_sample_bag.py
+"""
+
+CODECS = {t.name: Codec.of(t.fields) for t in topics.DATA_TOPICS}
+CODECS[topics.IDENTIFIER_WEIGHTS.name] = Codec.of(
+    topics.IDENTIFIER_WEIGHTS.fields,
+    [SHAPES.get(f, (1,)) for f in topics.IDENTIFIER_WEIGHTS.fields])
+
+
+class OnlineModel:
+    """A 3-2-1 tanh MLP learning y(k) from [y(k-1), y(k-2), u(k-1)] by plain SGD."""
+
+    def __init__(self, seed: int = 7, lr: float = 0.05) -> None:
+        rng = np.random.default_rng(seed)
+        self.W1 = rng.uniform(-0.5, 0.5, (2, 3))
+        self.b1 = np.zeros(2)
+        self.W2 = rng.uniform(-0.5, 0.5, (1, 2))
+        self.b2 = np.zeros(1)
+        self.lr = lr
+
+    def predict(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        h = np.tanh(self.W1 @ x + self.b1)
+        return float((self.W2 @ h + self.b2)[0]), h
+
+    def learn(self, y: float, x: np.ndarray) -> None:
+        pred, h = self.predict(x)
+        e = y - pred
+        dh = (self.W2[0] * e) * (1 - h * h)
+        self.W2 += self.lr * e * h[None, :]
+        self.b2 += self.lr * e
+        self.W1 += self.lr * np.outer(dh, x)
+        self.b1 += self.lr * dh
+
+    def weights(self, regressor: np.ndarray) -> np.ndarray:
+        """The weights payload in the contract's field order."""
+        values = {"W1": self.W1, "b1": self.b1, "W2": self.W2, "b2": self.b2,
+                  "regressor": regressor, "history": regressor,
+                  "u_slot": np.array([2.0, 0.0, 1.0])}
+        return np.concatenate([np.ravel(values.get(f, np.zeros(SHAPES.get(f, (1,)))))
+                               for f in topics.IDENTIFIER_WEIGHTS.fields])
+
+
+class Learner:
+    """The identifier side: weights k from y(k), y(k-1), y(k-2), u(k-1)."""
+
+    def __init__(self, seed: int = 7) -> None:
+        self.model = OnlineModel(seed)
+        self.y: dict[int, float] = {}
+        self.u: dict[int, float] = {}
+
+    def regressor(self, k: int) -> np.ndarray:
+        """[y(k-1), y(k-2), u(k-1)], zeros before the start."""
+        return np.array([self.y.get(k - 1, 0.0), self.y.get(k - 2, 0.0), self.u.get(k - 1, 0.0)])
+
+    def weights_message(self, k: int) -> bytes:
+        """Learn from y(k) and return the weights message k (needs y(k) and u(k-1))."""
+        self.model.learn(self.y[k], self.regressor(k))
+        # x(k) = [y(k), y(k-1), u(k)] with the u(k) entry still 0 (u_slot says where).
+        x = np.array([self.y[k], self.y.get(k - 1, 0.0), 0.0])
+        return CODECS[topics.IDENTIFIER_WEIGHTS.name].encode(k, self.model.weights(x))
+
+
+class SyntheticGraph:
+    """Every message of every sample of a plausible closed-loop run, as raw CDR bytes."""
+
+    def __init__(self, seed: int = 7) -> None:
+        self.rng = np.random.default_rng(seed + 1)
+        self.learner = Learner(seed)
+        self.y = 0.0
+        self.yd = [0.0, 0.0]  # yd(k), yd(k-1)
+        self.e_prev = 0.0
+        self.k = 0
+
+    def next_sample(self) -> list[tuple[str, bytes]]:
+        """The messages of sample k (in the lockstep order), then advance to k+1."""
+        k, y = self.k, self.y
+        L = self.learner
+        L.y[k] = y
+        out = [(topics.PLANT_OUTPUT.name,
+                CODECS["plant/output"].encode(k, [y, L.u.get(k - 1, 0.0)]))]
+        out.append((topics.IDENTIFIER_WEIGHTS.name, L.weights_message(k)))
+        t = k * SAMPLE_TIME
+        r = math.sin(2 * math.pi * 0.5 * t)
+        yd, yd_prev = self.yd
+        yd_next = 0.2 * yd + 0.2 * yd_prev + r
+        out.append((topics.REFERENCE.name, CODECS["reference"].encode(k, [r, yd, yd_next])))
+        e = yd - y
+        ym_next = yd_next - 0.01 * e - 0.001 * self.e_prev
+        out.append((topics.AUGMENTED_OUTPUT.name,
+                    CODECS["augmented_output"].encode(k, [ym_next])))
+        # A controller that learns: exact inverse of example 1, faded in, plus dither.
+        blend = 1 - math.exp(-k / 40)
+        target = ym_next - y / (1 + y * y)
+        u = blend * math.copysign(abs(target) ** (1 / 3), target) \
+            + 0.05 * (1 - blend) * self.rng.standard_normal()
+        u = min(10.0, max(-10.0, u))
+        L.u[k] = u
+        out.append((topics.PLANT_COMMAND.name, CODECS["plant/command"].encode(k, [u])))
+        y_hat, _ = L.model.predict(np.array([y, L.y.get(k - 1, 0.0), u]))
+        out.append((topics.IDENTIFIER_PREDICTION.name,
+                    CODECS["identifier/prediction"].encode(k, [y_hat])))
+        eps = 1e-6
+        d = (L.model.predict(np.array([y, L.y.get(k - 1, 0.0), u + eps]))[0] - y_hat) / eps
+        out.append((topics.SENSITIVITY.name, CODECS["sensitivity"].encode(k, [d])))
+        lr = 3e-4 * math.exp(0.3 * abs(e))
+        out.append((topics.CONTROLLER_STATUS.name,
+                    CODECS["controller/status"].encode(k, [lr, -abs(e) * 1e-3, 0.0])))
+        # Plant of example 1 (eq 17): y(k+1) = y/(1+y^2) + u^3.
+        self.y = y / (1 + y * y) + u ** 3
+        self.yd = [yd_next, yd]
+        self.e_prev = e
+        self.k += 1
+        return out
+
+
+def expected_messages(n: int, topic_names: list[str] | None = None,
+                      seed: int = 7) -> dict[str, list[bytes]]:
+    """The bytes ``publish`` sends for samples 0..n-1, per topic."""
+    g = SyntheticGraph(seed)
+    out: dict[str, list[bytes]] = {}
+    for _ in range(n):
+        for name, raw in g.next_sample():
+            if topic_names is None or name in topic_names:
+                out.setdefault(name, []).append(raw)
+    return out
+
+
+def status_bytes(text: str) -> bytes:
+    raw = text.encode() + b"\x00"
+    pad = b"\x00" * ((4 - len(raw) % 4) % 4)
+    return b"\x00\x01\x00\x00" + len(raw).to_bytes(4, "little") + raw + pad
+
+
+# ------------------------------------------------------------------------ ROS processes
+
+def _qos(spec: dict):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE if spec["reliability"] == "reliable"
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if spec["durability"] == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+        history=HistoryPolicy.KEEP_LAST, depth=int(spec["depth"]))
+
+
+def publish_main(argv: list[str]) -> int:
+    """Publish ``--samples`` samples at ``--rate`` samples/s; log what was sent when."""
+    p = argparse.ArgumentParser(prog="make_sample_bag.py publish")
+    p.add_argument("--samples", type=int, default=300)
+    p.add_argument("--rate", type=float, default=200.0, help="samples/s (0: as fast as can)")
+    p.add_argument("--topics", nargs="*", default=None)
+    p.add_argument("--status", action="store_true", help="also publish graph/status")
+    p.add_argument("--subscribers", type=int, default=1,
+                   help="wait for this many subscribers on every topic")
+    p.add_argument("--log", default=None, help="write a JSON log of what was sent")
+    p.add_argument("--seed", type=int, default=7)
+    a = p.parse_args(argv)
+
+    import rclpy
+    from std_msgs.msg import Float64MultiArray, String
+
+    stop = [False]
+
+    def on_signal(signum, frame):
+        stop[0] = True
+
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = rclpy.create_node("synthetic_graph")
+    names = a.topics or [t.name for t in topics.DATA_TOPICS]
+    qos = _qos(topics.LOOP_QOS)
+    pubs = {n: node.create_publisher(Float64MultiArray, n, qos) for n in names}
+    status = node.create_publisher(String, topics.GRAPH_STATUS, qos) if a.status else None
+    waiting = list(pubs.values()) + ([status] if status else [])
+    deadline = time.monotonic() + 30
+    while any(x.get_subscription_count() < a.subscribers for x in waiting):
+        if time.monotonic() > deadline or stop[0]:
+            print("publish: no subscriber matched", file=sys.stderr)
+            return 1
+        time.sleep(0.02)
+    time.sleep(0.5)  # the subscriber's side of the match may lag ours
+
+    g = SyntheticGraph(a.seed)
+    sent = dict.fromkeys(names, 0)
+    sample_t: list[int] = []
+    t0 = time.monotonic()
+    for k in range(a.samples):
+        if stop[0]:
+            break
+        if a.rate > 0:
+            delay = t0 + k / a.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        for name, raw in g.next_sample():
+            if name in pubs:
+                pubs[name].publish(raw)
+                sent[name] += 1
+        sample_t.append(time.time_ns())
+        if status is not None and (k % 50 == 0 or k == a.samples - 1):
+            event = "end" if k == a.samples - 1 else "progress"
+            status.publish(status_bytes(json.dumps({"node": "plant_sim", "k": k,
+                                                    "event": event})))
+            sent[topics.GRAPH_STATUS] = sent.get(topics.GRAPH_STATUS, 0) + 1
+    elapsed = time.monotonic() - t0
+    if a.log:
+        Path(a.log).write_text(json.dumps({"sent": sent, "sample_time_ns": sample_t,
+                                           "elapsed_s": elapsed,
+                                           "messages_per_sample": len(pubs)}))
+    print(json.dumps({"sent": sent, "elapsed_s": elapsed}), flush=True)
+    time.sleep(0.3)  # let reliable delivery finish before the writers go away
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def stub_identifier_main(argv: list[str]) -> int:
+    """A stand-in identifier: weights k from y(k) (plant/output) and u(k-1) (plant/command)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from std_msgs.msg import Float64MultiArray, String
+
+    from neuro_mrac.wire import Codec
+
+    rclpy.init()
+    node = rclpy.create_node("identifier")
+    qos = _qos(topics.LOOP_QOS)
+    learner = Learner()
+    y_codec, u_codec = Codec.of(("y", "u_applied")), Codec.of(("u",))
+    pub = node.create_publisher(Float64MultiArray, topics.IDENTIFIER_WEIGHTS.name, qos)
+    ready_pub = node.create_publisher(String, topics.GRAPH_READY, _qos(topics.READY_QOS))
+    state = {"next": 0, "published": 0, "ready": False}
+
+    def advance() -> None:
+        while True:
+            k = state["next"]
+            if k not in learner.y or (k > 0 and k - 1 not in learner.u):
+                return
+            pub.publish(learner.weights_message(k))
+            state["published"] += 1
+            state["next"] = k + 1
+
+    def on_y(raw: bytes) -> None:
+        k, v = y_codec.decode(raw)
+        learner.y[k] = float(v[0])
+        advance()
+
+    def on_u(raw: bytes) -> None:
+        k, v = u_codec.decode(raw)
+        learner.u[k] = float(v[0])
+        advance()
+
+    subs = [node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name, on_y, qos,
+                                     raw=True),
+            node.create_subscription(Float64MultiArray, topics.PLANT_COMMAND.name, on_u, qos,
+                                     raw=True)]
+
+    def check_ready() -> None:
+        if state["ready"]:
+            return
+        if all(s.get_publisher_count() > 0 for s in subs) and pub.get_subscription_count() > 0:
+            state["ready"] = True
+            msg = String()
+            msg.data = json.dumps({"node": "identifier", "ready": True})
+            ready_pub.publish(msg)
+
+    node.create_timer(0.05, check_ready)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    print("NEURO_MRAC_STATS " + json.dumps({"node": "identifier",
+                                            "published": state["published"]}), flush=True)
+    rclpy.try_shutdown()
+    return 0
+
+
+def child_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    return env
+
+
+def ros_string(text: str) -> str:
+    """A ``-p name:=value`` value that rcl parses as this string (values are YAML)."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+def node_parameters(config_text: str) -> dict:
+    """Every node's resolved parameters (shared section merged under each)."""
+    import yaml
+    doc = yaml.safe_load(config_text)
+    shared = doc.get("/**", {}).get("ros__parameters", {})
+    return {name: {**shared, **sec.get("ros__parameters", {})}
+            for name, sec in doc.items() if name != "/**"}
+
+
+def sample_main(argv: list[str]) -> int:
+    """Record the sample bag through the real recorder."""
+    out = Path(argv[0]) if argv else SAMPLE_BAG
+    if out.exists():
+        import shutil
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    env = child_env(int(os.environ.get("ROS_DOMAIN_ID", "129")))
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "example1_synthetic.yaml"
+        cfg.write_text(CONFIG_TEXT)
+        rec = subprocess.Popen(
+            [sys.executable, "-m", "neuro_mrac.nodes.recorder", "--ros-args",
+             "-p", f"bag_path:={out}", "-p", f"config_path:={cfg}", "-p", "seed:=7",
+             "-p", "compression:=zstd",
+             "-p", "node_parameters_json:="
+             + ros_string(json.dumps(node_parameters(CONFIG_TEXT)))],
+            env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
+        pub = subprocess.run(
+            [sys.executable, __file__, "publish", "--samples", "300", "--rate", "200",
+             "--status"], env=env, capture_output=True, text=True, timeout=60)
+        print(pub.stdout.strip(), pub.stderr.strip())
+        os.killpg(rec.pid, signal.SIGINT)
+        stdout, _ = rec.communicate(timeout=20)
+        print(stdout.strip())
+    size = sum(f.stat().st_size for f in out.iterdir())
+    print(f"{out}: {size / 1024:.1f} KiB")
+    return rec.returncode
+
+
+def main() -> int:
+    mode, rest = (sys.argv[1], sys.argv[2:]) if len(sys.argv) > 1 else ("sample", [])
+    if mode == "publish":
+        return publish_main(rest)
+    if mode == "stub-identifier":
+        return stub_identifier_main(rest)
+    if mode == "sample":
+        return sample_main(rest)
+    print(f"unknown mode {mode!r}: sample, publish or stub-identifier", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
