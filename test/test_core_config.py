@@ -1,0 +1,76 @@
+from pathlib import Path
+
+import pytest
+import yaml
+
+from neuro_mrac.core.config import SCHEMA, ConfigError, from_dict, load_config
+
+CONFIGS = sorted(Path(__file__).resolve().parent.parent.joinpath("config").rglob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(p.parents[1])))
+def test_every_shipped_config_loads(path):
+    """every config in config/ validates."""
+    cfg = load_config(path)
+    assert cfg.samples >= 1
+
+
+def base():
+    return {"/**": {"ros__parameters": {"seed": 1}},
+            "identifier": {"ros__parameters": {"hidden": 4}}}
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda d: d["identifier"]["ros__parameters"].update(hiden=4), "unknown parameter 'hiden'"),
+    (lambda d: d["identifier"]["ros__parameters"].update(hidden=0), "'hidden' = 0 is below"),
+    (lambda d: d["identifier"]["ros__parameters"].update(hidden=2.5), "must be an integer"),
+    (lambda d: d["identifier"]["ros__parameters"].update(learning_rate="x"), "must be a number"),
+    (lambda d: d.update(identifer={"ros__parameters": {}}), "unknown section 'identifer'"),
+    (lambda d: d["/**"]["ros__parameters"].update(hidden=3), "not a shared parameter"),
+    (lambda d: d["/**"]["ros__parameters"].update(mode="fast"), "must be one of"),
+    (lambda d: d.update(controller={"hidden": 3}), "ros__parameters"),
+    (lambda d: d["/**"]["ros__parameters"].update(u_min=5.0, u_max=1.0), "must be below"),
+])
+def test_bad_config_is_one_line_error_naming_the_key(mutate, match):
+    """unknown keys and out-of-range values are rejected with one line naming them."""
+    d = base()
+    mutate(d)
+    with pytest.raises(ConfigError, match=match) as info:
+        from_dict(d)
+    assert "\n" not in str(info.value)
+
+
+def test_shared_values_reach_every_node_and_sections_win():
+    """/** sets a shared value everywhere it is declared; a node section overrides it."""
+    d = base()
+    d["/**"]["ros__parameters"]["sample_time"] = 0.01
+    d["controller"] = {"ros__parameters": {"sample_time": 0.02}}
+    cfg = from_dict(d)
+    assert cfg.params("plant_sim")["sample_time"] == 0.01
+    assert cfg.params("controller")["sample_time"] == 0.02
+    assert cfg.params("identifier")["seed"] == 1
+
+
+def test_overrides_win(tmp_path):
+    """command-line overrides replace the file's shared values."""
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(base()))
+    cfg = load_config(p, {"seed": 7, "duration": 0.5})
+    assert cfg.experiment["seed"] == 7 and cfg.samples == 500
+
+
+def test_missing_and_malformed_files(tmp_path):
+    """a missing file or bad YAML is a one-line error."""
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: [1,\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(bad)
+
+
+def test_every_parameter_is_described():
+    """each schema entry carries a description a ROS user sees in its descriptor."""
+    for node, params in SCHEMA.items():
+        for name, spec in params.items():
+            assert spec.description, f"{node}.{name}"

@@ -1,0 +1,122 @@
+import math
+
+import numpy as np
+import pytest
+
+from neuro_mrac.core import plants
+from neuro_mrac.core.config import ConfigError, resolve
+
+
+def params(**kw):
+    return resolve("plant_sim", kw)
+
+
+def test_example1_by_hand():
+    """eq 18 from y(k)=0.5, y(k-1)=0.2 with u=0.3."""
+    p = plants.Example1(params(model="example1"))
+    p.y, p.y1 = 0.5, 0.2
+    expected = 0.5 * 0.2 * (0.5 + 2.5) / (1 + 0.25 + 0.04) + 0.3
+    assert p.step(0.3) == pytest.approx(expected, rel=1e-15)
+    assert p.y1 == 0.5
+
+
+def test_example2_by_hand():
+    """eq 23: y/(1+y^2) + (0.2u)^3."""
+    p = plants.Example2(params(model="example2", y0=0.5))
+    assert p.step(2.0) == pytest.approx(0.5 / 1.25 + 0.4 ** 3, rel=1e-15)
+
+
+def test_example3_f_by_hand():
+    """eq 26 at a hand-picked point."""
+    x = (0.3, -0.2, 0.5, 0.7, -0.4)
+    expected = (0.3 * -0.2 * 0.5 * -0.4 * (0.5 - 1) + 0.7) / (1 + 0.04 + 0.25)
+    assert plants.example3_f(*x) == pytest.approx(expected, rel=1e-15)
+
+
+def test_example3_disturbance_is_held_for_its_period():
+    """D is redrawn every disturbance_period and stays within +-amplitude."""
+    p = plants.Example3(params(model="example3", disturbance_amplitude=0.3,
+                               disturbance_period=0.003), np.random.default_rng(0))
+    ds = []
+    for _ in range(9):
+        p.step(0.0)
+        ds.append(p.d)
+    assert ds[0] == ds[1] == ds[2] and ds[3] == ds[4] == ds[5] and ds[0] != ds[3]
+    assert all(abs(d) <= 0.3 for d in ds)
+
+
+def test_pump_map_is_continuous_with_matching_slopes():
+    """eq 35 is continuous at u=-0.05 and u=0 and its slopes match there.
+
+    The paper prints its coefficients to three digits, so both hold to that
+    precision (0.5 %), not to machine precision.
+    """
+    h = 1e-9
+    for u0 in (-0.05, 0.0):
+        left, right = plants.pump_flow(u0 - h), plants.pump_flow(u0)
+        assert abs(left - right) <= 5e-3 * abs(right)
+        h = 1e-7
+        slope_l = (plants.pump_flow(u0 - h) - plants.pump_flow(u0 - 2 * h)) / h
+        slope_r = (plants.pump_flow(u0 + 2 * h) - plants.pump_flow(u0 + h)) / h
+        assert slope_l == pytest.approx(slope_r, rel=5e-3)
+
+
+def test_pump_map_values():
+    """eq 35: drains for negative u, fills for positive u, saturates near 0.0488."""
+    assert plants.pump_flow(-10.0) == pytest.approx(-0.0389, abs=1e-4)
+    assert plants.pump_flow(10.0) == pytest.approx(0.0488, abs=1e-4)
+    assert abs(plants.pump_flow(0.0)) < 1e-4
+
+
+def test_two_tank_integrates_the_pump():
+    """eq 34: L(k+1) = L(k) + fp(u(k))."""
+    p = plants.TwoTank(params(model="two_tank", y0=2.0), np.random.default_rng(0))
+    assert p.step(3.0) == pytest.approx(2.0 + plants.pump_flow(3.0), rel=1e-15)
+
+
+def test_rig_dead_band_full_drain_and_bounds():
+    """the rig: nothing below the dead band, full drain for any negative u, 0 <= L <= capacity."""
+    p = plants.TwoTankRig(params(model="two_tank_rig", y0=0.01, capacity=1.0, dead_band=1.0,
+                                 u_min=-10.0, u_max=10.0), np.random.default_rng(0))
+    assert p.step(0.9) == 0.01
+    assert p.step(-0.001) == 0.0          # full drain empties, never below zero
+    for _ in range(100):
+        y = p.step(10.0)
+    assert y == 1.0
+
+
+def test_lti_zoh_matches_closed_form():
+    """Example 4's G(s)=2s/(s^2-1): ZOH step response equals 2 sinh(t) at the samples."""
+    ts = 0.01
+    p = plants.LTI(params(model="lti", sample_time=ts, lti_num=[2.0, 0.0],
+                          lti_den=[1.0, 0.0, -1.0]))
+    p.reset()
+    ys = [p.step(1.0) for _ in range(50)]
+    t = ts * np.arange(1, 51)
+    np.testing.assert_allclose(ys, 2 * np.sinh(t), rtol=1e-9)
+
+
+def test_user_plant_by_reference():
+    """a config may name a plant class as package.module:Class."""
+    cls = plants.load_plant_class("neuro_mrac.core.plants:Example2")
+    assert cls is plants.Example2
+
+
+@pytest.mark.parametrize("model, match", [
+    ("nonsense", "neither a built-in plant"),
+    ("no_such_module_xyz:Plant", "cannot import"),
+    ("neuro_mrac.core.plants:Nope", "has no class"),
+    ("math:pi", "lacks reset"),
+])
+def test_bad_plant_reference(model, match):
+    """a bad plant reference is a one-line config error naming it."""
+    with pytest.raises(ConfigError, match=match):
+        plants.load_plant_class(model)
+
+
+def test_expm_matches_closed_form():
+    """the matrix exponential of [[0,1],[1,0]] t is cosh t I + sinh t A."""
+    A = np.array([[0.0, 1.0], [1.0, 0.0]])
+    t = 3.0
+    np.testing.assert_allclose(plants.expm(A * t),
+                               math.cosh(t) * np.eye(2) + math.sinh(t) * A, rtol=1e-12)
