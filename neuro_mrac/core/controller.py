@@ -65,7 +65,7 @@ class Controller:
                                      float(params["excitation_amplitude"]),
                                      int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
-        self.x = np.zeros(self.ny + self.nu + self.nr)
+        self.x = self.net.x      # regressor x_c(k), built in the network's input buffer
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0
@@ -117,7 +117,7 @@ class Controller:
         if learning:
             self.learn(e, ym - y, jacobian)
         self._regressor(y, r)
-        out = self.u_offset + self.u_scale * float(self.net.forward(self.x)[0])
+        out = self.u_offset + self.u_scale * self.net.forward(self.x)[0].item()
         if self.safe:
             u = self.safe_command
         elif k < self.warmup_samples:

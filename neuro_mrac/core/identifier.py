@@ -33,7 +33,7 @@ class Identifier:
         self.net = MLP(self.ny + self.nu, int(params["hidden"]), 1,
                        seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS),
                        float(params["init_scale"]))
-        self.x = np.zeros(self.ny + self.nu)     # normalised regressor x(k), u(k) slot last set
+        self.x = self.net.x      # normalised regressor x(k), built in the network's input buffer
         self.k = 0
         self.last_error = float("nan")
         n = self.net
@@ -43,7 +43,7 @@ class Identifier:
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
-        return self.y_offset + self.y_scale * float(self.net.forward(x)[0])
+        return self.y_offset + self.y_scale * self.net.forward(x)[0].item()
 
     def observe(self, y: float, u_applied: float) -> float | None:
         """Take y(k) and u(k-1); learn; return the prediction of y(k) made at k-1.

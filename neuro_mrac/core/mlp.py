@@ -53,7 +53,8 @@ class MLP:
         self.W1[:] = rng.uniform(-init_scale, init_scale, (h, n)) / np.sqrt(n)
         self.W2[:] = rng.uniform(-init_scale, init_scale, (m, h)) / np.sqrt(h)
         # Work buffers of the last forward pass, reused by backward and the Jacobian.
-        self.xa = np.ones(n + 1)             # [x; 1]
+        self.xa = np.zeros(n + 1)            # [x; 1]
+        self.xa[n] = 1.0
         self.x = self.xa[:n]
         self.aa = np.ones(h + 1)             # [a1; 1]
         self.a1 = self.aa[:h]
@@ -63,6 +64,7 @@ class MLP:
         self.s2 = np.zeros(m)
         self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
         self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
+        self._w2_row, self._g2_row = self.W2[0], self.G2[0]   # single-output fast path
 
     def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, n, m = self.hidden, self.n_in, self.n_out
@@ -71,9 +73,11 @@ class MLP:
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Network output for input ``x``; keeps the activations for ``backward``.
 
-        The returned array is a work buffer, overwritten by the next call.
+        The returned array is a work buffer, overwritten by the next call. An owner
+        may build its regressor in ``self.x`` directly and pass it, saving a copy.
         """
-        self.x[:] = x
+        if x is not self.x:
+            self.x[:] = x
         np.dot(self.L1, self.xa, out=self.a1)
         np.tanh(self.a1, out=self.a1)
         np.multiply(self.a1, self.a1, out=self.d1)
@@ -91,16 +95,18 @@ class MLP:
         the gradients are ``dF/dW^m = s^m (a^(m-1))^T``, ``dF/db^m = s^m``.
         Returns the flat gradient times ``scale`` (a work buffer).
         """
-        self.s2[:] = s2
-        if scale != 1.0:
-            self.s2 *= scale
         if self.n_out == 1:
-            np.multiply(self.W2[0], self.s2[0], out=self.s1)
+            s2 = float(np.asarray(s2).reshape(-1)[0]) * scale if not isinstance(
+                s2, float) else s2 * scale
+            np.multiply(self._w2_row, s2, out=self.s1)
+            np.multiply(self.aa, s2, out=self._g2_row)
         else:
+            self.s2[:] = s2
+            self.s2 *= scale
             np.dot(self.W2.T, self.s2, out=self.s1)
+            np.multiply(self._s2_col, self._aa_row, out=self.G2)
         self.s1 *= self.d1
         np.multiply(self._s1_col, self._xa_row, out=self.G1)
-        np.multiply(self._s2_col, self._aa_row, out=self.G2)
         return self.grad
 
     def train_step(self, s2: np.ndarray | float, learning_rate: float,
