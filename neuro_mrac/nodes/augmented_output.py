@@ -1,0 +1,39 @@
+"""augmented_output: ym(k+1) = yd(k+1) - A e(k) - B e(k-1) (eq 4) from y(k) and the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.core.augmented import AugmentedOutput
+from neuro_mrac.nodes.common import LoopNode, main_for
+
+OUT, R = topics.PLANT_OUTPUT.name, topics.REFERENCE.name
+
+
+class AugmentedOutputNode(LoopNode):
+    """Adapter over ``core.augmented.AugmentedOutput``."""
+
+    NAME = "augmented_output"
+
+    def setup(self) -> None:
+        """Build the block and its links."""
+        self.aug = AugmentedOutput(self.params)
+        self.add_input(topics.PLANT_OUTPUT, clock=True)
+        self.add_input(topics.REFERENCE)
+        self.add_output(topics.AUGMENTED_OUTPUT)
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Publish ym(k+1) as sample k."""
+        _, yd, yd_next = (float(v) for v in inputs[R])
+        ym_next = self.aug.update(float(inputs[OUT][0]), yd, yd_next)
+        self.publish(topics.AUGMENTED_OUTPUT.name, k, np.ravel(ym_next)[:1])
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the augmented_output node."""
+    main_for(AugmentedOutputNode, args)
+
+
+if __name__ == "__main__":
+    main()

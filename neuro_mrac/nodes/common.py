@@ -1,0 +1,652 @@
+"""Shared plumbing of the loop nodes: QoS, raw codecs, sample alignment, handshake, main.
+
+No learning math lives here. A node subclasses :class:`LoopNode`, declares its
+inputs (topic, lag) and outputs, and implements :meth:`LoopNode.on_sample`,
+called once per sample ``k`` with the payloads of every input that sample
+needs. The base class
+
+* subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`; a message
+  that fails validation is dropped, counted per (topic, cause) and logged once
+  per cause;
+* aligns inputs per sample: in ``lockstep`` a sample runs only when all its
+  inputs arrived, and a wait longer than ``stall_timeout`` is logged with the
+  names of the missing inputs; in ``realtime`` a newer sample on the node's
+  clock input resolves older incomplete ones (run with what arrived, or skip);
+* reports readiness on ``graph/ready`` (JSON, transient_local) once every
+  subscription matched a publisher and every publisher matched the subscribers
+  the topic contract names, with the match counts so a supervisor can confirm
+  each link from both ends;
+* spins a lean wait-set loop: rclpy's executor rebuilds its wait set and wraps
+  every callback in a task on each spin (~250 us CPU per message here); taking
+  raw messages straight off the subscription handles costs about half that,
+  which with ~8 processes on 2 cores is what bounds the sample rate. Services
+  (parameters) and anything else fall back to the stock
+  ``SingleThreadedExecutor``; ``NEURO_MRAC_SPIN=executor`` uses it for all;
+* on exit prints one line ``NEURO_MRAC_STATS {json}`` with its counters.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.errors import UsageError
+from neuro_mrac.topics import Topic
+from neuro_mrac.wire import Codec, DropCounter, WireError, parse
+
+STATS_PREFIX = "NEURO_MRAC_STATS "
+# The supervisor's go signal (std_msgs/String JSON, transient_local); the plant
+# publishes y(0) when it arrives.
+GRAPH_START = "graph/start"
+MODES = ("lockstep", "realtime")
+# Parameters of the node plumbing itself (not of the experiment), on every node.
+PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
+    "stall_timeout": (2.0, "seconds a lockstep sample may wait for its inputs before the "
+                           "missing ones are logged"),
+}
+_MAX_WAIT_S = 0.05  # bound on a blocking wait, so a signal is seen within this time
+_READY_POLL_S = 0.1
+
+
+# --------------------------------------------------------------------------- QoS
+
+def qos_profile(spec: dict[str, Any]):  # -> rclpy.qos.QoSProfile (rclpy imported lazily)
+    """Build a QoSProfile from one of the ``topics`` QoS dicts."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(
+        reliability={"reliable": ReliabilityPolicy.RELIABLE,
+                     "best_effort": ReliabilityPolicy.BEST_EFFORT}[spec["reliability"]],
+        durability={"volatile": DurabilityPolicy.VOLATILE,
+                    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[spec["durability"]],
+        history={"keep_last": HistoryPolicy.KEEP_LAST,
+                 "keep_all": HistoryPolicy.KEEP_ALL}[spec["history"]],
+        depth=int(spec["depth"]),
+    )
+
+
+def samples_of(params: dict[str, Any]) -> int:
+    """Samples in a run, y(0) .. y(N-1): the in-process loop's count."""
+    return max(1, int(round(float(params["duration"]) / float(params["sample_time"]))))
+
+
+def expected_subscribers(topic: Topic, graph: Sequence[str] | None = None) -> int:
+    """How many subscribers a publisher of ``topic`` waits for.
+
+    Without ``graph`` (the node names started), the contract's subscribers
+    except the optional recorder.
+    """
+    if graph is None:
+        return sum(1 for s in topic.subscribers if s != "recorder")
+    return sum(1 for s in topic.subscribers if s in graph)
+
+
+# --------------------------------------------------------------------------- codecs
+
+class LayoutCodec:
+    """A codec whose field shapes are learned from the first valid message.
+
+    The identifier's weight shapes depend on its configuration; a consumer that
+    is not told them fixes them from the first message whose labels match, and
+    holds every later message to exactly that layout.
+    """
+
+    def __init__(self, fields: Sequence[str], matrices: Sequence[str] = ()) -> None:
+        self.fields = tuple(fields)
+        self.matrices = frozenset(matrices)  # always 2-D, even with a single row
+        self.codec: Codec | None = None
+
+    def decode(self, raw: bytes) -> tuple[int, np.ndarray]:
+        """Validate like :meth:`Codec.decode`, learning the shapes on first use."""
+        if self.codec is None:
+            dims, data = parse(raw)
+            labels = tuple(d[0] for d in dims)
+            if labels != ("k",) + self.fields:
+                raise WireError("layout", f"fields {list(labels)}, expected "
+                                f"{['k', *self.fields]}")
+            shapes = []
+            for label, size, stride in dims[1:]:
+                if stride and size % stride == 0 and (label in self.matrices or stride < size):
+                    shapes.append((size // stride, stride))
+                else:
+                    shapes.append((size,))
+            codec = Codec.of(self.fields, shapes)
+            if len(data) != 1 + codec.payload_size:
+                raise WireError("length", f"{len(data)} values, layout says "
+                                f"{1 + codec.payload_size}")
+            out = codec.decode(raw)
+            self.codec = codec
+            return out
+        return self.codec.decode(raw)
+
+
+AnyCodec = Codec | LayoutCodec
+
+
+# --------------------------------------------------------------------------- alignment
+
+@dataclass(frozen=True)
+class Input:
+    """One aligned input: sample ``k`` uses this topic's message ``k - lag``.
+
+    ``clock`` marks the input that paces the node in realtime mode (a newer
+    sample on it resolves older incomplete ones). A lagged input is not needed
+    for samples ``k < lag``.
+    """
+
+    topic: Topic
+    codec: AnyCodec
+    lag: int = 0
+    clock: bool = False
+
+    @property
+    def name(self) -> str:
+        return self.topic.name
+
+
+class StaleError(Exception):
+    """A message for a sample already handled (or not expected at all)."""
+
+    def __init__(self, cause: str, detail: str) -> None:
+        super().__init__(detail)
+        self.cause = cause
+
+
+@dataclass
+class Aligner:
+    """Groups per-topic messages into samples.
+
+    ``add`` returns the samples that became complete, in order, each as
+    ``(k, {topic: payload or None})`` (None: an input the sample does not need,
+    or in realtime one that never came).
+    """
+
+    inputs: Sequence[Input]
+    realtime: bool = False
+    window: int = 1000
+    next_k: int = 0
+    buffers: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    skipped: int = 0
+    incomplete: int = 0  # realtime samples run with a missing lagged input
+    last_progress: float = field(default_factory=time.monotonic)
+
+    def __post_init__(self) -> None:
+        self.by_name = {i.name: i for i in self.inputs}
+        self.buffers = {i.name: {} for i in self.inputs}
+
+    def needed(self, k: int) -> list[Input]:
+        """The inputs sample ``k`` waits for."""
+        return [i for i in self.inputs if k - i.lag >= 0]
+
+    def missing(self, k: int | None = None) -> list[str]:
+        """Names (with the index awaited) of the inputs sample ``k`` still lacks."""
+        k = self.next_k if k is None else k
+        return [f"{i.name}[{k - i.lag}]" for i in self.needed(k)
+                if (k - i.lag) not in self.buffers[i.name]]
+
+    def partial(self) -> bool:
+        """True when the next sample has begun (an unlagged input is in) but is incomplete.
+
+        Lagged inputs left over after the last sample do not count: they are
+        not a stall, just the end of the run.
+        """
+        k = self.next_k
+        need = self.needed(k)
+        have = [(k - i.lag) in self.buffers[i.name] for i in need]
+        begun = any(h for i, h in zip(need, have, strict=True) if i.lag == 0)
+        return begun and not all(have)
+
+    def add(self, name: str, j: int, payload: np.ndarray
+            ) -> list[tuple[int, dict[str, np.ndarray | None]]]:
+        """Store message ``j`` of ``name``; return the samples now ready."""
+        inp = self.by_name[name]
+        k = j + inp.lag
+        if k < self.next_k:
+            raise StaleError("stale", f"sample index {j} already handled "
+                                 f"(next sample {self.next_k})")
+        buf = self.buffers[name]
+        if j in buf:
+            raise StaleError("duplicate", f"second message for sample index {j}")
+        if k > self.next_k + self.window:
+            raise StaleError("future", f"sample index {j} is more than {self.window} ahead "
+                                  f"of sample {self.next_k}")
+        buf[j] = payload
+        fired: list[tuple[int, dict[str, np.ndarray | None]]] = []
+        if self.realtime and inp.clock and k > self.next_k:
+            # A newer sample is here: older ones will not complete in time.
+            while self.next_k < k:
+                kk = self.next_k
+                need = self.needed(kk)
+                if all((kk - i.lag) in self.buffers[i.name] for i in need if i.lag == 0):
+                    self.incomplete += 1
+                    fired.append((kk, self._take(kk)))
+                else:
+                    self.skipped += 1
+                    self._take(kk)
+                self.next_k += 1
+        while all((self.next_k - i.lag) in self.buffers[i.name]
+                  for i in self.needed(self.next_k)):
+            fired.append((self.next_k, self._take(self.next_k)))
+            self.next_k += 1
+        if fired:
+            self.last_progress = time.monotonic()
+        return fired
+
+    def _take(self, k: int) -> dict[str, np.ndarray | None]:
+        out: dict[str, np.ndarray | None] = {}
+        for i in self.inputs:
+            j = k - i.lag
+            out[i.name] = self.buffers[i.name].pop(j, None) if j >= 0 else None
+            # anything older can never be used now
+            buf = self.buffers[i.name]
+            if buf and min(buf) < j:
+                for old in [x for x in buf if x < j]:
+                    del buf[old]
+        return out
+
+
+# --------------------------------------------------------------------------- parameters
+
+def _descriptor(name: str, param: Any):
+    """ParameterDescriptor for a core.config ``Param`` (or a plumbing default)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    desc = ParameterDescriptor(name=name, dynamic_typing=True)
+    default = getattr(param, "default", param)
+    desc.description = str(getattr(param, "description", "") or "")
+    choices = getattr(param, "choices", None)
+    if choices:
+        desc.additional_constraints = "one of: " + ", ".join(map(str, choices))
+    lo, hi = getattr(param, "minimum", None), getattr(param, "maximum", None)
+    if (lo is not None or hi is not None) and not isinstance(default, bool):
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(
+                from_value=int(lo) if lo is not None else -(2 ** 63),
+                to_value=int(hi) if hi is not None else 2 ** 63 - 1, step=0)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(lo) if lo is not None else -math.inf,
+                to_value=float(hi) if hi is not None else math.inf, step=0.0)]
+    return desc
+
+
+def _schema_for(name: str) -> dict[str, Any]:
+    """Every parameter a node declares: its own, the shared ``/**`` ones, plumbing."""
+    from neuro_mrac.core import config as core_config
+    schema = core_config.SCHEMA
+    out: dict[str, Any] = {}
+    out.update(schema.get("/**", {}))
+    out.update(schema.get(name, {}))
+    return out
+
+
+# --------------------------------------------------------------------------- the node
+
+class LoopNode:
+    """Base of the loop nodes: wiring, alignment, handshake, spin and stats.
+
+    Subclasses set ``NAME`` (their SCHEMA section), call :meth:`add_input` /
+    :meth:`add_output` in ``setup()`` and implement :meth:`on_sample`.
+    """
+
+    NAME = ""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray, String
+
+        self._rclpy = rclpy
+        self._msg_type = Float64MultiArray
+        self._string = String
+        self.node = Node(self.NAME, enable_rosout=False)
+        self.log = self.node.get_logger()
+        self.loop_qos = qos_profile(topics.LOOP_QOS)
+        self.ready_qos = qos_profile(topics.READY_QOS)
+        self.drops = DropCounter()
+        self.received: dict[str, int] = {}
+        self.published: dict[str, int] = {}
+        self.failure: str | None = None
+        self.inputs: list[Input] = []
+        self._subs: dict[str, Any] = {}
+        self._pubs: dict[str, tuple[Any, AnyCodec | None]] = {}
+        self._control_subs: list[tuple[Any, Callable[[Any], None]]] = []
+        self._periodic: list[list[Any]] = []  # [next_t, period, fn]
+        self._stop = False
+        self._ready_sent: str | None = None
+        self._stall_logged_k = -1
+        self.params = self._declare_parameters()
+        self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
+        self.mode = str(self.params.get("mode", "lockstep"))
+        self.aligner: Aligner | None = None
+        self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY, self.ready_qos)
+        self.setup()
+        if self.inputs:
+            self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime")
+        self.every(_READY_POLL_S, self._poll_ready)
+        self.every(0.5, self._check_stall)
+
+    # ------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> dict[str, Any]:
+        from rclpy.exceptions import InvalidParameterValueException
+
+        from neuro_mrac.core import config as core_config
+        node = self.node
+        declared = _schema_for(self.NAME)
+        for pname, param in declared.items():
+            try:
+                node.declare_parameter(pname, param.default, _descriptor(pname, param))
+            except InvalidParameterValueException as exc:
+                raise UsageError(f"{self.NAME}: '{pname}': {exc}") from None
+        for pname, (default, doc) in PLUMBING_PARAMS.items():
+            from rcl_interfaces.msg import ParameterDescriptor
+            node.declare_parameter(pname, default,
+                                   ParameterDescriptor(description=doc, dynamic_typing=True))
+        known = set(declared) | set(PLUMBING_PARAMS) | {"use_sim_time",
+                                                         "start_type_description_service"}
+        # `/**` hands every shared key to every node; a node ignores those it does not use.
+        known |= set(core_config.SHARED)
+        unknown = sorted(set(node._parameter_overrides) - known)
+        if unknown:
+            raise UsageError(f"{self.NAME}: unknown parameter {unknown[0]!r} "
+                             f"(known: {', '.join(sorted(declared))})")
+        values = {}
+        for pname in declared:
+            value = node.get_parameter(pname).value
+            if value is not None and not isinstance(value, str | bool | int | float):
+                value = list(value)  # array parameters come back as array.array
+            values[pname] = value
+        return core_config.resolve(self.NAME, values)
+
+    # ------------------------------------------------------------ wiring
+    def setup(self) -> None:
+        """Create inputs and outputs (subclasses)."""
+
+    def add_input(self, topic: Topic, codec: AnyCodec | None = None, lag: int = 0,
+                  clock: bool = False, aligned: bool = True) -> None:
+        """Subscribe raw to ``topic``; aligned inputs feed :meth:`on_sample`."""
+        codec = codec or Codec.of(topic.fields)
+        name = topic.name
+        if aligned:
+            self.inputs.append(Input(topic, codec, lag, clock))
+        self.received[name] = 0
+        self._codecs = getattr(self, "_codecs", {})
+        self._codecs[name] = codec
+        self._subs[name] = self.node.create_subscription(
+            self._msg_type, name, lambda raw, n=name: self._on_raw(n, raw), self.loop_qos,
+            raw=True)
+
+    def add_output(self, topic: Topic, codec: AnyCodec | None = None) -> None:
+        """Advertise ``topic`` (raw publishing through ``codec``)."""
+        codec = codec or Codec.of(topic.fields)
+        self.published[topic.name] = 0
+        self._pubs[topic.name] = (
+            self.node.create_publisher(self._msg_type, topic.name, self.loop_qos), codec)
+
+    def add_control(self, name: str, callback: Callable[[dict[str, Any]], None]) -> Any:
+        """Subscribe to a JSON String supervisory topic (transient_local)."""
+        def on_msg(msg: Any) -> None:
+            try:
+                data = json.loads(msg.data)
+            except (ValueError, TypeError):
+                self.drops.add(name, "malformed")
+                return
+            if isinstance(data, dict):
+                callback(data)
+        sub = self.node.create_subscription(self._string, name, on_msg, self.ready_qos)
+        self._control_subs.append((sub, on_msg))
+        return sub
+
+    def every(self, period: float, fn: Callable[[], None], start: float | None = None
+              ) -> list[Any]:
+        """Call ``fn`` every ``period`` s on an absolute schedule (no drift)."""
+        entry = [time.monotonic() + period if start is None else start, period, fn]
+        self._periodic.append(entry)
+        return entry
+
+    def publish(self, name: str, k: int, payload: Sequence[float] | np.ndarray) -> None:
+        """Publish sample ``k`` of output ``name``."""
+        pub, codec = self._pubs[name]
+        pub.publish(codec.encode(k, payload))
+        self.published[name] += 1
+
+    def publish_json(self, publisher: Any, data: dict[str, Any]) -> None:
+        """Publish one JSON object on a String publisher."""
+        msg = self._string()
+        msg.data = json.dumps(data)
+        publisher.publish(msg)
+
+    # ------------------------------------------------------------ receiving
+    def _on_raw(self, name: str, raw: bytes) -> None:
+        self.received[name] += 1
+        try:
+            k, payload = self._codecs[name].decode(raw)
+        except WireError as exc:
+            self.drop(name, exc.cause, exc.detail)
+            return
+        self.on_message(name, k, payload)
+
+    def drop(self, name: str, cause: str, detail: str) -> None:
+        """Count a dropped message; log the first of each (topic, cause)."""
+        if self.drops.add(name, cause):
+            self.log.warning(f"dropping {name} message: {cause}: {detail} "
+                             "(further drops of this cause are only counted)")
+
+    def on_message(self, name: str, k: int, payload: np.ndarray) -> None:
+        """A valid message; by default fed to the aligner."""
+        if self.aligner is None or name not in self.aligner.by_name:
+            return
+        try:
+            ready = self.aligner.add(name, k, payload)
+        except StaleError as exc:
+            self.drop(name, exc.cause, str(exc))
+            return
+        for kk, values in ready:
+            self.on_sample(kk, values)
+            if self._stop:
+                return
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Act on sample ``k`` (subclasses)."""
+        raise NotImplementedError
+
+    def _check_stall(self) -> None:
+        al = self.aligner
+        if al is None or self.mode != "lockstep" or not al.partial():
+            return
+        waited = time.monotonic() - al.last_progress
+        if waited >= self.stall_timeout and self._stall_logged_k != al.next_k:
+            self._stall_logged_k = al.next_k
+            self.log.error(f"stalled: sample {al.next_k} has waited {waited:.1f} s for "
+                           f"{', '.join(al.missing())}")
+
+    # ------------------------------------------------------------ readiness
+    def expected_matches(self) -> dict[str, int]:
+        """Minimum subscriber count per output before this node is ready."""
+        return {name: expected_subscribers(topics.TOPICS_BY_NAME[name])
+                for name in self._pubs if name in topics.TOPICS_BY_NAME}
+
+    def match_counts(self) -> tuple[dict[str, int], dict[str, int]]:
+        """(publisher name -> matched subscribers, subscription name -> matched publishers)."""
+        pubs = {name: pub.get_subscription_count() for name, (pub, _) in self._pubs.items()}
+        subs = {name: sub.get_publisher_count() for name, sub in self._subs.items()}
+        return pubs, subs
+
+    def is_ready(self, pubs: dict[str, int], subs: dict[str, int]) -> bool:
+        """All links matched from this end."""
+        want = self.expected_matches()
+        return (all(n >= 1 for n in subs.values())
+                and all(pubs[name] >= n for name, n in want.items()))
+
+    def _poll_ready(self) -> None:
+        pubs, subs = self.match_counts()
+        ready = self.is_ready(pubs, subs)
+        report = {"node": self.NAME, "ready": ready, "pid": os.getpid(),
+                  "pubs": pubs, "subs": subs}
+        text = json.dumps(report, sort_keys=True)
+        if text != self._ready_sent:
+            self._ready_sent = text
+            msg = self._string()
+            msg.data = text
+            self._ready_pub.publish(msg)
+
+    # ------------------------------------------------------------ lifecycle
+    def fail(self, reason: str) -> None:
+        """Record a failure and stop spinning."""
+        if self.failure is None:
+            self.failure = reason
+            self.log.error(reason)
+        self._stop = True
+
+    def request_stop(self) -> None:
+        """Stop the spin loop (from a signal handler)."""
+        self._stop = True
+
+    def stats(self) -> dict[str, Any]:
+        """The counters printed on exit."""
+        out: dict[str, Any] = {
+            "node": self.NAME, "received": dict(self.received),
+            "published": dict(self.published), "dropped": self.drops.counts,
+            "failure": self.failure,
+        }
+        if self.aligner is not None:
+            out["next_sample"] = self.aligner.next_k
+            if self.aligner.realtime:
+                out["skipped_samples"] = self.aligner.skipped
+                out["incomplete_samples"] = self.aligner.incomplete
+        return out
+
+    def _run_due(self) -> float:
+        """Run the periodic calls that are due; return seconds to the next one."""
+        now = time.monotonic()
+        nxt = now + _MAX_WAIT_S
+        for entry in self._periodic:
+            if entry[0] <= now:
+                entry[2]()
+                period = entry[1]
+                entry[0] += period
+                if entry[0] <= now:  # fell behind: skip the missed calls, keep the phase
+                    entry[0] += math.ceil((now - entry[0]) / period) * period
+            nxt = min(nxt, entry[0])
+        return nxt - time.monotonic()
+
+    def spin(self) -> None:
+        """Spin until stopped: the lean wait-set loop, or the stock executor."""
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor()
+        executor.add_node(self.node)
+        try:
+            if os.environ.get("NEURO_MRAC_SPIN", "") == "executor":
+                self._spin_executor(executor)
+            else:
+                self._spin_waitset(executor)
+        finally:
+            executor.remove_node(self.node)
+            executor.shutdown(timeout_sec=0.1)
+
+    def _spin_executor(self, executor: Any) -> None:
+        while not self._stop and self._rclpy.ok():
+            timeout = max(0.0, self._run_due())
+            executor.spin_once(timeout_sec=min(timeout, _MAX_WAIT_S))
+
+    def _spin_waitset(self, executor: Any) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        data = [(s.handle, self._on_raw, name) for name, s in self._subs.items()]
+        control = [(s.handle, cb) for s, cb in self._control_subs]
+        services = [s.handle for s in self.node.services]
+        ctx = self.node.context
+        ws = _rclpy.WaitSet(len(data) + len(control), 0, 0, 0, len(services), 0, ctx.handle)
+        msg_type, string = self._msg_type, self._string
+        while not self._stop and ctx.ok():
+            timeout = self._run_due()
+            if self._stop:
+                break
+            ws.clear_entities()
+            for h, _, _ in data:
+                ws.add_subscription(h)
+            for h, _ in control:
+                ws.add_subscription(h)
+            for h in services:
+                ws.add_service(h)
+            ws.wait(max(0, int(timeout * 1e9)))
+            ready = ws.get_ready_entities("subscription")
+            if ready:
+                for h, handler, name in data:
+                    if h.pointer in ready:
+                        while not self._stop:
+                            got = h.take_message(msg_type, True)
+                            if got is None:
+                                break
+                            handler(name, got[0])
+                for h, cb in control:
+                    if h.pointer in ready:
+                        got = h.take_message(string, False)
+                        if got is not None:
+                            cb(got[0])
+            if services and ws.get_ready_entities("service"):
+                executor.spin_once(timeout_sec=0.0)
+
+
+def install_stop_handlers(node_ref: list[LoopNode | None]) -> None:
+    """SIGINT/SIGTERM stop the spin loop (no traceback, stats still printed)."""
+    def handler(signum: int, frame: Any) -> None:
+        node = node_ref[0]
+        if node is not None:
+            node.request_stop()
+        else:
+            raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_node(cls: type[LoopNode], args: list[str] | None = None) -> int:
+    """Init rclpy, build ``cls``, spin, print stats; return the exit code."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    ref: list[LoopNode | None] = [None]
+    install_stop_handlers(ref)
+    node: LoopNode | None = None
+    code = 0
+    try:
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = cls()
+        except UsageError as exc:
+            print(f"{cls.NAME}: error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        ref[0] = node
+        node.spin()
+        code = 1 if node.failure else 0
+    except KeyboardInterrupt:
+        code = 0
+    except Exception as exc:  # a crash still reports its counters
+        if node is None:
+            raise
+        node.failure = f"{type(exc).__name__}: {exc}"
+        import traceback
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            print(STATS_PREFIX + json.dumps(node.stats(), sort_keys=True), flush=True)
+            try:
+                node.node.destroy_node()
+            except Exception:  # noqa: BLE001 - shutting down anyway
+                pass
+        rclpy.try_shutdown()
+    return code
+
+
+def main_for(cls: type[LoopNode], args: list[str] | None = None) -> None:
+    """``main`` of a node module: run it and exit with its code."""
+    sys.exit(run_node(cls, args))

@@ -1,0 +1,69 @@
+"""controller: the NNC block; publishes u(k) from y(k), r(k), ym(k) and J(k-1).
+
+The Jacobian J(k-1) = dy_hat(k)/du(k-1) arrives from the sensitivity node, off
+the critical path; ``pipelined`` uses J(k-2) so sample k never waits for it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.core.controller import Controller
+from neuro_mrac.nodes.common import LoopNode, main_for
+
+OUT, R, A, S = (topics.PLANT_OUTPUT.name, topics.REFERENCE.name, topics.AUGMENTED_OUTPUT.name,
+              topics.SENSITIVITY.name)
+
+
+class ControllerNode(LoopNode):
+    """Adapter over ``core.controller.Controller``."""
+
+    NAME = "controller"
+
+    def setup(self) -> None:
+        """Build the controller block and its links."""
+        p = self.params
+        self.ctrl = Controller(p, p["seed"])
+        self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
+        self.safe_command = float(p["safe_command"])
+        self.add_input(topics.PLANT_OUTPUT, clock=True)
+        self.add_input(topics.REFERENCE)
+        self.add_input(topics.AUGMENTED_OUTPUT, lag=1)           # ym(k), sent at k-1
+        self.add_input(topics.SENSITIVITY, lag=2 if p["pipelined"] else 1)
+        self.add_output(topics.PLANT_COMMAND)
+        self.add_output(topics.CONTROLLER_STATUS)
+        self._reported_failure = False
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Learn from eps(k), publish u(k) and the controller status."""
+        y = float(inputs[OUT][0])
+        r, yd, _ = (float(v) for v in inputs[R])
+        ym = None if inputs[A] is None else float(inputs[A][0])
+        jac = None if inputs[S] is None else float(inputs[S][0])
+        u = self.ctrl.step(k, y, r, yd, ym, jac)
+        if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
+            u = self.safe_command
+        u = min(self.u_max, max(self.u_min, u))
+        self.publish(topics.PLANT_COMMAND.name, k, (u,))
+        self.publish(topics.CONTROLLER_STATUS.name, k, self.ctrl.status)
+        if self.ctrl.failure and not self._reported_failure:
+            self._reported_failure = True
+            self.log.error(f"sample {k}: {self.ctrl.failure}; holding safe_command")
+
+    def stats(self) -> dict:
+        """Counters plus the controller's own failure, if any."""
+        out = super().stats()
+        out["controller_failure"] = self.ctrl.failure
+        return out
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the controller node."""
+    main_for(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

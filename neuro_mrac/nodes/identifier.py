@@ -1,0 +1,44 @@
+"""identifier: the NNI block; learns from each y(k) and publishes W(k) with x(k)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.core.identifier import Identifier
+from neuro_mrac.nodes.common import LoopNode, main_for
+from neuro_mrac.wire import Codec
+
+OUT = topics.PLANT_OUTPUT.name
+
+
+class IdentifierNode(LoopNode):
+    """Adapter over ``core.identifier.Identifier``."""
+
+    NAME = "identifier"
+
+    def setup(self) -> None:
+        """Build the identifier block and its links."""
+        p = self.params
+        self.ident = Identifier(p, p["seed"])
+        self.add_input(topics.PLANT_OUTPUT, clock=True)
+        self.add_output(topics.IDENTIFIER_WEIGHTS,
+                        Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))
+        self.add_output(topics.IDENTIFIER_PREDICTION)
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
+        y, u_applied = (float(v) for v in inputs[OUT])
+        y_hat = self.ident.observe(y, u_applied)
+        self.publish(topics.IDENTIFIER_WEIGHTS.name, k, self.ident.weights_payload())
+        if y_hat is not None:  # the prediction of y(k), made at k-1, travels as sample k-1
+            self.publish(topics.IDENTIFIER_PREDICTION.name, k - 1, (y_hat,))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the identifier node."""
+    main_for(IdentifierNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""reference_model: r(k), yd(k), yd(k+1), a little ahead of the plant.
+
+The reference does not depend on y, so on y(k) it already publishes sample
+k + LOOKAHEAD: the controller then has r(k) when y(k) reaches it, and the
+reference is not a hop on the critical path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.core.reference import ReferenceModel
+from neuro_mrac.nodes.common import LoopNode, main_for, samples_of
+
+LOOKAHEAD = 2
+
+
+class ReferenceModelNode(LoopNode):
+    """Adapter over ``core.reference.ReferenceModel``, paced by plant/output."""
+
+    NAME = "reference_model"
+
+    def setup(self) -> None:
+        """Build the block and its links."""
+        self.ref = ReferenceModel(self.params)
+        self.n = samples_of(self.params)
+        self.next_k = 0
+        self.add_input(topics.PLANT_OUTPUT, clock=True)
+        self.add_output(topics.REFERENCE)
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Publish every reference sample up to k + LOOKAHEAD (in order, each once)."""
+        last = min(k + LOOKAHEAD, self.n - 1)
+        while self.next_k <= last:
+            self.publish(topics.REFERENCE.name, self.next_k, self.ref.sample(self.next_k))
+            self.next_k += 1
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the reference_model node."""
+    main_for(ReferenceModelNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""sensitivity: J(k) = dy_hat(k+1)/du(k) from the identifier's W(k), x(k) and u(k).
+
+Both inputs exist before y(k+1) does, so this runs beside the plant step
+instead of after it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.core.sensitivity import Sensitivity
+from neuro_mrac.nodes.common import LayoutCodec, LoopNode, main_for
+
+W, C = topics.IDENTIFIER_WEIGHTS.name, topics.PLANT_COMMAND.name
+
+
+class SensitivityNode(LoopNode):
+    """Adapter over ``core.sensitivity.Sensitivity``."""
+
+    NAME = "sensitivity"
+
+    def setup(self) -> None:
+        """Build the block; the weight shapes are taken from the first weights message."""
+        self.sens = Sensitivity(self.params)
+        self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"))
+        self.add_input(topics.IDENTIFIER_WEIGHTS, self.weights_codec, clock=True)
+        self.add_input(topics.PLANT_COMMAND)
+        self.add_output(topics.SENSITIVITY)
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Publish J(k)."""
+        shapes = self.weights_codec.codec.shapes
+        jac = self.sens.jacobian(inputs[W], float(inputs[C][0]), shapes)
+        self.publish(topics.SENSITIVITY.name, k, (jac,))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the sensitivity node."""
+    main_for(SensitivityNode, args)
+
+
+if __name__ == "__main__":
+    main()

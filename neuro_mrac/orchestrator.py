@@ -1,0 +1,803 @@
+"""``neuro-mrac run``: start the node graph, run one experiment, record it, stop, summarise.
+
+Every node runs as its own process, started with exactly the command
+``ros2 run neuro_mrac <exe>`` would run (``<prefix>/lib/neuro_mrac/<exe>
+--ros-args --params-file CONFIG -p ...``), in its own session so a signal
+reaches it (and only it) through its process group. The orchestrator itself is
+a small rclpy node: it waits until every started node reports on
+``graph/ready`` that all its links matched (and checks each publisher's match
+count against the subscribers actually started, so every link is confirmed
+from both ends), sends ``graph/start``, follows ``graph/status`` with a
+progress bar, and stops everything at the end (SIGINT, then SIGTERM, then
+SIGKILL, each with a timeout). A node that dies ends the run (exit 1) with its
+name and last stderr lines; Ctrl-C stops everything (exit 130).
+
+The summary's tracking metrics come from a :class:`TrajectorySource`: the bag
+(through ``neuro_mrac.bag.reader.read_bag``) when one is recorded, else the
+orchestrator's own subscriptions to the loop topics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import fcntl
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from neuro_mrac import topics
+from neuro_mrac.errors import UsageError
+
+PACKAGE = "neuro_mrac"
+LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
+              "sensitivity")
+RECORDER = "recorder"
+GRAPH_START = "graph/start"
+STATS_PREFIX = "NEURO_MRAC_STATS "
+DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own ranges
+LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-domains"
+DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
+NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
+EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
+# Topics the orchestrator subscribes to itself when it captures the trajectory.
+CAPTURE_TOPICS = tuple(t for t in topics.DATA_TOPICS if t is not topics.IDENTIFIER_WEIGHTS)
+
+
+class RunFailedError(Exception):
+    """The run cannot go on; the message says why (names the node when one is to blame)."""
+
+
+class InterruptedRunError(Exception):
+    """SIGINT or SIGTERM reached the orchestrator."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+# --------------------------------------------------------------------------- CLI
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``neuro-mrac run``."""
+    parser.add_argument("config", metavar="CONFIG", help="experiment config (ROS 2 params file)")
+    parser.add_argument("--seed", type=int, help="override the config's seed")
+    parser.add_argument("--duration", type=float, help="override the run length (seconds)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override the mode")
+    parser.add_argument("--pipelined", action="store_true", default=None,
+                        help="the controller learns with J(k-2): never waits for the "
+                             "sensitivity")
+    parser.add_argument("--json", metavar="FILE", help="also write the summary to FILE")
+    parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
+    parser.add_argument("--domain-id", type=int, metavar="N",
+                        help="ROS_DOMAIN_ID to run on (default: $ROS_DOMAIN_ID, else a free "
+                             f"one in {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1})")
+    parser.add_argument("--trajectory", metavar="FILE.npz",
+                        help="capture every loop signal live and save it (one array per "
+                             "topic, row k = sample k)")
+    parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME:=VALUE",
+                        help="extra ROS parameter handed to every node (e.g. stall_timeout:=5)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run one experiment as a node graph; return the exit code."""
+    from neuro_mrac.core.config import load_config
+
+    overrides = {k: v for k, v in (("seed", args.seed), ("duration", args.duration),
+                                   ("mode", args.mode), ("pipelined", args.pipelined))
+                 if v is not None}
+    config = load_config(args.config, overrides)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
+    for p in args.param:
+        if ":=" not in p:
+            raise UsageError(f"--param {p!r}: expected NAME:=VALUE")
+    return Run(config, args, overrides).execute()
+
+
+# --------------------------------------------------------------------------- environment
+
+def package_prefix() -> Path:
+    """The install prefix ``ros2 run`` would find the package under."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    paths = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in paths:
+        paths.append(sys.prefix)
+    saved = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(paths)
+    try:
+        return Path(get_package_prefix(PACKAGE))
+    except PackageNotFoundError:
+        raise UsageError(f"package {PACKAGE} is not installed under {os.pathsep.join(paths)} "
+                         "(pip install --no-deps .)") from None
+    finally:
+        if saved is None:
+            os.environ.pop("AMENT_PREFIX_PATH", None)
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = saved
+
+
+def executable(prefix: Path, exe: str) -> Path:
+    """``<prefix>/lib/neuro_mrac/<exe>``, as ``ros2 run`` finds it."""
+    path = prefix / "lib" / PACKAGE / exe
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise UsageError(f"{path}: no such executable (reinstall the package)")
+    return path
+
+
+class DomainLock:
+    """Holds ``ROS_DOMAIN_ID`` for this run with an flock, so two runs never share one."""
+
+    def __init__(self, requested: int | None) -> None:
+        LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        self.fd: int | None = None
+        if requested is not None:
+            if not self._try(requested):
+                raise UsageError(f"ROS domain {requested} is in use by another neuro-mrac run")
+            self.domain = requested
+            return
+        for d in DOMAIN_RANGE:
+            if self._try(d):
+                self.domain = d
+                return
+        raise UsageError(f"no free ROS domain in {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1}")
+
+    def _try(self, domain: int) -> bool:
+        fd = os.open(LOCK_DIR / f"{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            return False
+        self.fd = fd
+        return True
+
+    def release(self) -> None:
+        """Give the domain back."""
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the orchestrator dies, even by SIGKILL."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _yaml_str(text: str) -> str:
+    """A ``-p name:=value`` value that rcl's YAML parser reads back as this string."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+# --------------------------------------------------------------------------- processes
+
+@dataclass
+class Child:
+    """One started process and where its output goes."""
+
+    name: str
+    cmd: list[str]
+    proc: subprocess.Popen
+    out_path: Path
+    err_path: Path
+    files: tuple[Any, Any]
+    killed: bool = False
+    returncode: int | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        """Still running."""
+        return self.proc.poll() is None
+
+    def signal(self, signum: int) -> None:
+        """Signal the child's whole process group."""
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signum)
+
+    def stderr_tail(self, n: int = 8) -> list[str]:
+        """The last ``n`` lines the process wrote to stderr."""
+        try:
+            lines = self.err_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return []
+        return [ln for ln in lines if ln.strip()][-n:]
+
+    def stats(self) -> dict[str, Any] | None:
+        """The process's last ``NEURO_MRAC_STATS`` line, parsed."""
+        try:
+            text = self.out_path.read_text(errors="replace")
+        except OSError:
+            return None
+        found = None
+        for line in text.splitlines():
+            if line.startswith(STATS_PREFIX):
+                with contextlib.suppress(ValueError):
+                    found = json.loads(line[len(STATS_PREFIX):])
+        return found
+
+
+def shm_files_of(pid: int) -> set[str]:
+    """Fast DDS shared-memory files a live process maps (its own segments, not port files)."""
+    out: set[str] = set()
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            for line in f:
+                path = line.rstrip("\n").split(maxsplit=5)[-1]
+                name = os.path.basename(path)
+                if path.startswith("/dev/shm/") and name.startswith("fastrtps_") and \
+                        not name.startswith("fastrtps_port"):
+                    out.add(path)
+    except OSError:
+        pass
+    return out
+
+
+def clean_shm(paths: Iterable[str]) -> int:
+    """Remove a killed process's segments and their lock/semaphore companions."""
+    removed = 0
+    for path in paths:
+        name = os.path.basename(path)
+        for cand in (path, path + "_el", f"/dev/shm/sem.{name}_mutex", f"/dev/shm/sem.{name}"):
+            with contextlib.suppress(OSError):
+                os.unlink(cand)
+                removed += 1
+    return removed
+
+
+def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str, str]:
+    """SIGINT every process group, then SIGTERM, then SIGKILL; return how each ended."""
+    how: dict[str, str] = {}
+    steps = ((signal.SIGINT, grace[0]), (signal.SIGTERM, grace[1]))
+    for signum, wait_s in steps:
+        alive = [c for c in children if c.alive()]
+        for c in alive:
+            c.signal(signum)
+            how[c.name] = signal.Signals(signum).name
+        deadline = time.monotonic() + wait_s
+        while any(c.alive() for c in alive) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    for c in children:
+        if c.alive():
+            shm = shm_files_of(c.pid)
+            c.signal(signal.SIGKILL)
+            c.killed = True
+            how[c.name] = "SIGKILL"
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=2.0)
+            clean_shm(shm)
+    for c in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.returncode = c.proc.wait(timeout=1.0)
+        for f in c.files:
+            with contextlib.suppress(OSError):
+                f.close()
+    return how
+
+
+# --------------------------------------------------------------------------- trajectories
+
+class TrajectorySource(Protocol):
+    """Where the recorded signals come from: ``signals(n) -> {topic: (n, fields) array}``."""
+
+    def signals(self, n: int) -> dict[str, np.ndarray]:
+        """Row k = sample k of each loop topic (NaN where nothing arrived)."""
+        ...
+
+
+def _rows(n: int, width: int, k: np.ndarray, values: np.ndarray) -> np.ndarray:
+    out = np.full((n, width), np.nan)
+    k = np.asarray(k, dtype=np.int64)
+    ok = (k >= 0) & (k < n)
+    out[k[ok]] = np.asarray(values, dtype=float).reshape(len(k), width)[ok]
+    return out
+
+
+class BagSource:
+    """Signals from a recorded bag, through the bag layer's reader."""
+
+    def __init__(self, bag_path: Path) -> None:
+        self.bag_path = bag_path
+
+    @staticmethod
+    def available() -> bool:
+        """The bag layer's array extraction is installed."""
+        try:
+            from neuro_mrac.bag.reader import read_bag  # noqa: F401
+        except ImportError:
+            return False
+        return True
+
+    def signals(self, n: int) -> dict[str, np.ndarray]:
+        """Read every loop topic of the bag into per-sample rows."""
+        from neuro_mrac.bag.reader import read_bag
+        bag = read_bag(self.bag_path, [t.name for t in CAPTURE_TOPICS])
+        out = {}
+        for t in CAPTURE_TOPICS:
+            if not bag.has_topic(t.name):
+                out[t.name] = np.full((n, len(t.fields)), np.nan)
+                continue
+            data = bag.topic(t.name)
+            cols = np.column_stack([np.asarray(data.column(f), dtype=float).reshape(len(data), -1)
+                                    for f in t.fields]) if len(data) else np.empty((0, 0))
+            out[t.name] = _rows(n, len(t.fields), data.k, cols) if len(data) else \
+                np.full((n, len(t.fields)), np.nan)
+        return out
+
+
+class LiveCapture:
+    """Signals the orchestrator subscribed to itself (raw, decoded after the run)."""
+
+    def __init__(self) -> None:
+        self.raw: dict[str, list[bytes]] = {t.name: [] for t in CAPTURE_TOPICS}
+
+    def add(self, name: str, raw: bytes) -> None:
+        """Keep one serialized message (decoding waits until the run is over)."""
+        self.raw[name].append(raw)
+
+    def counts(self) -> dict[str, int]:
+        """Messages captured per topic."""
+        return {k: len(v) for k, v in self.raw.items()}
+
+    def signals(self, n: int) -> dict[str, np.ndarray]:
+        """Decode what was captured into per-sample rows."""
+        from neuro_mrac.wire import Codec, WireError
+        out = {}
+        for t in CAPTURE_TOPICS:
+            codec = Codec.of(t.fields)
+            ks, vals = [], []
+            for raw in self.raw[t.name]:
+                with contextlib.suppress(WireError):
+                    k, v = codec.decode(raw)
+                    ks.append(k)
+                    vals.append(v)
+            out[t.name] = _rows(n, len(t.fields), np.array(ks, dtype=np.int64),
+                                np.array(vals).reshape(len(ks), len(t.fields)))
+        return out
+
+
+# --------------------------------------------------------------------------- the run
+
+@dataclass
+class Run:
+    """One experiment: processes, the supervising rclpy node, the summary."""
+
+    config: Any
+    args: argparse.Namespace
+    overrides: dict[str, Any]
+    children: list[Child] = field(default_factory=list)
+    reports: dict[str, dict[str, Any]] = field(default_factory=dict)
+    status: dict[str, Any] | None = None
+    failure: str | None = None
+
+    def __post_init__(self) -> None:
+        exp = self.config.experiment
+        self.exp = exp
+        self.samples = self.config.samples
+        self.external_plant = exp["plant"] == "external"
+        self.record = bool(exp["record"]) and not self.args.no_bag
+        self.nodes = [n for n in LOOP_NODES if not (self.external_plant and n == "plant_sim")]
+        self.graph = self.nodes + ([RECORDER] if self.record else [])
+        self.capture: LiveCapture | None = None
+        if self.args.trajectory or not (self.record and BagSource.available()):
+            self.capture = LiveCapture()
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        self.bag_path = (Path(exp["bag_dir"]) / f"{self.config.name}-{stamp}").resolve() \
+            if self.record else None
+        self.progress = not self.args.quiet and sys.stderr.isatty()
+
+    # ------------------------------------------------------------ commands
+    def node_command(self, prefix: Path, exe: str) -> list[str]:
+        """The exact command ``ros2 run neuro_mrac <exe> --ros-args ...`` runs."""
+        cmd = [str(executable(prefix, exe)), "--ros-args"]
+        if exe == RECORDER:
+            params = {n: self.config.params(n) for n in self.config.sections}
+            for name, value in (("bag_path", str(self.bag_path)),
+                                ("config_path", str(Path(self.config.path).resolve())),
+                                ("node_parameters_json", json.dumps(params, sort_keys=True))):
+                cmd += ["-p", f"{name}:={_yaml_str(value)}"]
+            cmd += ["-p", f"seed:={int(self.exp['seed'])}"]
+            return cmd
+        cmd += ["--params-file", str(Path(self.config.path).resolve())]
+        for key, value in self.overrides.items():
+            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
+            cmd += ["-p", f"{key}:={text}"]
+        for p in self.args.param:
+            cmd += ["-p", p]
+        return cmd
+
+    def child_env(self, domain: int) -> dict[str, str]:
+        """The children's environment: our domain, localhost discovery unless set."""
+        env = dict(os.environ)
+        env["ROS_DOMAIN_ID"] = str(domain)
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env["PYTHONUNBUFFERED"] = "1"
+        return env
+
+    def start_children(self, prefix: Path, env: dict[str, str], logs: Path) -> None:
+        """Start every process of the graph, each in its own session."""
+        for name in self.graph:
+            cmd = self.node_command(prefix, name)
+            out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
+            out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
+            proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
+                                    env=env, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
+            self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f)))
+
+    # ------------------------------------------------------------ supervision
+    def check_children(self, allow_exit: bool = False) -> None:
+        """Raise if a process ended before the run did."""
+        for c in self.children:
+            rc = c.proc.poll()
+            if rc is not None and not allow_exit:
+                tail = c.stderr_tail()
+                text = "\n  ".join(tail) if tail else "(no stderr output)"
+                raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with code {rc} during "
+                                f"the run; its last stderr lines:\n  {text}")
+
+    def expected_links(self) -> dict[str, int]:
+        """Subscribers each loop topic must have, given what was started."""
+        subs = set(self.graph)
+        out = {}
+        for t in topics.DATA_TOPICS:
+            n = sum(1 for s in t.subscribers if s in subs)
+            if self.external_plant and "plant_sim" in t.subscribers:
+                n += 1
+            if self.capture is not None and t in CAPTURE_TOPICS:
+                n += 1
+            out[t.name] = n
+        return out
+
+    def unready(self) -> list[str]:
+        """What the graph still lacks; empty when every link matched from both ends."""
+        problems = []
+        for name in self.graph:
+            rep = self.reports.get(name)
+            if rep is None:
+                problems.append(f"{name}: no report on {topics.GRAPH_READY}")
+            elif not rep.get("ready"):
+                subs = [t for t, n in rep.get("subs", {}).items() if n < 1]
+                pubs = rep.get("pubs", {})
+                detail = (f"no publisher on {', '.join(subs)}" if subs else
+                          "publishers short of subscribers: " + ", ".join(
+                              f"{t} ({n})" for t, n in pubs.items()))
+                problems.append(f"{name}: not ready ({detail})")
+        for t, want in self.expected_links().items():
+            pub = topics.TOPICS_BY_NAME[t].publisher
+            rep = self.reports.get(pub)
+            if rep is None or "pubs" not in rep:
+                continue
+            have = rep["pubs"].get(t, 0)
+            if have < want:
+                problems.append(f"{pub}: {t} matched {have} of {want} subscribers")
+        return problems
+
+    def execute(self) -> int:
+        """Start, run, stop, summarise; the process exit code."""
+        lock = DomainLock(self.args.domain_id if self.args.domain_id is not None else
+                          (int(os.environ["ROS_DOMAIN_ID"])
+                           if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else None))
+        self.domain = lock.domain
+        prefix = package_prefix()
+        env = self.child_env(self.domain)
+        for name in self.graph:
+            executable(prefix, name)
+        logs = Path(tempfile.mkdtemp(prefix=f"neuro_mrac-{self.config.name}-"))
+        if self.bag_path is not None:
+            self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        os.environ["ROS_DOMAIN_ID"] = str(self.domain)
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        old_handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+        def on_signal(signum: int, frame: Any) -> None:
+            raise InterruptedRunError(signum)
+
+        interrupted: InterruptedRunError | None = None
+        t_begin = time.monotonic()
+        self.t_start = self.t_done = None
+        how: dict[str, str] = {}
+        try:
+            signal.signal(signal.SIGINT, on_signal)
+            signal.signal(signal.SIGTERM, on_signal)
+            self.start_children(prefix, env, logs)
+            self._init_ros()
+            self.wait_ready()
+            self.send_start()
+            self.follow()
+            self.drain_capture()
+        except RunFailedError as exc:
+            self.failure = str(exc)
+        except InterruptedRunError as exc:
+            interrupted = exc
+        finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)   # stopping must not be cut short
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            grace = NORMAL_STOP_S if (self.failure is None and interrupted is None) \
+                else DEATH_STOP_S
+            if self.failure and self.progress:
+                sys.stderr.write("\n")
+            how = stop_children(self.children, grace)
+            self._shutdown_ros()
+            lock.release()
+            for s, h in old_handlers.items():
+                signal.signal(s, h)
+        wall_total = time.monotonic() - t_begin
+        summary = self.summarize(how, wall_total, logs, interrupted)
+        text = json.dumps(_clean(summary), indent=2, sort_keys=True, default=str)
+        print(text)
+        if self.args.json:
+            Path(self.args.json).write_text(text + "\n")
+        if self.failure:
+            print(f"neuro-mrac run: {self.failure}", file=sys.stderr)
+        if interrupted is not None:
+            print("neuro-mrac run: interrupted; every process stopped", file=sys.stderr)
+            return EXIT_INTERRUPTED if interrupted.signum == signal.SIGINT else EXIT_TERMINATED
+        if summary["ok"]:
+            import shutil
+            shutil.rmtree(logs, ignore_errors=True)
+            return EXIT_OK
+        print(f"neuro-mrac run: process logs kept in {logs}", file=sys.stderr)
+        return EXIT_FAILED
+
+    # ------------------------------------------------------------ ROS side
+    def _init_ros(self) -> None:
+        import rclpy
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import Float64MultiArray, String
+
+        from neuro_mrac.nodes.common import qos_profile
+
+        self._rclpy = rclpy
+        self._ctx = rclpy.context.Context()
+        rclpy.init(args=[], context=self._ctx, domain_id=self.domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("neuro_mrac_run", context=self._ctx, enable_rosout=False,
+                                 start_parameter_services=False)
+        self.node = node
+        self._string, self._f64 = String, Float64MultiArray
+        ready_qos = qos_profile(topics.READY_QOS)
+        self.start_pub = node.create_publisher(String, GRAPH_START, ready_qos)
+        self.control = [
+            (node.create_subscription(String, topics.GRAPH_READY, lambda m: None, ready_qos),
+             self._on_ready),
+            (node.create_subscription(String, topics.GRAPH_STATUS, lambda m: None, ready_qos),
+             self._on_status),
+        ]
+        self.data: list[tuple[Any, str]] = []
+        if self.capture is not None:
+            loop_qos = qos_profile(dict(topics.LOOP_QOS, depth=1000))
+            for t in CAPTURE_TOPICS:
+                sub = node.create_subscription(Float64MultiArray, t.name, lambda m: None,
+                                               loop_qos, raw=True)
+                self.data.append((sub, t.name))
+        self._ws = _rclpy.WaitSet(len(self.control) + len(self.data), 0, 0, 0, 0, 0,
+                                  self._ctx.handle)
+
+    def _shutdown_ros(self) -> None:
+        node = getattr(self, "node", None)
+        if node is not None:
+            with contextlib.suppress(Exception):
+                node.destroy_node()
+        ctx = getattr(self, "_ctx", None)
+        if ctx is not None:
+            with contextlib.suppress(Exception):
+                ctx.try_shutdown()
+
+    def spin_for(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for messages and take everything ready."""
+        ws = self._ws
+        ws.clear_entities()
+        for sub, _ in self.control:
+            ws.add_subscription(sub.handle)
+        for sub, _ in self.data:
+            ws.add_subscription(sub.handle)
+        ws.wait(int(max(0.0, timeout_s) * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        if not ready:
+            return
+        for sub, name in self.data:
+            if sub.handle.pointer in ready:
+                while (got := sub.handle.take_message(self._f64, True)) is not None:
+                    self.capture.add(name, got[0])
+        for sub, cb in self.control:
+            if sub.handle.pointer in ready:
+                while (got := sub.handle.take_message(self._string, False)) is not None:
+                    with contextlib.suppress(ValueError, TypeError):
+                        data = json.loads(got[0].data)
+                        if isinstance(data, dict):
+                            cb(data)
+
+    def _on_ready(self, data: dict[str, Any]) -> None:
+        name = data.get("node")
+        if isinstance(name, str):
+            self.reports[name.rsplit("/", 1)[-1]] = data
+
+    def _on_status(self, data: dict[str, Any]) -> None:
+        if self.status is None or data.get("done") or not self.status.get("done"):
+            self.status = data
+
+    def wait_ready(self) -> None:
+        """Block until every link of the graph matched, or fail naming what is missing."""
+        timeout = float(self.exp["ready_timeout"])
+        deadline = time.monotonic() + timeout
+        while True:
+            self.check_children()
+            missing = self.unready()
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise RunFailedError(f"graph not connected after {timeout:g} s: "
+                                + "; ".join(missing))
+            self.spin_for(0.05)
+
+    def send_start(self) -> None:
+        """Tell the plant to publish y(0)."""
+        msg = self._string()
+        msg.data = json.dumps({"start": True, "samples": self.samples})
+        self.start_pub.publish(msg)
+        self.t_start = time.monotonic()
+
+    def follow(self) -> None:
+        """Until the plant reports done: progress bar, death and stall detection."""
+        stall_timeout = float(self.exp["stall_timeout"])
+        last_k, last_change, last_draw = -1, time.monotonic(), 0.0
+        while True:
+            self.spin_for(0.05)
+            self.check_children()
+            now = time.monotonic()
+            st = self.status
+            if st is not None and st.get("k", -1) != last_k:
+                last_k, last_change = st.get("k", -1), now
+            if st is not None and st.get("done"):
+                self.t_done = now
+                if self.progress:
+                    self._draw(st, final=True)
+                return
+            if now - last_change > stall_timeout:
+                raise RunFailedError(self._stall_message(last_k, now - last_change))
+            if self.progress and now - last_draw > 0.2 and st is not None:
+                last_draw = now
+                self._draw(st)
+
+    def _stall_message(self, k: int, waited: float) -> str:
+        where = f"sample {k}" if k >= 0 else "the start (no status from the plant)"
+        lines = []
+        for c in self.children:
+            stalls = [ln for ln in c.stderr_tail(50) if "stalled" in ln]
+            if stalls:
+                lines.append(f"{c.name}: {stalls[-1]}")
+        detail = ("\n  " + "\n  ".join(lines)) if lines else ""
+        return f"the run made no progress for {waited:.1f} s at {where}{detail}"
+
+    def _draw(self, st: dict[str, Any], final: bool = False) -> None:
+        n = max(1, int(st.get("samples", self.samples)))
+        k = int(st.get("k", 0)) + 1
+        frac = min(1.0, k / n)
+        width = 30
+        bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+        rate = st.get("samples_per_s", 0.0)
+        sys.stderr.write(f"\r[{bar}] {100 * frac:5.1f}%  {k}/{n}  {rate:7.0f} samples/s  "
+                         f"misses {st.get('deadline_misses', 0)}")
+        if final:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def drain_capture(self) -> None:
+        """Give the live capture a moment to receive the last samples."""
+        if self.capture is None:
+            return
+        produced = int(self.status.get("produced", self.samples)) if self.status else 0
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            counts = self.capture.counts()
+            if counts["plant/output"] >= produced and counts["plant/command"] >= produced:
+                self.spin_for(0.05)  # the other topics trail by at most a message or two
+                return
+            self.spin_for(0.05)
+
+    # ------------------------------------------------------------ summary
+    def summarize(self, how: dict[str, str], wall_total: float, logs: Path,
+                  interrupted: InterruptedRunError | None) -> dict[str, Any]:
+        """Everything the run measured, as one JSON-able dict."""
+        from neuro_mrac.core.loop import Trajectory
+
+        stats = {c.name: c.stats() for c in self.children}
+        st = self.status or {}
+        samples = int(st.get("produced", st.get("k", -1) + 1)) if st else 0
+        plant_wall = float(st.get("wall_s", 0.0)) if st else 0.0
+        out: dict[str, Any] = {
+            "config": str(self.config.path), "name": self.config.name,
+            "domain_id": self.domain, "mode": self.exp["mode"],
+            "pipelined": bool(self.exp["pipelined"]), "seed": int(self.exp["seed"]),
+            "samples": samples, "samples_expected": self.samples,
+            "wall_s": plant_wall,
+            "samples_per_s": samples / plant_wall if plant_wall > 0 else 0.0,
+            "run_wall_s": wall_total,
+            "deadline_misses": int(st.get("deadline_misses", 0)),
+            "jitter": st.get("jitter"),
+            "failure": self.failure or st.get("failure"),
+            "interrupted": interrupted is not None,
+            "bag": str(self.bag_path) if self.bag_path else None,
+            "logs": str(logs),
+            "stopped_with": how,
+        }
+        out["dropped_messages"] = {n: s["dropped"] for n, s in stats.items()
+                                   if s and s.get("dropped")}
+        recorded = (stats.get(RECORDER) or {}).get("recorded", {}) if self.record else {}
+        recorded = {k.lstrip("/"): v for k, v in recorded.items()}
+        per_topic = {}
+        for t in topics.DATA_TOPICS:
+            pub_stats = stats.get(t.publisher) or {}
+            per_topic[t.name] = {"published": (pub_stats.get("published") or {}).get(t.name),
+                                 "recorded": recorded.get(t.name) if self.record else None}
+            if self.capture is not None and t in CAPTURE_TOPICS:
+                per_topic[t.name]["captured"] = len(self.capture.raw[t.name])
+        out["topics"] = per_topic
+        out["node_stats"] = stats
+        lost = [t for t, c in per_topic.items() if self.record and c["published"] is not None
+                and (c["recorded"] or 0) < c["published"]]
+        out["data_lost"] = lost
+        # metrics from the recorded (or captured) trajectory
+        metrics: dict[str, Any] | None = None
+        source_name = None
+        signals = None
+        if samples > 0 and self.failure is None and interrupted is None:
+            sources: list[tuple[str, TrajectorySource]] = []
+            if self.record and self.bag_path is not None and BagSource.available():
+                sources.append(("bag", BagSource(self.bag_path)))
+            if self.capture is not None:
+                sources.insert(0 if self.args.trajectory else len(sources),
+                               ("live", self.capture))
+            for name, src in sources:
+                try:
+                    signals = src.signals(samples)
+                    source_name = name
+                    break
+                except (UsageError, OSError, ValueError) as exc:
+                    out.setdefault("metrics_errors", []).append(f"{name}: {exc}")
+        if signals is not None:
+            traj = Trajectory(float(self.exp["sample_time"]), signals, samples, plant_wall,
+                              out["failure"])
+            metrics = traj.summary()
+            for key in ("wall_s", "samples_per_s", "failure", "samples"):
+                metrics.pop(key, None)
+            if self.args.trajectory:
+                np.savez(self.args.trajectory, sample_time=float(self.exp["sample_time"]),
+                         **{t.replace("/", "."): v for t, v in signals.items()})
+        out["metrics"] = metrics
+        out["metrics_source"] = source_name
+        out["ok"] = bool(self.failure is None and interrupted is None and not lost
+                         and not st.get("failure") and samples == self.samples
+                         and metrics is not None and not metrics.get("diverged"))
+        return out
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe copy: numpy scalars to Python, NaN/Inf to null."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
