@@ -63,7 +63,7 @@ setup(
                       'matplotlib>=3.7', 'setuptools'],
     extras_require={
         'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
-        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff'],
+        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros'],
     },
     zip_safe=True,
     maintainer='neuro_mrac maintainers',
