@@ -256,6 +256,7 @@ def publish_main(argv: list[str]) -> int:
         time.sleep(0.02)
     time.sleep(0.5)  # the subscriber's side of the match may lag ours
 
+    print("PUBLISHING", flush=True)
     g = SyntheticGraph(a.seed)
     sent = dict.fromkeys(names, 0)
     sample_t: list[int] = []
@@ -356,6 +357,65 @@ def child_env(domain: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
     return env
+
+
+def ros_domain(offset: int) -> int:
+    """A ROS_DOMAIN_ID in 100..130 unique per test and pytest-xdist worker."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    return 100 + (offset + 8 * index) % 31
+
+
+def start_recorder(bag: Path, domain: int, *params: str) -> subprocess.Popen:
+    """The real recorder process (own session, so a signal reaches only it)."""
+    cmd = [sys.executable, "-m", "neuro_mrac.nodes.recorder", "--ros-args",
+           "-p", f"bag_path:={bag}"]
+    for p in params:
+        cmd += ["-p", p]
+    return subprocess.Popen(cmd, env=child_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def start_publisher(domain: int, *args: str) -> subprocess.Popen:
+    """The synthetic publisher process."""
+    return subprocess.Popen([sys.executable, __file__, "publish", *args],
+                            env=child_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def wait_line(proc: subprocess.Popen, text: str, timeout: float = 30.0) -> None:
+    """Block until ``proc`` prints a line containing ``text`` on stdout."""
+    import selectors
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sel.select(timeout=0.1):
+            line = proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"process ended before printing {text!r}: "
+                                   f"{proc.stderr.read()}")
+            if text in line:
+                return
+    raise TimeoutError(f"no {text!r} within {timeout} s")
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGINT,
+         timeout: float = 20.0) -> tuple[int, str, str]:
+    """Signal a process group, collect (returncode, stdout, stderr)."""
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def stats_of(stdout: str) -> dict:
+    """The one NEURO_MRAC_STATS line of a process's output, decoded."""
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("NEURO_MRAC_STATS ")]
+    assert len(lines) == 1, stdout
+    return json.loads(lines[0].split(" ", 1)[1])
 
 
 def ros_string(text: str) -> str:

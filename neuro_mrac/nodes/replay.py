@@ -1,0 +1,395 @@
+"""The replay node: republish a recorded bag's raw messages on their topics.
+
+``ros2 run neuro_mrac replay BAG [--rate R] [--topics T ...] [--loop]
+[--lockstep [--await-topic identifier/weights]] [--ros-args ...]``
+(the same as ``neuro-mrac replay``).
+
+Timed mode publishes each message at its recorded receive time, scaled by
+``--rate``. Lockstep mode drives a node under test sample by sample: it waits
+until every publisher has matched a subscriber (and the awaited topic a
+publisher), publishes the messages of sample k, and waits for the awaited topic
+to carry index k (or later) before sample k+1; a response that does not come
+within ``--await-timeout`` ends the replay with an error naming topic and k.
+``--record DIR`` records the awaited responses into a bag of their own, so a
+replayed run is compared with the original one.
+
+Messages go out as the recorded bytes (``Publisher.publish(bytes)``), with the
+QoS the recorded publishers offered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from neuro_mrac import topics
+from neuro_mrac.errors import UsageError
+
+STATS_PREFIX = "NEURO_MRAC_STATS "
+NODE_NAME = "replay"
+_SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments shared by ``neuro-mrac replay`` and ``ros2 run neuro_mrac replay``."""
+    parser.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    parser.add_argument("--rate", type=float, default=1.0,
+                        help="time scale of timed replay (2 = twice as fast; default 1)")
+    parser.add_argument("--topics", nargs="+", metavar="T", default=None,
+                        help="replay only these topics (relative or absolute names); "
+                             "default: all (in --lockstep: all but the awaited topic)")
+    parser.add_argument("--loop", action="store_true", help="start over at the end")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="sample by sample: publish sample k, wait for the awaited "
+                             "topic to answer k")
+    parser.add_argument("--await-topic", default=None, metavar="TOPIC",
+                        help="topic whose message k answers sample k in --lockstep "
+                             "(default identifier/weights)")
+    parser.add_argument("--await-timeout", type=float, default=5.0, metavar="S",
+                        help="seconds to wait for one answer in --lockstep (default 5)")
+    parser.add_argument("--await-ready", nargs="+", default=(), metavar="NODE",
+                        help="also wait for these nodes to announce themselves on "
+                             "graph/ready before the first sample")
+    parser.add_argument("--match-timeout", type=float, default=30.0, metavar="S",
+                        help="seconds to wait for subscribers before giving up (default 30)")
+    parser.add_argument("--record", default=None, metavar="DIR",
+                        help="record the awaited topic's messages into a new bag DIR")
+
+
+@dataclass
+class Item:
+    """One message to republish."""
+
+    topic: str
+    msgtype: str
+    log_time: int
+    data: bytes
+    k: int | None
+
+
+@dataclass
+class Plan:
+    """What a replay publishes: the messages, in order, and each topic's QoS."""
+
+    items: list[Item]
+    types: dict[str, str]
+    qos: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+
+
+def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] = ()) -> Plan:
+    """Read the messages to replay from a bag (no ROS needed)."""
+    from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
+    from neuro_mrac.wire import WireError, parse
+
+    locate(bag)  # one-line error for a missing or non-bag path, before any ROS start
+    items: list[Item] = []
+    types: dict[str, str] = {}
+    qos: dict[str, list[dict[str, Any]]] = {}
+    keep: dict[str, bool] = {}
+    all_names: set[str] = set()
+    for channel, schema, msg in iter_raw(bag):
+        name = channel.topic
+        if name not in keep:
+            all_names.add(name)
+            chosen = selected is None or any(resolve_topic(s, [name]) for s in selected)
+            excluded = any(resolve_topic(x, [name]) for x in exclude)
+            keep[name] = chosen and not excluded
+            types[name] = schema.name if schema else ""
+            qos[name] = channel_qos(channel)
+        if not keep[name]:
+            continue
+        k = None
+        if types[name] == topics.MSG_TYPE:
+            try:
+                _, data = parse(msg.data)
+                k = int(data[0]) if len(data) else None
+            except (WireError, ValueError, OverflowError):
+                k = None
+        items.append(Item(name, types[name], msg.log_time, msg.data, k))
+    if selected is not None:
+        missing = [s for s in selected if resolve_topic(s, all_names) is None]
+        if missing:
+            raise UsageError(f"bag {bag} has no topic {', '.join(missing)} "
+                             f"(topics: {', '.join(sorted(all_names)) or 'none'})")
+    if not items:
+        raise UsageError(f"nothing to replay from {bag}")
+    return Plan(items, {n: t for n, t in types.items() if keep[n]},
+                {n: q for n, q in qos.items() if keep[n]})
+
+
+def _qos_from(profiles: list[dict[str, Any]]):  # -> rclpy.qos.QoSProfile
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    p = profiles[0] if profiles else {}
+    # Discovery does not carry a remote history depth (recorded as 0/unknown): use the loop's.
+    depth = int(p.get("depth") or 0) or topics.LOOP_QOS["depth"]
+    keep_all = p.get("history") == "keep_all"
+    return QoSProfile(
+        reliability=ReliabilityPolicy.BEST_EFFORT if p.get("reliability") == "best_effort"
+        else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if p.get("durability") == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=depth)
+
+
+class ReplayError(Exception):
+    """The replay could not go on (no subscriber, no answer); the message says why."""
+
+
+class Replayer:
+    """Publishers for the plan's topics and the lockstep answer subscription."""
+
+    def __init__(self, node: Any, plan: Plan, opts: argparse.Namespace) -> None:
+        from std_msgs.msg import Float64MultiArray, String
+
+        self.node = node
+        self.plan = plan
+        self.opts = opts
+        self.stop = 0
+        classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: String}
+        self.pubs: dict[str, Any] = {}
+        for name, msgtype in plan.types.items():
+            if msgtype not in classes:
+                node.get_logger().warning(f"skipping {name}: type {msgtype} not supported")
+                continue
+            self.pubs[name] = node.create_publisher(classes[msgtype], name,
+                                                    _qos_from(plan.qos.get(name, [])))
+        self.published: dict[str, int] = dict.fromkeys(self.pubs, 0)
+        self.answer_k = -1
+        self.answers = 0
+        self.await_sub = None
+        self.recorder = None
+        self._answer_cid = None
+        if opts.lockstep:
+            self.await_sub = node.create_subscription(
+                Float64MultiArray, opts.await_topic, self._on_answer,
+                _qos_from([dict(topics.LOOP_QOS, depth=1000)]), raw=True)
+            if opts.record:
+                from neuro_mrac.bag.writer import BagWriter
+                self.recorder = BagWriter(opts.record, extra={"source": "replay",
+                                                              "replayed_bag": str(opts.bag)})
+        self.ready_nodes: set[str] = set()
+        if opts.await_ready:
+            node.create_subscription(String, topics.GRAPH_READY, self._on_ready,
+                                     _qos_from([topics.READY_QOS]))
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
+
+    def _on_ready(self, msg: Any) -> None:
+        try:
+            info = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(info, dict) and info.get("ready"):
+            self.ready_nodes.add(str(info.get("node")))
+
+    def _on_answer(self, raw: bytes, info: dict) -> None:
+        from neuro_mrac.wire import WireError, parse
+        try:
+            _, data = parse(raw)
+            k = int(data[0])
+        except (WireError, ValueError, IndexError, OverflowError):
+            return
+        self.answers += 1
+        self.answer_k = max(self.answer_k, k)
+        if self.recorder is not None:
+            if self._answer_cid is None:
+                self._answer_cid = self.recorder.add_topic(self.await_sub.topic_name,
+                                                           topics.MSG_TYPE)
+            recv = info.get("received_timestamp") or time.time_ns()
+            self.recorder.write(self._answer_cid, recv, raw,
+                                info.get("source_timestamp") or recv)
+            self.recorder.tick()
+
+    def spin_for(self, seconds: float) -> None:
+        """Serve callbacks for ``seconds`` (or until a stop is requested)."""
+        end = time.monotonic() + seconds
+        while not self.stop:
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            self.executor.spin_once(timeout_sec=min(left, _SLICE_S))
+
+    def wait_matched(self) -> None:
+        """Every publisher matched a subscriber, the answer topic a publisher, nodes ready."""
+        deadline = time.monotonic() + self.opts.match_timeout
+        while not self.stop:
+            lacking = [n for n, p in self.pubs.items() if p.get_subscription_count() == 0]
+            if self.await_sub is not None and self.await_sub.get_publisher_count() == 0:
+                lacking.append(f"a publisher of {self.opts.await_topic}")
+            lacking += [f"node {n} on {topics.GRAPH_READY}" for n in self.opts.await_ready
+                        if n not in self.ready_nodes]
+            if not lacking:
+                break
+            if time.monotonic() > deadline:
+                raise ReplayError(f"no match within {self.opts.match_timeout:g} s for: "
+                                   f"{', '.join(lacking)}")
+            self.spin_for(_SLICE_S)
+        # A peer can count our endpoint before its own side matched: give it a moment.
+        self.spin_for(0.3)
+
+    def _publish(self, item: Item) -> None:
+        pub = self.pubs.get(item.topic)
+        if pub is not None:
+            pub.publish(item.data)
+            self.published[item.topic] += 1
+
+    def run_timed(self) -> None:
+        """Publish at recorded times scaled by ``--rate``."""
+        items = self.plan.items
+        t0 = min(i.log_time for i in items)
+        span = max(i.log_time for i in items) - t0
+        rate = self.opts.rate
+        start = time.monotonic()
+        while not self.stop:
+            for item in items:
+                if self.stop:
+                    break
+                due = start + (item.log_time - t0) / 1e9 / rate
+                while not self.stop:
+                    left = due - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.executor.spin_once(timeout_sec=min(left, _SLICE_S))
+                self._publish(item)
+            if not self.opts.loop:
+                break
+            start += (span / 1e9 + 1e-3) / rate
+
+    def run_lockstep(self) -> None:
+        """Sample by sample; messages without an index go out with the sample before them."""
+        groups: list[tuple[int | None, list[Item]]] = []
+        index: dict[int, int] = {}
+        for item in self.plan.items:
+            if item.k is None:
+                if groups:
+                    groups[-1][1].append(item)
+                else:
+                    groups.append((None, [item]))
+            elif item.k in index:
+                groups[index[item.k]][1].append(item)
+            else:
+                index[item.k] = len(groups)
+                groups.append((item.k, [item]))
+        groups.sort(key=lambda g: -1 if g[0] is None else g[0])
+        timeout = self.opts.await_timeout
+        while not self.stop:
+            for k, batch in groups:
+                if self.stop:
+                    break
+                for item in batch:
+                    self._publish(item)
+                if k is None:
+                    continue
+                deadline = time.monotonic() + timeout
+                while self.answer_k < k and not self.stop:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise ReplayError(f"no {self.opts.await_topic} message for sample "
+                                           f"k={k} within {timeout:g} s")
+                    self.executor.spin_once(timeout_sec=min(left, _SLICE_S))
+            if not self.opts.loop:
+                break
+            self.answer_k = -1  # a looped lockstep expects the answers to start over
+
+    def close(self) -> None:
+        """Let reliable delivery finish, then close the response bag."""
+        self.spin_for(0.2)
+        if self.recorder is not None:
+            self.recorder.close()
+
+    def stats(self) -> dict[str, Any]:
+        """The counters printed on exit."""
+        out: dict[str, Any] = {"node": NODE_NAME, "published": dict(self.published)}
+        if self.opts.lockstep:
+            out.update(answers=self.answers, await_topic=self.opts.await_topic,
+                       last_answer_k=self.answer_k)
+        if self.recorder is not None:
+            out["record"] = str(self.recorder.bag_dir)
+        return out
+
+
+def check_options(opts: argparse.Namespace) -> None:
+    """Reject bad option values with a one-line UsageError."""
+    if not opts.rate > 0:
+        raise UsageError("--rate must be positive")
+    if opts.await_timeout <= 0 or opts.match_timeout <= 0:
+        raise UsageError("timeouts must be positive")
+    if opts.await_topic and not opts.lockstep:
+        raise UsageError("--await-topic only applies with --lockstep")
+    if opts.record and not opts.lockstep:
+        raise UsageError("--record records the awaited topic: it needs --lockstep")
+    if opts.lockstep and not opts.await_topic:
+        opts.await_topic = topics.IDENTIFIER_WEIGHTS.name
+
+
+def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    """Load the bag, start the node, replay, print the stats line; returns the exit code."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    check_options(opts)
+    exclude = [opts.await_topic] if opts.lockstep and opts.topics is None else []
+    plan = load_plan(opts.bag, opts.topics, exclude)
+    rep: Replayer | None = None
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if rep is None:
+            raise KeyboardInterrupt
+        rep.stop += 1
+
+    code = 0
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        for s in old:
+            signal.signal(s, on_signal)
+        node = rclpy.create_node(NODE_NAME)
+        rep = Replayer(node, plan, opts)
+        try:
+            rep.wait_matched()
+            if opts.lockstep:
+                rep.run_lockstep()
+            else:
+                rep.run_timed()
+        except ReplayError as exc:
+            print(f"replay: error: {exc}", file=sys.stderr, flush=True)
+            code = 1
+        if rep.stop:
+            code = 130 if code == 0 else code
+        rep.close()
+        print(STATS_PREFIX + json.dumps(rep.stats(), sort_keys=True), flush=True)
+        node.destroy_node()
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run neuro_mrac replay``."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv if args is None else args)
+    parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
+    add_replay_arguments(parser)
+    opts = parser.parse_args(remove_ros_args(argv)[1:])
+    try:
+        sys.exit(run(opts, argv))
+    except UsageError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
