@@ -60,7 +60,7 @@ IDENTIFIER_WEIGHTS = Topic(
     "identifier/weights", "identifier", ("sensitivity", "recorder"),
     ("W1", "b1", "W2", "b2", "regressor", "u_slot"),
     "NNI weights W(k) after learning from y(k); its normalised regressor x(k) with the "
-    "u(k) entry still 0, and u_slot = (index of u(k) in x, offset, scale) to fill it",
+    "u(k) entry still 0, and u_slot = (index of u(k) in x, u offset, u scale, y scale)",
 )
 SENSITIVITY = Topic(
     "sensitivity", "sensitivity", ("controller", "recorder"),
