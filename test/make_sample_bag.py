@@ -10,9 +10,9 @@ Not a pytest module. Modes:
 ``python test/make_sample_bag.py publish --samples N --rate R [--topics ...] [--log F]``
     The publisher process alone (tests and the benchmark use it).
 ``python test/make_sample_bag.py stub-identifier``
-    A stand-in identifier node: learns from ``plant/output`` and ``plant/command``
-    with the same tiny online model the publisher uses and publishes
-    ``identifier/weights`` k once it has y(k) and u(k-1).
+    A stand-in identifier node: learns from ``plant/output`` (y(k) and
+    u_applied = u(k-1)) with the same tiny online model the publisher uses and
+    publishes ``identifier/weights`` k.
 
 Everything is deterministic: ``SyntheticGraph(seed).sample(k)`` gives the bytes
 of every message of sample k, so tests compare what a reader returns with what
@@ -291,50 +291,36 @@ def publish_main(argv: list[str]) -> int:
 
 
 def stub_identifier_main(argv: list[str]) -> int:
-    """A stand-in identifier: weights k from y(k) (plant/output) and u(k-1) (plant/command)."""
+    """A stand-in identifier: weights k from plant/output k (y(k) and u_applied = u(k-1))."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray, String
-
-    from neuro_mrac.wire import Codec
 
     rclpy.init()
     node = rclpy.create_node("identifier")
     qos = _qos(topics.LOOP_QOS)
     learner = Learner()
-    y_codec, u_codec = Codec.of(("y", "u_applied")), Codec.of(("u",))
+    y_codec = Codec.of(topics.PLANT_OUTPUT.fields)
     pub = node.create_publisher(Float64MultiArray, topics.IDENTIFIER_WEIGHTS.name, qos)
     ready_pub = node.create_publisher(String, topics.GRAPH_READY, _qos(topics.READY_QOS))
     state = {"next": 0, "published": 0, "ready": False}
 
-    def advance() -> None:
-        while True:
-            k = state["next"]
-            if k not in learner.y or (k > 0 and k - 1 not in learner.u):
-                return
-            pub.publish(learner.weights_message(k))
-            state["published"] += 1
-            state["next"] = k + 1
-
-    def on_y(raw: bytes) -> None:
+    def on_output(raw: bytes) -> None:
         k, v = y_codec.decode(raw)
         learner.y[k] = float(v[0])
-        advance()
+        if k > 0:
+            learner.u[k - 1] = float(v[1])
+        while state["next"] in learner.y:  # in order, even if a sample came early
+            pub.publish(learner.weights_message(state["next"]))
+            state["published"] += 1
+            state["next"] += 1
 
-    def on_u(raw: bytes) -> None:
-        k, v = u_codec.decode(raw)
-        learner.u[k] = float(v[0])
-        advance()
-
-    subs = [node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name, on_y, qos,
-                                     raw=True),
-            node.create_subscription(Float64MultiArray, topics.PLANT_COMMAND.name, on_u, qos,
-                                     raw=True)]
+    sub = node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name, on_output,
+                                   qos, raw=True)
 
     def check_ready() -> None:
-        if state["ready"]:
-            return
-        if all(s.get_publisher_count() > 0 for s in subs) and pub.get_subscription_count() > 0:
+        if not state["ready"] and sub.get_publisher_count() > 0 \
+                and pub.get_subscription_count() > 0:
             state["ready"] = True
             msg = String()
             msg.data = json.dumps({"node": "identifier", "ready": True})

@@ -332,12 +332,12 @@ def check_options(opts: argparse.Namespace) -> None:
 
 def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     """Load the bag, start the node, replay, print the stats line; returns the exit code."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     check_options(opts)
     exclude = [opts.await_topic] if opts.lockstep and opts.topics is None else []
-    plan = load_plan(opts.bag, opts.topics, exclude)
+    plan = load_plan(opts.bag, opts.topics, exclude)  # bad input fails before ROS starts
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
     rep: Replayer | None = None
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 

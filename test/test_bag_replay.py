@@ -1,0 +1,113 @@
+"""Replay: lockstep into a freshly started identifier reproduces its recorded weights;
+timed replay into the recorder reproduces the bag."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from make_sample_bag import (
+    ROOT,
+    SAMPLE_BAG,
+    child_env,
+    ros_domain,
+    start_recorder,
+    stats_of,
+    stop,
+)
+
+from neuro_mrac import topics
+from neuro_mrac.bag.reader import read_bag
+
+WEIGHTS = topics.IDENTIFIER_WEIGHTS.name
+
+
+def _replay(domain: int, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "replay", *args],
+                          env=child_env(domain), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _assert_same_weights(recorded: Path, replayed: Path, atol: float) -> None:
+    a = read_bag(recorded).topic(WEIGHTS)
+    b = read_bag(replayed).topic(WEIGHTS)
+    assert np.array_equal(a.k, b.k)
+    assert set(a.fields) == set(b.fields)
+    for name in a.fields:
+        np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=0, atol=atol,
+                                   err_msg=name)
+
+
+def _lockstep_into(node_cmd: list[str], domain: int, tmp_path: Path, bag: Path,
+                   atol: float) -> None:
+    node = subprocess.Popen(node_cmd, env=child_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out = tmp_path / "answers"
+        res = _replay(domain, str(bag), "--lockstep", "--topics", topics.PLANT_OUTPUT.name,
+                      "--await-topic", WEIGHTS, "--await-ready", "identifier",
+                      "--record", str(out))
+        assert res.returncode == 0, res.stderr
+        n = len(read_bag(bag).topic(topics.PLANT_OUTPUT.name))
+        stats = stats_of(res.stdout)
+        assert stats["published"] == {"/" + topics.PLANT_OUTPUT.name: n}
+        assert stats["answers"] == n and stats["last_answer_k"] == n - 1
+        _assert_same_weights(bag, out, atol)
+    finally:
+        code, _, err = stop(node, signal.SIGINT)
+    assert "Traceback" not in err
+
+
+def test_lockstep_replay_reproduces_the_stub_identifier_bit_for_bit(tmp_path: Path) -> None:
+    cmd = [sys.executable, str(ROOT / "test" / "make_sample_bag.py"), "stub-identifier"]
+    _lockstep_into(cmd, ros_domain(4), tmp_path, SAMPLE_BAG, atol=0.0)
+
+
+def test_lockstep_replay_reproduces_the_real_identifier(tmp_path: Path) -> None:
+    if importlib.util.find_spec("neuro_mrac.nodes.identifier") is None:
+        pytest.skip("neuro_mrac.nodes.identifier does not exist yet")
+    bag = Path(os.environ.get("NEURO_MRAC_REAL_BAG", SAMPLE_BAG))
+    prov = read_bag(bag).provenance
+    if "synthetic_generator" in (prov.get("config") or ""):
+        pytest.skip(f"{bag} is synthetic (test/make_sample_bag.py): regenerate it from a "
+                    "real run, or set NEURO_MRAC_REAL_BAG, to replay into the real identifier")
+    params = tmp_path / "params.yaml"
+    params.write_text(prov["config"])
+    cmd = [sys.executable, "-m", "neuro_mrac.nodes.identifier", "--ros-args",
+           "--params-file", str(params)]
+    _lockstep_into(cmd, ros_domain(5), tmp_path, bag, atol=1e-9)
+
+
+def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> None:
+    domain = ros_domain(6)
+    bag = tmp_path / "again"
+    rec = start_recorder(bag, domain)
+    rate = 3.0
+    t0 = time.monotonic()
+    res = _replay(domain, str(SAMPLE_BAG), "--rate", str(rate))
+    elapsed = time.monotonic() - t0
+    code, out, err = stop(rec, signal.SIGINT)
+    assert res.returncode == 0, res.stderr
+    assert code == 0, err
+    orig = read_bag(SAMPLE_BAG)
+    new = read_bag(bag)
+    assert new.counts == orig.counts
+    assert stats_of(res.stdout)["published"] == orig.counts
+    for name, data in orig.topics.items():
+        got = new.topics[name]
+        assert np.array_equal(got.k, data.k)
+        for f in data.fields:
+            assert np.array_equal(got.fields[f], data.fields[f])
+    assert [s for _, s in new.strings[f"/{topics.GRAPH_STATUS}"]] == \
+        [s for _, s in orig.strings[f"/{topics.GRAPH_STATUS}"]]
+    span = (orig.end_ns - orig.start_ns) / 1e9
+    replayed = (new.end_ns - new.start_ns) / 1e9
+    assert replayed == pytest.approx(span / rate, abs=0.15)
+    assert elapsed > span / rate
