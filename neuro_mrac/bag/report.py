@@ -28,14 +28,15 @@ _TOPICS = (PLANT_OUTPUT.name, REFERENCE.name, PLANT_COMMAND.name, IDENTIFIER_PRE
 
 
 def _by_k(data: TopicData, field: str) -> tuple[np.ndarray, np.ndarray]:
-    """(k, value) with one value per k: the last one recorded wins (a resent sample)."""
-    k = data.k
+    """(k, value) with one value per k, the first recorded (as the run summary counts it).
+
+    A later message with the same k is a stray (a resent or replayed sample).
+    """
     v = data.column(field)
     if v.ndim != 1:
         raise UsageError(f"field {field!r} of {data.name} is not a scalar")
-    # np.unique keeps the first occurrence: run it on the reversed arrays.
-    ku, idx = np.unique(k[::-1], return_index=True)
-    return ku, v[::-1][idx]
+    ku, idx = np.unique(data.k, return_index=True)
+    return ku, v[idx]
 
 
 def bag_sample_time(bag: Bag) -> float:
