@@ -302,10 +302,14 @@ class TrajectorySource(Protocol):
 
 
 def _rows(n: int, width: int, k: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Rows by sample index; the first message of a k wins (a later one is a stray)."""
     out = np.full((n, width), np.nan)
     k = np.asarray(k, dtype=np.int64)
-    ok = (k >= 0) & (k < n)
-    out[k[ok]] = np.asarray(values, dtype=float).reshape(len(k), width)[ok]
+    values = np.asarray(values, dtype=float).reshape(len(k), width)
+    ok = np.flatnonzero((k >= 0) & (k < n))
+    _, first = np.unique(k[ok], return_index=True)
+    idx = ok[first]
+    out[k[idx]] = values[idx]
     return out
 
 
@@ -654,6 +658,9 @@ class Run:
         msg.data = json.dumps({"start": True, "samples": self.samples})
         self.start_pub.publish(msg)
         self.t_start = time.monotonic()
+        print(f"neuro-mrac run: graph of {len(self.graph)} processes connected on ROS domain "
+              f"{self.domain}; started ({self.samples} samples, {self.exp['mode']}"
+              f"{', pipelined' if self.exp['pipelined'] else ''})", file=sys.stderr, flush=True)
 
     def follow(self) -> None:
         """Until the plant reports done: progress bar, death and stall detection."""
@@ -738,6 +745,7 @@ class Run:
             "bag": str(self.bag_path) if self.bag_path else None,
             "logs": str(logs),
             "stopped_with": how,
+            "pids": {c.name: c.pid for c in self.children},
         }
         out["dropped_messages"] = {n: s["dropped"] for n, s in stats.items()
                                    if s and s.get("dropped")}

@@ -175,7 +175,6 @@ class Aligner:
     window: int = 1000
     next_k: int = 0
     buffers: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
-    skipped: int = 0
     incomplete: int = 0  # realtime samples run with a missing lagged input
     last_progress: float = field(default_factory=time.monotonic)
 
@@ -222,16 +221,17 @@ class Aligner:
         buf[j] = payload
         fired: list[tuple[int, dict[str, np.ndarray | None]]] = []
         if self.realtime and inp.clock and k > self.next_k:
-            # A newer sample is here: older ones will not complete in time.
+            # A newer sample is here: older ones run with what they have. Only a lagged
+            # input may be missing; an unlagged one always comes (its producer never
+            # skips a sample), so a sample without one waits for it.
             while self.next_k < k:
                 kk = self.next_k
                 need = self.needed(kk)
-                if all((kk - i.lag) in self.buffers[i.name] for i in need if i.lag == 0):
+                if not all((kk - i.lag) in self.buffers[i.name] for i in need if i.lag == 0):
+                    break
+                if not all((kk - i.lag) in self.buffers[i.name] for i in need):
                     self.incomplete += 1
-                    fired.append((kk, self._take(kk)))
-                else:
-                    self.skipped += 1
-                    self._take(kk)
+                fired.append((kk, self._take(kk)))
                 self.next_k += 1
         while all((self.next_k - i.lag) in self.buffers[i.name]
                   for i in self.needed(self.next_k)):
@@ -460,7 +460,7 @@ class LoopNode:
 
     def _check_stall(self) -> None:
         al = self.aligner
-        if al is None or self.mode != "lockstep" or not al.partial():
+        if al is None or not al.partial():
             return
         waited = time.monotonic() - al.last_progress
         if waited >= self.stall_timeout and self._stall_logged_k != al.next_k:
@@ -520,7 +520,6 @@ class LoopNode:
         if self.aligner is not None:
             out["next_sample"] = self.aligner.next_k
             if self.aligner.realtime:
-                out["skipped_samples"] = self.aligner.skipped
                 out["incomplete_samples"] = self.aligner.incomplete
         return out
 
@@ -559,7 +558,11 @@ class LoopNode:
 
     def _spin_waitset(self, executor: Any) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        data = [(s.handle, self._on_raw, name) for name, s in self._subs.items()]
+        # Within one wake-up, take the clock input last: the messages that belong with a
+        # sample are then in before the next sample's clock message resolves it.
+        clocks = {i.name for i in self.inputs if i.clock}
+        data = [(s.handle, self._on_raw, name) for name, s in
+                sorted(self._subs.items(), key=lambda item: item[0] in clocks)]
         control = [(s.handle, cb) for s, cb in self._control_subs]
         services = [s.handle for s in self.node.services]
         ctx = self.node.context

@@ -58,6 +58,7 @@ class PlantSimNode(LoopNode):
         self.u_held = 0.0          # the command applied over [k-1, k)
         self.pending: dict[int, float] = {}
         self.misses = 0
+        self.miss_samples: list[int] = []   # the first misses, to see where they cluster
         self.clipped = 0
         self.jitter: list[float] = []
         self.t_start = self.t_end = 0.0
@@ -152,6 +153,8 @@ class PlantSimNode(LoopNode):
             u = self.pending.pop(k, None)
             if u is None:
                 self.misses += 1
+                if len(self.miss_samples) < 100:
+                    self.miss_samples.append(k)
                 if self.watchdog > 0 and now - self.last_command_t > self.watchdog:
                     u = self.safe_command
                 else:
@@ -193,7 +196,8 @@ class PlantSimNode(LoopNode):
         if self.started:
             wall = max((self.t_end if self.done else time.monotonic()) - self.t_start, 1e-9)
             out.update(wall_s=wall, samples_per_s=(self.k + 1) / wall)
-        out.update(deadline_misses=self.misses, jitter=jitter_summary(self.jitter),
+        out.update(deadline_misses=self.misses, missed_samples=self.miss_samples,
+                   jitter=jitter_summary(self.jitter),
                    samples=self.k + 1 if self.started else 0, done=self.done,
                    clipped_commands=self.clipped)
         return out

@@ -1,0 +1,256 @@
+"""Helpers for the tests that start real ROS 2 processes.
+
+Every such test gets its own ROS domain (140-199, claimed with a lock file so
+two pytest sessions never share one), discovery limited to localhost, and
+``PYTHONPATH`` pointing at the source tree so child processes run this code.
+A fixture kills anything a test leaves running on its domain.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PYTHON = sys.executable
+CONFIGS = ROOT / "config"
+TEST_DOMAINS = range(140, 200)
+_LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-test-domains"
+_held: list[int] = []
+
+
+def claim_domain() -> int:
+    """A ROS domain in 140-199 nobody else (in any process) is using."""
+    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    for d in TEST_DOMAINS:
+        fd = os.open(_LOCK_DIR / f"{d}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _held.append(fd)   # held until the pytest process ends
+        return d
+    raise RuntimeError("no free test ROS domain in 140-199")
+
+
+def ros_env(domain: int, **extra: str) -> dict[str, str]:
+    """Environment for a child process on ``domain`` running the source tree."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    env.update(extra)
+    return env
+
+
+def pids_on_domain(domain: int) -> list[int]:
+    """Live processes (other than us) whose environment says ``ROS_DOMAIN_ID=domain``."""
+    want = f"ROS_DOMAIN_ID={domain}".encode()
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as f:
+                env = f.read().split(b"\0")
+            with open(f"/proc/{entry}/stat") as f:
+                state = f.read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if want in env and state != "Z":
+            out.append(int(entry))
+    return out
+
+
+def node_pid(domain: int, module: str) -> int | None:
+    """The pid of the process running ``neuro_mrac.nodes.<module>`` on ``domain``."""
+    for pid in pids_on_domain(domain):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")
+        except OSError:
+            continue
+        if f"neuro_mrac.nodes.{module}".encode() in cmd:
+            return pid
+    return None
+
+
+def find_config(stem: str) -> Path | None:
+    """``config/**/<stem>.yaml`` if the repository has it."""
+    found = sorted(CONFIGS.rglob(f"{stem}.yaml"))
+    return found[0] if found else None
+
+
+class Orchestrator:
+    """``neuro-mrac run ...`` as a child process, its stderr read line by line."""
+
+    def __init__(self, args: list[str], domain: int, cwd: Path) -> None:
+        self.domain = domain
+        self.cmd = [PYTHON, "-m", "neuro_mrac.cli", "run", *map(str, args),
+                    "--domain-id", str(domain), "--quiet"]
+        self.proc = subprocess.Popen(self.cmd, cwd=cwd, env=ros_env(domain),
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, start_new_session=True)
+        self.err_lines: list[str] = []
+        self._out: list[str] = []
+        self._t_err = threading.Thread(target=self._read, args=(self.proc.stderr,
+                                                                self.err_lines), daemon=True)
+        self._t_out = threading.Thread(target=self._read, args=(self.proc.stdout, self._out),
+                                       daemon=True)
+        self._t_err.start()
+        self._t_out.start()
+
+    @staticmethod
+    def _read(stream, sink: list[str]) -> None:
+        for line in stream:
+            sink.append(line)
+
+    def wait_started(self, timeout: float = 30.0) -> None:
+        """Until the orchestrator says the graph is running."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any("started (" in ln for ln in self.err_lines):
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.02)
+        raise AssertionError("orchestrator never started the graph:\n" + self.stderr)
+
+    def wait(self, timeout: float = 90.0) -> int:
+        """Exit code (the output threads drained)."""
+        rc = self.proc.wait(timeout=timeout)
+        self._t_err.join(5)
+        self._t_out.join(5)
+        return rc
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err_lines)
+
+    @property
+    def stdout(self) -> str:
+        return "".join(self._out)
+
+    def summary(self) -> dict:
+        """The JSON summary printed on stdout."""
+        text = self.stdout
+        return json.loads(text[text.index("{"):])
+
+
+def run_orchestrator(args: list[str], domain: int, cwd: Path, timeout: float = 90.0
+                     ) -> tuple[int, dict | None, str]:
+    """Run ``neuro-mrac run`` to the end: (exit code, summary or None, stderr)."""
+    o = Orchestrator(args, domain, cwd)
+    rc = o.wait(timeout)
+    try:
+        summary = o.summary()
+    except ValueError:
+        summary = None
+    return rc, summary, o.stderr
+
+
+def kill_domain(domain: int) -> list[int]:
+    """SIGKILL every process left on ``domain``; return their pids."""
+    left = pids_on_domain(domain)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
+@pytest.fixture
+def domain():
+    """A private ROS domain; whatever still runs on it afterwards is killed (and fails)."""
+    d = claim_domain()
+    yield d
+    time.sleep(0.2)
+    left = kill_domain(d)
+    assert not left, f"processes outlived the test on domain {d}: {left}"
+
+
+@pytest.fixture
+def domain2():
+    """A second private ROS domain (for two graphs at once)."""
+    d = claim_domain()
+    yield d
+    time.sleep(0.2)
+    left = kill_domain(d)
+    assert not left, f"processes outlived the test on domain {d}: {left}"
+
+
+# --------------------------------------------------------------------------- injection
+
+def inject_main() -> None:
+    """Publish malformed messages on every loop input topic (run in a child process).
+
+    argv: JSON list of [topic, kind] with kind in length, nan, layout, stale, index;
+    then the config (for the identifier's weight shapes).
+    Waits until each publisher matched the topic's non-recorder subscribers.
+    """
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from neuro_mrac import topics
+    from neuro_mrac.nodes.common import expected_subscribers, qos_profile
+    from neuro_mrac.wire import Codec
+
+    plan = json.loads(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node("injector")
+    qos = qos_profile(topics.LOOP_QOS)
+    pubs = {t: node.create_publisher(Float64MultiArray, t, qos) for t in {p[0] for p in plan}}
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(
+            p.get_subscription_count() < expected_subscribers(topics.TOPICS_BY_NAME[t])
+            for t, p in pubs.items()):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(0.3)
+    from neuro_mrac.core.config import load_config
+    from neuro_mrac.core.identifier import Identifier
+    shapes = Identifier(load_config(sys.argv[2]).params("identifier"), 0).weights_shapes
+    for name, kind in plan:
+        t = topics.TOPICS_BY_NAME[name]
+        good = (Codec.of(t.fields, shapes) if name == topics.IDENTIFIER_WEIGHTS.name
+                else Codec.of(t.fields))
+        n = good.payload_size
+        if kind == "length":
+            raw = _bare(5, [0.5] * (n + 1))
+        elif kind == "nan":
+            raw = good.encode(5, [float("nan")] * n)
+        elif kind == "layout":
+            raw = Codec.of(tuple(f"bogus{i}" for i in range(len(t.fields))),
+                           good.shapes).encode(5, [0.5] * n)
+        elif kind == "stale":
+            raw = good.encode(0, [0.5] * n)
+        elif kind == "index":
+            raw = _bare(-3, [0.5] * n)
+        else:
+            raise ValueError(kind)
+        pubs[name].publish(raw)
+    for p in pubs.values():
+        p.wait_for_all_acked(rclpy.duration.Duration(seconds=2))
+    time.sleep(0.3)
+    print("INJECTED", len(plan), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def _bare(k: float, values: list[float]) -> bytes:
+    """A Float64MultiArray with no layout (as `ros2 topic pub` sends)."""
+    import struct
+    data = [float(k), *values]
+    body = struct.pack("<II", 0, 0) + struct.pack("<I", len(data))
+    body += b"\0" * ((-len(body)) % 8)
+    return b"\x00\x01\x00\x00" + body + struct.pack(f"<{len(data)}d", *data)

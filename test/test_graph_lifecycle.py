@@ -1,0 +1,81 @@
+"""Starting, stopping and failing: no orphans, Ctrl-C, a killed node, a bad config."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import ROOT, Orchestrator, find_config, node_pid, pids_on_domain, ros_env
+
+pytestmark = pytest.mark.ros
+
+
+def alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_clean_run_leaves_no_process(domain, tmp_path):
+    o = Orchestrator([find_config("example1"), "--duration", 0.3], domain, tmp_path)
+    assert o.wait(90) == 0, o.stderr
+    s = o.summary()
+    assert set(s["pids"]) == {"plant_sim", "reference_model", "identifier", "controller",
+                              "augmented_output", "sensitivity", "recorder"}
+    assert not [p for p in s["pids"].values() if alive(p)]
+    assert pids_on_domain(domain) == []
+    assert all(how == "SIGINT" for how in s["stopped_with"].values()), s["stopped_with"]
+    # every node reported its counters; nothing was lost on the way to the bag
+    assert all(s["node_stats"][n] for n in s["pids"])
+    assert s["data_lost"] == [] and s["metrics_source"] == "bag"
+    for t, c in s["topics"].items():
+        assert c["recorded"] == c["published"] > 0, t
+    assert os.path.isdir(s["bag"])
+
+
+def test_ctrl_c_stops_everything(domain, tmp_path):
+    o = Orchestrator([find_config("example1"), "--duration", 60, "--no-bag"], domain,
+                     tmp_path)
+    o.wait_started()
+    pids = pids_on_domain(domain)
+    assert len(pids) >= 7, pids   # orchestrator + six nodes
+    os.killpg(o.proc.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    assert o.wait(30) == 130
+    assert time.monotonic() - t0 < 5.0
+    assert "interrupted" in o.stderr
+    assert "Traceback" not in o.stderr
+    assert not [p for p in pids if alive(p)]
+
+
+def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
+    o = Orchestrator([find_config("example1"), "--duration", 60], domain, tmp_path)
+    o.wait_started()
+    time.sleep(0.5)
+    victim = node_pid(domain, "controller")
+    assert victim is not None
+    others = [p for p in pids_on_domain(domain) if p != victim]
+    os.kill(victim, signal.SIGKILL)
+    t0 = time.monotonic()
+    rc = o.wait(30)
+    elapsed = time.monotonic() - t0
+    assert rc == 1, o.stderr
+    assert elapsed < 2.0, elapsed
+    assert "node controller" in o.stderr and "exited with code -9" in o.stderr
+    assert not [p for p in others if alive(p)]
+    s = o.summary()
+    assert "controller" in s["failure"] and not s["ok"]
+
+
+def test_bad_config_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(find_config("example1").read_text().replace("hidden: 5", "hiden: 5"))
+    r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(bad)],
+                       cwd=ROOT, env=ros_env(0), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "hiden" in lines[0], r.stderr
