@@ -7,6 +7,10 @@ Not a pytest module. Modes:
     and a publisher process of synthetic-but-plausible messages (paper example 1
     plant, a switching-free reference model, a tracking controller, a tiny online
     MLP identifier), then stops the recorder with SIGINT.
+``python test/make_sample_bag.py real [DURATION]``
+    Regenerate it from a real run of the node graph instead (``neuro-mrac run
+    config/paper/example1.yaml --duration DURATION``, recorded by the real
+    recorder, then rewritten with zstd chunks to stay small).
 ``python test/make_sample_bag.py publish --samples N --rate R [--topics ...] [--log F]``
     The publisher process alone (tests and the benchmark use it).
 ``python test/make_sample_bag.py stub-identifier``
@@ -448,6 +452,59 @@ def sample_main(argv: list[str]) -> int:
     return rec.returncode
 
 
+def write_synthetic_bag(path: Path, n: int = 300, seed: int = 7,
+                        flush_every: int = 0) -> Path:
+    """The synthetic run written straight through BagWriter (no ROS).
+
+    ``flush_every`` > 0 closes a chunk every that many samples, as the recorder's
+    periodic flush does.
+    """
+    from neuro_mrac.bag.writer import BagWriter
+    g = SyntheticGraph(seed)
+    t0 = 1_700_000_000_000_000_000
+    with BagWriter(path, config_text=CONFIG_TEXT, seed=seed,
+                   node_parameters=node_parameters(CONFIG_TEXT)) as w:
+        ids = {t.name: w.add_topic("/" + t.name, topics.MSG_TYPE) for t in topics.DATA_TOPICS}
+        for k in range(n):
+            for i, (name, raw) in enumerate(g.next_sample()):
+                w.write(ids[name], t0 + int(k * SAMPLE_TIME * 1e9) + i * 1000, raw)
+            if flush_every and k % flush_every == flush_every - 1:
+                w.flush()
+    return path
+
+
+def real_main(argv: list[str]) -> int:
+    """Regenerate the sample bag from a real run of the node graph (``neuro-mrac run``)."""
+    import shutil
+
+    from mcap.writer import CompressionType
+
+    from neuro_mrac.bag.recover import recover
+    duration = argv[0] if argv else "0.4"
+    out = SAMPLE_BAG
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = ROOT / "config" / "paper" / "example1.yaml"
+        res = subprocess.run(
+            [sys.executable, "-m", "neuro_mrac.cli", "run", str(cfg), "--duration", duration,
+             "--quiet", "--json", str(Path(tmp) / "summary.json")],
+            cwd=tmp, env=child_env(int(os.environ.get("ROS_DOMAIN_ID", "129"))),
+            capture_output=True, text=True, timeout=300)
+        if res.returncode != 0:
+            print(res.stdout, res.stderr, file=sys.stderr)
+            return res.returncode
+        bag = Path(json.loads((Path(tmp) / "summary.json").read_text())["bag"])
+        if out.exists():
+            shutil.rmtree(out)
+        shutil.copytree(bag, out)
+    for f in out.glob("*.mcap"):
+        f.rename(out / f"{out.name}_0.mcap")
+    (out / "metadata.yaml").unlink()
+    print(recover(out, force=True, compression=CompressionType.ZSTD).summary())
+    size = sum(f.stat().st_size for f in out.iterdir())
+    print(f"{out}: {size / 1024:.1f} KiB")
+    return 0
+
+
 def main() -> int:
     mode, rest = (sys.argv[1], sys.argv[2:]) if len(sys.argv) > 1 else ("sample", [])
     if mode == "publish":
@@ -456,6 +513,8 @@ def main() -> int:
         return stub_identifier_main(rest)
     if mode == "sample":
         return sample_main(rest)
+    if mode == "real":
+        return real_main(rest)
     print(f"unknown mode {mode!r}: sample, publish or stub-identifier", file=sys.stderr)
     return 2
 

@@ -22,6 +22,7 @@ from make_sample_bag import (
     start_publisher,
     start_recorder,
     wait_line,
+    write_synthetic_bag,
 )
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -110,9 +111,11 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
 
 
 def test_recover_reads_a_file_cut_anywhere(tmp_path: Path) -> None:
-    src = next(SAMPLE_BAG.glob("*.mcap"))
+    # Chunks of 10 samples, as the recorder's periodic flushes leave them.
+    whole = write_synthetic_bag(tmp_path / "whole", flush_every=10)
+    src = next(whole.glob("*.mcap"))
     size = src.stat().st_size
-    full = read_bag(SAMPLE_BAG)
+    full = read_bag(whole)
     previous = -1
     for frac in (0.02, 0.2, 0.45, 0.7, 0.93, 0.999):
         bag = tmp_path / f"cut{int(frac * 1000)}"
@@ -134,7 +137,8 @@ def test_recover_reads_a_file_cut_anywhere(tmp_path: Path) -> None:
             assert np.array_equal(data.k, ref.k[:len(data)])
             for f, col in data.fields.items():
                 assert np.array_equal(col, ref.fields[f][:len(data)])
-        assert got.provenance == full.provenance
+        if n:
+            assert got.provenance == full.provenance  # written before any message
         assert _rosbags_counts(bag) == {t: c for t, c in got.counts.items()}
     assert previous > 0
 
@@ -144,7 +148,8 @@ def test_recover_of_a_bag_without_metadata_yaml(tmp_path: Path) -> None:
     shutil.copytree(SAMPLE_BAG, bag)
     (bag / "metadata.yaml").unlink()
     res = recover(bag)
-    assert res.rewritten and res.was_complete and res.messages == 2407
+    assert res.rewritten and res.was_complete
+    assert res.messages == sum(read_bag(SAMPLE_BAG).counts.values()) > 1000
     fresh = yaml.safe_load((bag / "metadata.yaml").read_text())
     orig = yaml.safe_load((SAMPLE_BAG / "metadata.yaml").read_text())
     assert fresh == orig

@@ -21,6 +21,7 @@ from make_sample_bag import (
     start_recorder,
     stats_of,
     stop,
+    write_synthetic_bag,
 )
 
 from neuro_mrac import topics
@@ -66,8 +67,9 @@ def _lockstep_into(node_cmd: list[str], domain: int, tmp_path: Path, bag: Path,
 
 
 def test_lockstep_replay_reproduces_the_stub_identifier_bit_for_bit(tmp_path: Path) -> None:
+    bag = write_synthetic_bag(tmp_path / "synthetic")
     cmd = [sys.executable, str(ROOT / "test" / "make_sample_bag.py"), "stub-identifier"]
-    _lockstep_into(cmd, ros_domain(4), tmp_path, SAMPLE_BAG, atol=0.0)
+    _lockstep_into(cmd, ros_domain(4), tmp_path, bag, atol=0.0)
 
 
 def test_lockstep_replay_reproduces_the_real_identifier(tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from make_sample_bag import ROOT, SAMPLE_BAG
 from mcap.reader import make_reader
@@ -49,13 +50,13 @@ def test_report_metrics_equal_summarize_on_independent_arrays() -> None:
     ind, ts = _independent_arrays(SAMPLE_BAG)
     expected = summarize(ind["y"], ind["yd"], ind["u"], ind["y_hat"], ts)
     got = report(SAMPLE_BAG)
-    assert got["sample_time"] == ts == 0.01 and got["sample_time_from"] == "config"
+    assert got["sample_time"] == ts and got["sample_time_from"] == "config"
     for key, value in expected.items():
         if isinstance(value, float) and math.isnan(value):
             assert math.isnan(got[key]), key
         else:
             assert got[key] == value, key
-    assert got["samples"] == 300 and got["missing_samples"] == 0
+    assert got["samples"] == len(ind["k"]) > 100 and got["missing_samples"] == 0
     assert not math.isnan(got["identifier_rmse_last_third"])
 
     arr = trajectories(SAMPLE_BAG)
@@ -73,9 +74,9 @@ def test_report_cli_writes_json_and_plot(tmp_path: Path) -> None:
                           "--json", str(js), "--plot", str(png)], capture_output=True,
                          text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert res.returncode == 0, res.stderr
-    assert "300 samples" in res.stdout and "rmse" in res.stdout
     data = json.loads(js.read_text())
-    assert data["samples"] == 300
+    assert f"{data['samples']} samples" in res.stdout and "rmse" in res.stdout
+    assert data["samples"] == report(SAMPLE_BAG)["samples"] > 100
     assert data["rmse"] == report(SAMPLE_BAG)["rmse"]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
@@ -84,5 +85,5 @@ def test_report_override_sample_time_changes_only_the_rate_metric() -> None:
     a = report(SAMPLE_BAG)
     b = report(SAMPLE_BAG, sample_time=0.02)
     assert b["rmse"] == a["rmse"]
-    assert b["u_total_variation_per_s_last_third"] == \
-        a["u_total_variation_per_s_last_third"] / 2
+    assert b["u_total_variation_per_s_last_third"] == pytest.approx(
+        a["u_total_variation_per_s_last_third"] * a["sample_time"] / 0.02, rel=1e-12)

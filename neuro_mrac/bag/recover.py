@@ -58,7 +58,11 @@ def _metadata_matches(meta: dict | None, counts: dict[str, int]) -> bool:
     return listed == counts and int(meta.get("message_count", -1)) == sum(counts.values())
 
 
-def recover(path: str | os.PathLike[str], force: bool = False) -> RecoverResult:
+def recover(
+    path: str | os.PathLike[str],
+    force: bool = False,
+    compression: CompressionType = CompressionType.NONE,
+) -> RecoverResult:
     """Make the bag at ``path`` complete and readable by every rosbag2/MCAP tool.
 
     Parameters
@@ -67,6 +71,8 @@ def recover(path: str | os.PathLike[str], force: bool = False) -> RecoverResult:
         A bag directory (or a bare .mcap file, then only the file is rebuilt).
     force : bool
         Rewrite even a bag that looks complete.
+    compression : CompressionType
+        Chunk compression of the rewritten file (rosbag2's default: none).
 
     Returns
     -------
@@ -95,7 +101,7 @@ def recover(path: str | os.PathLike[str], force: bool = False) -> RecoverResult:
     raw = RawScan()
     start = end = None
     with open(tmp, "wb") as out:
-        writer = Writer(out, compression=CompressionType.NONE)
+        writer = Writer(out, compression=compression)
         writer.start(profile="ros2", library=f"neuro_mrac {__version__} (recovered)")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
