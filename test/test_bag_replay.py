@@ -36,14 +36,18 @@ def _replay(domain: int, *args: str, timeout: float = 60) -> subprocess.Complete
                           timeout=timeout)
 
 
+REGENERATE = ("if the identifier or the contract changed on purpose, regenerate the "
+              "sample with `python test/make_sample_bag.py real 0.26`")
+
+
 def _assert_same_weights(recorded: Path, replayed: Path, atol: float) -> None:
     a = read_bag(recorded).topic(WEIGHTS)
     b = read_bag(replayed).topic(WEIGHTS)
     assert np.array_equal(a.k, b.k)
-    assert set(a.fields) == set(b.fields)
+    assert set(a.fields) == set(b.fields), REGENERATE
     for name in a.fields:
         np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=0, atol=atol,
-                                   err_msg=name)
+                                   err_msg=f"{name}: {REGENERATE}")
 
 
 def _lockstep_into(node_cmd: list[str], domain: int, tmp_path: Path, bag: Path,
