@@ -34,6 +34,14 @@ identifier:
     u_taps: 2
     learning_rate: 0.002
     momentum: 0.01
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+sensitivity:
+  ros__parameters:
+    gate_error_ratio: 0.0
 controller:
   ros__parameters:
     hidden: 8
@@ -46,6 +54,16 @@ controller:
     warmup: 0.2
     excitation: uniform
     excitation_amplitude: 1.0
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+    excitation_range_fraction: 0.0
+    warmup_max: 0.0
+    jacobian_floor: 0.0
+    stability_check: false
+    anti_windup: false
 orchestrator:
   ros__parameters:
     plant: sim

@@ -76,6 +76,20 @@ _NETWORK_NORMALISATION = {
     "init_scale": _p(1.0, "initial weights uniform in +-init_scale/sqrt(fan_in)", 0.0, 100.0),
 }
 
+# Robustness options of the learning blocks. Each is off in config/paper/ (the paper's
+# scheme as printed) and on by default, with defaults that track every example.
+_ROBUST_COMMON = {
+    "u_normalisation": _p("actuator", "Remark 2 for the command: actuator (u_offset, u_scale "
+                          "= centre and half-width of [u_min, u_max]) or manual (u_offset, "
+                          "u_scale as given)", choices=("actuator", "manual")),
+    "rate_normalisation": _p(True, "NLMS step: the eq 8 rate is divided by "
+                             "2 (rate_delta + |d out/d w|^2 g^2), g the output gain, so "
+                             "learning_rate / rate_a0 is the fraction of the error corrected "
+                             "per step whatever the signal scales"),
+    "weight_limit": _p(1e4, "divergence guard: a non-finite weight vector, or one of norm "
+                       "above this, is a failure (0 disables)", 0.0, 1e300),
+}
+
 SCHEMA: dict[str, dict[str, Param]] = {
     "plant_sim": {
         "model": _p("example1", "built-in plant (" + ", ".join(PLANT_MODELS) + ") or a user "
@@ -132,20 +146,35 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "hidden": _p(5, "hidden tanh units of NNI", 1, 1000),
         "y_taps": _p(3, "past outputs in the regressor: y(k) .. y(k-y_taps+1)", 1, 100),
         "u_taps": _p(2, "past commands in the regressor: u(k) .. u(k-u_taps+1)", 1, 100),
-        "learning_rate": _p(0.002, "alpha_i of eq 8", 0.0, 100.0),
+        "learning_rate": _p(0.1, "alpha_i of eq 8, paper 0.002 (with rate_normalisation: "
+                            "the NLMS step size, stable in (0, 2))", 0.0, 100.0),
         "momentum": _p(0.01, "gamma_i of eq 8", 0.0, 0.999),
         **_NETWORK_NORMALISATION,
-        **{k: SHARED[k] for k in ("seed", "mode")},
+        **_ROBUST_COMMON,
+        "init_output_scale": _p(1.0, "initial output-layer weights multiplied by this",
+                                0.0, 100.0),
+        "rate_delta": _p(0.1, "rate_normalisation: regulariser delta of the NLMS step",
+                         1e-12, 1e9),
+        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max")},
     },
     "sensitivity": {
-        **{k: SHARED[k] for k in ("mode",)},
+        "gate_error_ratio": _p(0.5, "Jacobian sanity (section 2.6): publish J = 0 until the "
+                               "identifier's one-step error, tracked from the weights payload,"
+                               " is below this fraction of the output's own change "
+                               "(RMS over gate_window); latched open once passed (0: off)",
+                               0.0, 1e3),
+        "gate_window": _p(100, "samples of the RMS the gate compares", 1, 10**7),
+        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (keep equal "
+                           "to the controller's warmup_max; 0: never)", 0.0, 1e6),
+        **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "controller": {
         "hidden": _p(8, "hidden tanh units of NNC", 1, 1000),
         "y_taps": _p(2, "past outputs in the regressor: y(k) ..", 1, 100),
         "u_taps": _p(2, "past commands in the regressor: u(k-1) ..", 0, 100),
         "r_taps": _p(2, "reference inputs in the regressor: r(k) ..", 0, 100),
-        "rate_a0": _p(3e-4, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
+        "rate_a0": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|), paper 3e-4 (with "
+                      "rate_normalisation: the NLMS step size)", 0.0, 100.0),
         "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
         "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999),
         "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)",
@@ -159,6 +188,39 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "r_offset": _p(0.0, "reference normalisation offset (Remark 2)", -1e9, 1e9),
         "r_scale": _p(1.0, "reference normalisation scale (Remark 2)", 1e-12, 1e9),
         **_NETWORK_NORMALISATION,
+        **_ROBUST_COMMON,
+        "init_output_scale": _p(0.0, "initial output-layer weights multiplied by this (0: "
+                                "NNC starts at u = u_offset, no random kick at switch-in)",
+                                0.0, 100.0),
+        "rate_delta": _p(1e-3, "rate_normalisation: regulariser delta of the NLMS step",
+                         1e-12, 1e9),
+        "rate_max": _p(1.0, "rate_normalisation: cap on rate_a0 exp(rate_a1 |e|)", 0.0, 100.0),
+        "excitation_range_fraction": _p(0.5, "warm-up amplitude = this fraction of the "
+                                        "actuator half-range (u_max - u_min)/2, clipped to "
+                                        "the range (0: use excitation_amplitude)", 0.0, 1.0),
+        "warmup_max": _p(2.0, "Jacobian sanity: keep exciting past warmup until J(k-1) is "
+                         "non-zero with a consistent sign, for at most this many seconds "
+                         "(<= warmup: no extension)", 0.0, 1e6),
+        "jacobian_window": _p(0.1, "seconds of the running means of J and |J| behind the "
+                              "sign check and the floor", 1e-6, 1e6),
+        "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
+                                   0.0, 1.0),
+        "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"
+                             " |mean J at switch-in|), sign = the sign of the running mean "
+                             "of J (0: J used as given)", 0.0, 1e3),
+        "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
+                          "past the actuator limit u(k-1) was clipped at"),
+        "stability_check": _p(True, "eq 13-15: when Delta V = e(k)^2 - e(k-1)^2 > 0 (eq 14 "
+                              "fails) with |e(k)| above stability_dead_zone, the rate is "
+                              "multiplied by stability_shrink; it recovers by "
+                              "stability_recover per passing sample"),
+        "stability_dead_zone": _p(0.01, "|e| (in y_scale units) below which Delta V > 0 is "
+                                  "not counted", 0.0, 1e9),
+        "stability_shrink": _p(0.8, "rate factor applied when the check fails", 0.0, 1.0),
+        "stability_recover": _p(0.02, "fraction of the gap to 1 the rate factor recovers per "
+                                "passing sample", 0.0, 1.0),
+        "stability_min_factor": _p(0.1, "lowest rate factor (0: learning may pause)",
+                                   0.0, 1.0),
         **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "pipelined", "u_min", "u_max",
                                   "safe_command")},
     },

@@ -6,6 +6,25 @@ actuator limits. Trained on ``F_c = eps(k+1)^2`` (eq 7) with the gradient
 through the identifier's Jacobian (eq 11), at the adaptive rate
 ``alpha_c = a0 exp(a1 |e(k)|)``. For the first ``warmup`` seconds it outputs
 seeded random excitation instead and does not learn (Remark 1).
+
+Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``), each
+using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
+
+- ``excitation_range_fraction``: warm-up amplitude from the actuator range.
+- ``u_normalisation: actuator``: Remark 2 for u from the actuator range.
+- ``rate_normalisation``: NLMS step (``identifier.normalised_step``) with gain
+  ``J u_scale / y_scale``: ``rate_a0`` is the fraction of eps removed per step.
+- ``init_output_scale``: the output layer starts small (u near u_offset at switch-in).
+- Jacobian sanity (section 2.6): the warm-up is extended (up to ``warmup_max``)
+  until J(k-1) is non-zero with a consistent sign; after switch-in ``J`` is
+  floored at ``jacobian_floor`` of its switch-in magnitude, with its learned sign.
+- ``stability_check`` (eq 13-15): Delta V = e(k)^2 - e(k-1)^2, which by eq 12
+  equals the right-hand side of eq 14; when it is positive (eq 15 fails) outside
+  a dead zone the rate shrinks, and recovers while it holds.
+- ``anti_windup``: no step that would push NNC's output further past a limit
+  its last command was clipped at (the plant never saw the unclipped command).
+- ``weight_limit``: non-finite or runaway weights, a non-finite Jacobian or
+  input switch to ``safe_command`` and set ``failure``.
 """
 
 from __future__ import annotations
@@ -16,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
+from neuro_mrac.core.identifier import actuator_normalisation, normalised_step
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
@@ -49,28 +69,55 @@ class Controller:
     """
 
     def __init__(self, params: dict[str, Any], seed: int) -> None:
+        g = params.get
         self.ny, self.nu, self.nr = (int(params[k]) for k in ("y_taps", "u_taps", "r_taps"))
         self.y_offset, self.y_scale = float(params["y_offset"]), float(params["y_scale"])
-        self.u_offset, self.u_scale = float(params["u_offset"]), float(params["u_scale"])
-        self.r_offset, self.r_scale = float(params["r_offset"]), float(params["r_scale"])
         self.u_min, self.u_max = float(params["u_min"]), float(params["u_max"])
+        self.u_offset, self.u_scale = actuator_normalisation(params)
+        self.r_offset, self.r_scale = float(params["r_offset"]), float(params["r_scale"])
         self.safe_command = float(params["safe_command"])
         self.rate_a0, self.rate_a1 = float(params["rate_a0"]), float(params["rate_a1"])
         self.momentum = float(params["momentum"])
-        self.warmup_samples = int(round(float(params["warmup"]) / float(params["sample_time"])))
+        ts = float(params["sample_time"])
+        self.warmup_samples = int(round(float(params["warmup"]) / ts))
+        self.warmup_max_samples = max(self.warmup_samples,
+                                      int(round(float(g("warmup_max", 0.0)) / ts)))
+        self.normalised = bool(g("rate_normalisation", False))
+        self.rate_delta = float(g("rate_delta", 1e-3))
+        self.rate_max = float(g("rate_max", 1.0))
+        self.weight_limit = float(g("weight_limit", 0.0))
+        self.j_forget = min(1.0, ts / float(g("jacobian_window", 0.1)))
+        self.j_consistency = float(g("jacobian_consistency", 0.9))
+        self.j_floor_fraction = float(g("jacobian_floor", 0.0))
+        self.stability = bool(g("stability_check", False))
+        self.dead_zone2 = (float(g("stability_dead_zone", 0.0)) * self.y_scale) ** 2
+        self.shrink = float(g("stability_shrink", 1.0))
+        self.recover = float(g("stability_recover", 1.0))
+        self.min_factor = float(g("stability_min_factor", 0.0))
+        self.anti_windup = bool(g("anti_windup", False))
+        self._clipped = 0.0     # +1 / -1: NNC's output at k-1 was above u_max / below u_min
         self.net = MLP(self.ny + self.nu + self.nr, int(params["hidden"]), 1,
                        seeds.generator(seed, seeds.CONTROLLER_WEIGHTS),
                        float(params["init_scale"]))
+        self.net.W2 *= float(g("init_output_scale", 1.0))
+        amplitude = float(params["excitation_amplitude"])
+        fraction = float(g("excitation_range_fraction", 0.0))
+        if fraction > 0.0:
+            amplitude = fraction * 0.5 * (self.u_max - self.u_min)
         self.excitation = Excitation(params["excitation"], float(params["excitation_center"]),
-                                     float(params["excitation_amplitude"]),
-                                     int(params["excitation_hold"]),
+                                     amplitude, int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
-        self.x = self.net.x      # regressor x_c(k), built in the network's input buffer
+        self.x = np.zeros(self.ny + self.nu + self.nr)
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0
         self.lyapunov_dv = 0.0
         self._v_prev = 0.0
+        self.stability_factor = 1.0
+        self.stability_failures = 0
+        self.j_mean = self.j_abs_mean = 0.0
+        self.switch_k: int | None = None       # the first sample NNC drives the plant
+        self.j_sign, self.j_floor = 1.0, 0.0
         self.safe = False
         self.failure: str | None = None
 
@@ -94,15 +141,72 @@ class Controller:
         if self.nr:
             x[ny + nu] = (r - self.r_offset) / self.r_scale
 
+    def _track_jacobian(self, jacobian: float) -> None:
+        """Running means of J and |J| (Jacobian sanity, section 2.6)."""
+        f = self.j_forget
+        self.j_mean += f * (jacobian - self.j_mean)
+        self.j_abs_mean += f * (abs(jacobian) - self.j_abs_mean)
+
+    def _jacobian_consistent(self) -> bool:
+        return (self.j_abs_mean > 0.0
+                and abs(self.j_mean) >= self.j_consistency * self.j_abs_mean)
+
+    def _maybe_switch_in(self, k: int) -> None:
+        """Remark 1's switch-in, delayed (up to warmup_max) until J is sane."""
+        if k < self.warmup_samples:
+            return
+        if k < self.warmup_max_samples and not self._jacobian_consistent():
+            return
+        self.switch_k = k
+        if self.j_mean != 0.0:
+            self.j_sign = 1.0 if self.j_mean > 0.0 else -1.0
+        self.j_floor = self.j_floor_fraction * abs(self.j_mean)
+
+    def _sane_jacobian(self, jacobian: float) -> float:
+        """J with its learned sign and at least the floor's magnitude."""
+        if self.j_floor <= 0.0:
+            return jacobian
+        if self.j_mean != 0.0:
+            self.j_sign = 1.0 if self.j_mean > 0.0 else -1.0
+        return self.j_sign * max(self.j_sign * jacobian, self.j_floor)
+
+    def _check_stability(self, v: float) -> None:
+        """Eq 13-15 online: shrink the rate while Delta V > 0 outside the dead zone."""
+        if self.lyapunov_dv > 0.0 and v > self.dead_zone2:
+            self.stability_failures += 1
+            self.stability_factor = max(self.min_factor, self.stability_factor * self.shrink)
+        else:
+            self.stability_factor += self.recover * (1.0 - self.stability_factor)
+
     def learn(self, e: float, eps: float, jacobian: float) -> None:
         """One momentum-BP step of NNC at x_c(k-1) for eps(k) and J(k-1) (eq 7, 8, 11)."""
-        self.learning_rate = self.rate_a0 * math.exp(min(self.rate_a1 * abs(e), 50.0))
+        if self._clipped and self._clipped * eps * jacobian > 0.0:
+            # u(k-1) was saturated and the step would push NNC further past the limit:
+            # the plant never saw that command, so the eq 11 gradient is void (anti-windup).
+            self.learning_rate = 0.0
+            return
+        rate = self.rate_a0 * math.exp(min(self.rate_a1 * abs(e), 50.0))
+        if self.normalised:
+            rate = min(rate, self.rate_max)
+            self.learning_rate = rate * self.stability_factor
+            normalised_step(self.net, eps / self.y_scale,
+                            jacobian * self.u_scale / self.y_scale, self.learning_rate,
+                            self.rate_delta, self.momentum)
+            return
+        self.learning_rate = rate * self.stability_factor
         dF_du = controller_error_gradient(eps / self.y_scale, jacobian)
         self.net.train_step(dF_du * self.u_scale, self.learning_rate, self.momentum)
 
     def _fail(self, reason: str) -> None:
         self.safe = True
         self.failure = self.failure or reason
+
+    def _weights_ran_away(self) -> bool:
+        if self.weight_limit <= 0.0:
+            return False
+        p = self.net.params
+        norm2 = float(np.dot(p, p))
+        return not norm2 <= self.weight_limit * self.weight_limit   # NaN included
 
     def step(self, k: int, y: float, r: float, yd: float, ym: float | None,
              jacobian: float | None) -> float:
@@ -112,22 +216,38 @@ class Controller:
         e = yd - y
         v = e * e
         self.lyapunov_dv, self._v_prev = v - self._v_prev, v
+        if not self.safe and not (math.isfinite(v) and math.isfinite(r)):
+            self._fail(f"non-finite input at sample {k}")
+        if jacobian is not None and not self.safe:
+            if not math.isfinite(jacobian):
+                self._fail(f"non-finite Jacobian at sample {k}")
+            else:
+                self._track_jacobian(jacobian)
+        if self.switch_k is None:
+            self._maybe_switch_in(k)
+        switched = self.switch_k is not None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and k > self.warmup_samples)
+                    and switched and k > self.switch_k)
         if learning:
-            self.learn(e, ym - y, jacobian)
+            if self.stability:
+                self._check_stability(v)
+            eps = ym - y
+            if math.isfinite(eps):
+                self.learn(e, eps, self._sane_jacobian(jacobian))
         self._regressor(y, r)
-        out = self.u_offset + self.u_scale * self.net.forward(self.x)[0].item()
+        out = self.u_offset + self.u_scale * float(self.net.forward(self.x)[0])
         if self.safe:
             u = self.safe_command
-        elif k < self.warmup_samples:
+        elif not switched:
             u = self.excitation(k)
-        elif not math.isfinite(out):
+        elif not math.isfinite(out) or self._weights_ran_away():
             # Non-finite weights show here first: any NaN weight reaches the output.
-            self._fail("controller output became non-finite")
+            self._fail(f"controller weights diverged at sample {k}")
             u = self.safe_command
         else:
             u = out
+        if self.anti_windup and not self.safe and switched:
+            self._clipped = 1.0 if out > self.u_max else (-1.0 if out < self.u_min else 0.0)
         u = min(self.u_max, max(self.u_min, u))
         self.u_prev = u
         self.k += 1

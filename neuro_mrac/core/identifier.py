@@ -4,16 +4,62 @@
 ``x(k) = [y(k) .. y(k-ny+1), u(k) .. u(k-nu+1)]``, each signal normalised as
 ``(s - offset) / scale`` (Remark 2), trained every sample by momentum
 back-propagation (eq 8) on ``F_i = ((y(k+1) - y_hat(k+1)) / y_scale)^2``.
+
+Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
+
+- ``u_normalisation: actuator``: Remark 2's command offset and scale taken from
+  the actuator range, so the regressor is O(1) whatever the plant's volts.
+- ``rate_normalisation``: the eq 8 step is divided by ``2 (delta + |g|^2)``,
+  ``g = d out / d w`` (NLMS): ``learning_rate`` is then the fraction of the
+  prediction error removed per sample, stable for any signal scale in (0, 2).
+- ``init_output_scale``: the output layer's initial weights scaled.
+- ``weight_limit``: a non-finite prediction, or weights of runaway norm, restore
+  the last healthy weights, stop learning and set ``failure``; the published
+  weights are never NaN.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import seeds
 from neuro_mrac.core.mlp import MLP
+
+# Healthy weights are snapshotted this often (samples): a copy, not an allocation.
+SNAPSHOT_EVERY = 256
+
+
+def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
+    """Remark 2 for u: ``(u_offset, u_scale)``, from the actuator range or as given."""
+    if params.get("u_normalisation", "manual") == "actuator":
+        lo, hi = float(params["u_min"]), float(params["u_max"])
+        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return float(params["u_offset"]), float(params["u_scale"])
+
+
+def normalised_step(net: MLP, error: float, gain: float, step: float, delta: float,
+                    momentum: float) -> None:
+    """One eq 8 momentum step on ``F = error^2`` for ``d F / d out = -2 error gain``, NLMS-scaled.
+
+    Notes
+    -----
+    With ``g = d out / d w`` at the last forward pass, the rate
+    ``alpha = step / (2 (delta + gain^2 |g|^2))`` makes one step change
+    ``gain * out`` by about ``step * error`` (the normalised LMS of adaptive
+    filtering): the step is independent of the scales of x, out and gain.
+    Three in-place vector operations, as ``MLP.train_step``.
+    """
+    g = net.backward(1.0)
+    gg = float(np.dot(g, g))
+    # (1 - gamma) alpha s2 with s2 = -2 error gain: the eq 8 increment is -coef * g.
+    coef = -(1.0 - momentum) * step * error * gain / (delta + gain * gain * gg)
+    g *= coef
+    net.velocity *= momentum
+    net.velocity -= g
+    net.params += net.velocity
 
 
 class Identifier:
@@ -27,13 +73,20 @@ class Identifier:
     def __init__(self, params: dict[str, Any], seed: int) -> None:
         self.ny, self.nu = int(params["y_taps"]), int(params["u_taps"])
         self.y_offset, self.y_scale = float(params["y_offset"]), float(params["y_scale"])
-        self.u_offset, self.u_scale = float(params["u_offset"]), float(params["u_scale"])
+        self.u_offset, self.u_scale = actuator_normalisation(params)
         self.learning_rate = float(params["learning_rate"])
         self.momentum = float(params["momentum"])
+        self.normalised = bool(params.get("rate_normalisation", False))
+        self.rate_delta = float(params.get("rate_delta", 0.1))
+        self.weight_limit = float(params.get("weight_limit", 0.0))
         self.net = MLP(self.ny + self.nu, int(params["hidden"]), 1,
                        seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS),
                        float(params["init_scale"]))
-        self.x = self.net.x      # normalised regressor x(k), built in the network's input buffer
+        self.net.W2 *= float(params.get("init_output_scale", 1.0))
+        self._healthy = self.net.params.copy()
+        self.learning = True
+        self.failure: str | None = None
+        self.x = np.zeros(self.ny + self.nu)     # normalised regressor x(k), u(k) slot last set
         self.k = 0
         self.last_error = float("nan")
         n = self.net
@@ -43,7 +96,30 @@ class Identifier:
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
-        return self.y_offset + self.y_scale * self.net.forward(x)[0].item()
+        return self.y_offset + self.y_scale * float(self.net.forward(x)[0])
+
+    def _fail(self, reason: str) -> None:
+        # The last healthy weights keep the Jacobian finite and meaningful; learning stops.
+        self.net.params[:] = self._healthy
+        self.net.velocity[:] = 0.0
+        self.learning = False
+        self.failure = self.failure or reason
+
+    def _guard(self, y_hat: float) -> bool:
+        """Divergence guard: whether the weights are healthy (snapshotting them if so)."""
+        if not math.isfinite(y_hat):
+            self._fail(f"identifier prediction became non-finite at sample {self.k}")
+            return False
+        p = self.net.params
+        if self.weight_limit > 0.0:
+            norm2 = float(np.dot(p, p))
+            if not norm2 <= self.weight_limit * self.weight_limit:   # also catches NaN
+                self._fail(f"identifier weights ran away at sample {self.k} "
+                           f"(|w|^2 = {norm2:.3g})")
+                return False
+        if self.k % SNAPSHOT_EVERY == 0:
+            self._healthy[:] = p
+        return True
 
     def observe(self, y: float, u_applied: float) -> float | None:
         """Take y(k) and u(k-1); learn; return the prediction of y(k) made at k-1.
@@ -60,7 +136,12 @@ class Identifier:
             y_hat = self.predict(x)
             err = (y - y_hat) / self.y_scale
             self.last_error = y - y_hat
-            self.net.train_step(-2.0 * err, self.learning_rate, self.momentum)  # F_i = err^2
+            if self.learning and self._guard(y_hat) and math.isfinite(err):
+                if self.normalised:
+                    normalised_step(self.net, err, 1.0, self.learning_rate, self.rate_delta,
+                                    self.momentum)
+                else:
+                    self.net.train_step(-2.0 * err, self.learning_rate, self.momentum)
             # Shift: x(k) = [y(k), y(k-1).., u(k)=?, u(k-1)..]
             x[1:] = x[:-1]    # one shift of both tap lines (numpy handles the overlap)
             x[0] = yn

@@ -7,6 +7,7 @@ regressor x(k) that produced the prediction y_hat(k+1) (eq 11, Fig. 8).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -32,11 +33,32 @@ def controller_error_gradient(eps: float, jacobian: float) -> float:
 
 
 class Sensitivity:
-    """Completes the identifier's regressor with u(k) and returns dy_hat(k+1)/du(k)."""
+    """Completes the identifier's regressor with u(k) and returns dy_hat(k+1)/du(k).
+
+    Jacobian sanity gate (``gate_error_ratio`` > 0): the weights payload alone
+    tells how good the identifier is. Its regressor's first entry is the
+    normalised y(k), so the prediction of y(k) this block computed at k-1 from
+    W(k-1), x(k-1) and u(k-1) is scored here, against the output's own change
+    y(k) - y(k-1). Until the RMS of the first is below ``gate_error_ratio``
+    times the RMS of the second (over ``gate_window`` samples), or until
+    ``gate_timeout`` seconds, J = 0 is published: "no trusted sensitivity yet",
+    which keeps the controller in its warm-up (``Controller``'s ``warmup_max``).
+    """
 
     def __init__(self, params: dict[str, Any] | None = None) -> None:
         self._buf: np.ndarray | None = None
         self._views: tuple = ()
+        params = params or {}
+        self.gate_ratio = float(params.get("gate_error_ratio", 0.0))
+        window = int(params.get("gate_window", 100))
+        self.gate_timeout = int(round(float(params.get("gate_timeout", 0.0))
+                                      / float(params.get("sample_time", 1e-3))))
+        self.gate_open = self.gate_ratio <= 0.0
+        self._forget = 1.0 / max(1, window)
+        self._count = 0
+        self._min_count = window
+        self._err2 = self._dy2 = 0.0
+        self._pred = self._y_prev = float("nan")
 
     def _parse(self, payload: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> tuple:
         # Views into the payload, cached while the caller reuses one buffer (the
@@ -50,6 +72,7 @@ class Sensitivity:
         i += h
         w2 = payload[i:i + h]        # first output row of W2 (SISO)
         i += m * h + m
+        self._b2 = payload[i - m:i]
         x_src = payload[i:i + n]
         meta = payload[i + n:i + n + 4]
         self._buf = payload
@@ -72,7 +95,29 @@ class Sensitivity:
         np.dot(W1, x, out=a1)
         a1 += b1
         np.tanh(a1, out=a1)
+        if not self.gate_open:
+            self._score(x_src, a1, w2)
+            if not self.gate_open:
+                return 0.0
         np.multiply(a1, a1, out=a1)
         np.subtract(1.0, a1, out=a1)
         a1 *= w2
         return y_scale / u_scale * float(np.dot(a1, W1[:, slot]))
+
+    def _score(self, x_src: np.ndarray, a1: np.ndarray, w2: np.ndarray) -> None:
+        """Update the gate from y(k) in the regressor and this block's own prediction of it."""
+        yn = float(x_src[0])
+        if self._count > 0:
+            f = self._forget
+            err, dy = yn - self._pred, yn - self._y_prev
+            if math.isfinite(err):
+                self._err2 += f * (err * err - self._err2)
+                self._dy2 += f * (dy * dy - self._dy2)
+        self._count += 1
+        # y_hat(k+1), normalised: w2 . tanh(W1 x + b1) + b2 (a1 still holds tanh here).
+        self._pred = float(np.dot(w2, a1)) + float(self._b2[0])
+        self._y_prev = yn
+        if ((self._count > self._min_count
+             and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
+                or 0 < self.gate_timeout <= self._count):
+            self.gate_open = True

@@ -1,0 +1,56 @@
+# Example 1 (section 5.1), the variant that tracks. Plant eq 17-18, r = sin t,
+# switching reference model eq 19-20, A = 0.01, B = 0.001, network sizes as printed.
+# Changed from config/paper/example1.yaml (everything else as printed):
+# - learning rates: with the NLMS step (rate_normalisation, on by default) the
+#   rate is the fraction of the error removed per sample; the printed 0.002 and
+#   3e-4 learn next to nothing in 1 ms samples (rmse_last_third 0.43).
+# - every robustness option of core/config.py at its default (warm-up amplitude
+#   from the actuator range, Remark 2 from the actuator range, Jacobian sanity,
+#   eq 13-15 check, divergence guards).
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 20.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+    safe_command: 0.0
+plant_sim:
+  ros__parameters:
+    model: example1
+reference_model:
+  ros__parameters:
+    signal: sin
+    amplitude: 1.0
+    frequency: 1.0
+    model: difference
+    a: [0.2, 0.2]
+    b: [1.0]
+    switch_time: 8.0
+    a_after: [0.5]
+    b_after: [0.5]
+augmented_output:
+  ros__parameters:
+    A: [0.01]
+    B: [0.001]
+identifier:
+  ros__parameters:
+    hidden: 5
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.1    # NLMS step (paper: alpha_i = 0.002, plain gradient); the default
+    momentum: 0.01
+controller:
+  ros__parameters:
+    hidden: 8
+    y_taps: 2
+    u_taps: 2
+    r_taps: 2
+    rate_a0: 0.3          # NLMS step (paper: 3e-4, plain gradient); the default
+    rate_a1: 0.3
+    momentum: 0.01
+    warmup: 0.2
+orchestrator:
+  ros__parameters:
+    plant: sim

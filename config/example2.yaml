@@ -1,0 +1,54 @@
+# Example 2 (section 5.2), the variant that tracks. Plant eq 23; Example 1's reference
+# (not printed for Example 2); A = 0.1, B = 0.005; NNI 5-5-1, NNC 6-5-1; u in [-10, 10].
+# Changed from config/paper/example2.yaml: the learning rates (NLMS steps).
+# Every robustness option of core/config.py is at its default (warm-up amplitude
+# from the actuator range, Remark 2 for u from the actuator range, NLMS steps,
+# Jacobian sanity, eq 13-15 rate check, divergence guards).
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 15.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+    safe_command: 0.0
+plant_sim:
+  ros__parameters:
+    model: example2
+reference_model:
+  ros__parameters:
+    # Not printed for Example 2: Example 1's reference and reference model.
+    signal: sin
+    amplitude: 1.0
+    frequency: 1.0
+    model: difference
+    a: [0.2, 0.2]
+    b: [1.0]
+    switch_time: 8.0
+    a_after: [0.5]
+    b_after: [0.5]
+augmented_output:
+  ros__parameters:
+    A: [0.1]
+    B: [0.005]
+identifier:
+  ros__parameters:
+    hidden: 5
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.1    # NLMS step (default); printed 0.002 is a plain-gradient rate that learns little at 1 ms
+    momentum: 0.01
+controller:
+  ros__parameters:
+    hidden: 5
+    y_taps: 2
+    u_taps: 2
+    r_taps: 2
+    rate_a0: 0.3          # NLMS step (default); printed 3e-4 is a plain-gradient rate
+    rate_a1: 0.3
+    momentum: 0.01
+    warmup: 0.2
+orchestrator:
+  ros__parameters:
+    plant: sim

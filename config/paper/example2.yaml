@@ -1,0 +1,73 @@
+# Example 2 (section 5.2) with the paper's values as printed.
+# Plant eq 23: y(k+1) = y(k)/(1+y(k)^2) + (0.2 u(k))^3 (input enters non-linearly).
+# The paper gives no reference for this example: Example 1's (r = sin t, eq 19-20
+# switching at 8 s) is used. The actuator range is not printed either: +-10 as Example 1.
+# NNI 5-5-1 (3 y, 2 u), NNC 6-5-1 (2 y, 2 u, 2 r), rates "as Example 1", 15 s (Fig. 10).
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 15.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+    safe_command: 0.0
+plant_sim:
+  ros__parameters:
+    model: example2
+reference_model:
+  ros__parameters:
+    # Not printed for Example 2: Example 1's reference and reference model.
+    signal: sin
+    amplitude: 1.0
+    frequency: 1.0
+    model: difference
+    a: [0.2, 0.2]
+    b: [1.0]
+    switch_time: 8.0
+    a_after: [0.5]
+    b_after: [0.5]
+augmented_output:
+  ros__parameters:
+    A: [0.1]
+    B: [0.005]
+identifier:
+  ros__parameters:
+    hidden: 5
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.002
+    momentum: 0.01
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+sensitivity:
+  ros__parameters:
+    gate_error_ratio: 0.0    # Jacobian sanity gate off
+controller:
+  ros__parameters:
+    hidden: 5
+    y_taps: 2
+    u_taps: 2
+    r_taps: 2
+    rate_a0: 0.0003
+    rate_a1: 0.3
+    momentum: 0.01
+    warmup: 0.2
+    excitation: uniform
+    excitation_amplitude: 1.0
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+    excitation_range_fraction: 0.0
+    warmup_max: 0.0
+    jacobian_floor: 0.0
+    stability_check: false
+    anti_windup: false
+orchestrator:
+  ros__parameters:
+    plant: sim

@@ -1,0 +1,74 @@
+# Example 5, noisy model (eq 37-38), with the paper's values as printed:
+# L(k+1) = L(k) + fp(u(k)(1 + D1)) + D2, D1 = 0 when u = 0.
+# The noise powers are not printed (only Fig. 17): D1 std 0.1 (10 % pump gain),
+# D2 std 0.002 gal per sample, each band-limited by holding it 10 ms.
+# Step commands for the volume, yd = r (no reference model): levels 2, 5, 8, 4, 6, 3 gal,
+# 5 s each (not printed: a sequence over 0-10 gal). A = 0.8, B = 0.1 (eq 36).
+# NNI 5-6-1 (3 y, 2 u: "three plant and three input delays" does not fit 5 inputs),
+# alpha_i 0.001, gamma_i 0.1; NNC 8-5-1 (2 y, 4 u, 2 r), alpha_c 5e-4 constant, gamma_c 0.01.
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 30.0
+    mode: lockstep
+    u_min: -10.0
+    u_max: 10.0
+    safe_command: 0.0
+plant_sim:
+  ros__parameters:
+    model: two_tank_noisy
+    y0: 2.0
+    noise_input: 0.1       # D1 (not printed)
+    noise_output: 0.002    # D2 (not printed)
+    noise_hold: 0.01
+reference_model:
+  ros__parameters:
+    signal: steps
+    levels: [2.0, 5.0, 8.0, 4.0, 6.0, 3.0]
+    step_period: 5.0
+    model: identity
+augmented_output:
+  ros__parameters:
+    A: [0.8]
+    B: [0.1]
+identifier:
+  ros__parameters:
+    hidden: 6
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.001
+    momentum: 0.1
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+sensitivity:
+  ros__parameters:
+    gate_error_ratio: 0.0    # Jacobian sanity gate off
+controller:
+  ros__parameters:
+    hidden: 5
+    y_taps: 2
+    u_taps: 4
+    r_taps: 2
+    rate_a0: 0.0005
+    rate_a1: 0.0     # a constant rate as printed
+    momentum: 0.01
+    warmup: 0.2
+    excitation: uniform
+    excitation_amplitude: 1.0
+    # The robustness options, off: the scheme exactly as printed.
+    u_normalisation: manual
+    rate_normalisation: false
+    init_output_scale: 1.0
+    weight_limit: 0.0
+    excitation_range_fraction: 0.0
+    warmup_max: 0.0
+    jacobian_floor: 0.0
+    stability_check: false
+    anti_windup: false
+orchestrator:
+  ros__parameters:
+    plant: sim
