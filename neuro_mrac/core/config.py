@@ -79,9 +79,11 @@ _NETWORK_NORMALISATION = {
 # Robustness options of the learning blocks. Each is off in config/paper/ (the paper's
 # scheme as printed) and on by default, with defaults that track every example.
 _ROBUST_COMMON = {
-    "u_normalisation": _p("actuator", "Remark 2 for the command: actuator (u_offset, u_scale "
-                          "= centre and half-width of [u_min, u_max]) or manual (u_offset, "
-                          "u_scale as given)", choices=("actuator", "manual")),
+    "u_normalisation": _p("auto", "Remark 2 for the command: actuator (u_offset, u_scale = "
+                          "centre and half-width of [u_min, u_max]), manual (u_offset, u_scale "
+                          "as given), auto (actuator when the range is narrower than the "
+                          "default +-1e3, i.e. an actuator range was given; else manual)",
+                          choices=("auto", "actuator", "manual")),
     "rate_normalisation": _p(True, "NLMS step: the eq 8 rate is divided by "
                              "2 (rate_delta + |d out/d w|^2 g^2), g the output gain, so "
                              "learning_rate / rate_a0 is the fraction of the error corrected "

@@ -11,7 +11,7 @@ Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``), each
 using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 
 - ``excitation_range_fraction``: warm-up amplitude from the actuator range.
-- ``u_normalisation: actuator``: Remark 2 for u from the actuator range.
+- ``u_normalisation``: Remark 2 for u from the actuator range.
 - ``rate_normalisation``: NLMS step (``identifier.normalised_step``) with gain
   ``J u_scale / y_scale``: ``rate_a0`` is the fraction of eps removed per step.
 - ``init_output_scale``: the output layer starts small (u near u_offset at switch-in).

@@ -7,8 +7,8 @@ back-propagation (eq 8) on ``F_i = ((y(k+1) - y_hat(k+1)) / y_scale)^2``.
 
 Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
 
-- ``u_normalisation: actuator``: Remark 2's command offset and scale taken from
-  the actuator range, so the regressor is O(1) whatever the plant's volts.
+- ``u_normalisation: auto|actuator``: Remark 2's command offset and scale taken
+  from the actuator range (auto: when one was given), so the regressor is O(1) whatever the plant's volts.
 - ``rate_normalisation``: the eq 8 step is divided by ``2 (delta + |g|^2)``,
   ``g = d out / d w`` (NLMS): ``learning_rate`` is then the fraction of the
   prediction error removed per sample, stable for any signal scale in (0, 2).
@@ -28,14 +28,17 @@ import numpy as np
 from neuro_mrac.core import seeds
 from neuro_mrac.core.mlp import MLP
 
+# The shared default of |u_min|, |u_max|: no actuator range given.
+UNBOUNDED = 1e3
 # Healthy weights are snapshotted this often (samples): a copy, not an allocation.
 SNAPSHOT_EVERY = 256
 
 
 def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
     """Remark 2 for u: ``(u_offset, u_scale)``, from the actuator range or as given."""
-    if params.get("u_normalisation", "manual") == "actuator":
-        lo, hi = float(params["u_min"]), float(params["u_max"])
+    mode = params.get("u_normalisation", "manual")
+    lo, hi = float(params.get("u_min", -UNBOUNDED)), float(params.get("u_max", UNBOUNDED))
+    if mode == "actuator" or (mode == "auto" and (lo > -UNBOUNDED or hi < UNBOUNDED)):
         return 0.5 * (lo + hi), 0.5 * (hi - lo)
     return float(params["u_offset"]), float(params["u_scale"])
 

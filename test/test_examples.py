@@ -1,0 +1,55 @@
+"""The shipped examples: each tracking config meets its target on seed 0; paper configs run.
+
+Targets: Examples 1-3 rmse_last_third <= 0.03; Example 5 (noise-free) <= 5 % of the
+commanded volume range; Example 4 bounded (not diverged). Every run must also
+`track` in the sweep's sense (neuro_mrac.sweep.tracks).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.loop import run_loop
+from neuro_mrac.sweep import tracks
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "config"
+
+
+def summary(path: Path, **overrides) -> dict:
+    return run_loop(load_config(path, {"seed": 0, **overrides}), record_weights=False).summary()
+
+
+@pytest.mark.parametrize("name", ["example1", "example2", "example3"])
+def test_examples_1_to_3_track_within_0_03(name):
+    """seed 0, full duration: rmse over the last third <= 0.03, no divergence."""
+    s = summary(CONFIGS / f"{name}.yaml")
+    assert not s["diverged"], s["failure"]
+    assert s["rmse_last_third"] <= 0.03, s
+    assert tracks(s)
+
+
+def test_example5_tracks_within_5_percent_of_the_volume_range():
+    """noise-free two tanks: rmse_last_third <= 5 % of the commanded range."""
+    s = summary(CONFIGS / "example5.yaml")
+    assert not s["diverged"], s["failure"]
+    assert s["rmse_last_third"] <= 0.05 * s["yd_peak_to_peak"], s
+
+
+@pytest.mark.xfail(reason="not met: config/example4.yaml stays bounded on 6 of 10 seeds, and "
+                          "seed 0 runs away (doc/results.md)", strict=False)
+def test_example4_is_stabilised():
+    """the unstable G(s) = 2s/(s^2-1) stays bounded under the controller."""
+    s = summary(CONFIGS / "example4.yaml")
+    assert not s["diverged"], s["failure"]
+
+
+@pytest.mark.parametrize("path", sorted((CONFIGS / "paper").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_paper_configs_run(path):
+    """the paper's values as printed load and run (a short run; no tracking claim)."""
+    s = summary(path, duration=1.0)
+    assert s["samples"] > 0

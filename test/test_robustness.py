@@ -1,0 +1,217 @@
+"""Robustness options of core/config.py: each changes behaviour as claimed; quick sweeps."""
+
+from __future__ import annotations
+
+import math
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from neuro_mrac.core.config import from_dict, load_config, resolve
+from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.identifier import Identifier, normalised_step
+from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.mlp import MLP
+from neuro_mrac.core.sensitivity import Sensitivity
+from neuro_mrac.errors import UsageError
+from neuro_mrac.sweep import parse_seeds, sweep, tracks
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "config"
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # user_plant
+
+
+def raw(name: str) -> dict:
+    return yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+
+
+def run(raw_cfg: dict, **shared) -> dict:
+    raw_cfg["/**"]["ros__parameters"].update(shared)
+    return run_loop(from_dict(raw_cfg), record_weights=False)
+
+
+# Shortened runs where the dynamics allow; the tracking threshold is never loosened.
+QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0)]
+
+
+@pytest.mark.parametrize("name, duration", QUICK)
+def test_quick_sweep_tracks(name, duration):
+    """a few seeds per example, shortened: every one tracks (not diverged, <= 5 % of ptp)."""
+    result = sweep(CONFIGS / f"{name}.yaml", [1, 2, 3], duration, jobs=2)
+    bad = [(r["seed"], r["rmse_last_third"], r["failure"]) for r in result["runs"]
+           if not r["tracks"]]
+    assert not bad
+
+
+def test_sweep_json_shape_and_seed_parsing():
+    """runs in seed order with a tracks flag; median row; bad seed ranges refused."""
+    result = sweep(CONFIGS / "example1.yaml", [0, 1], 1.0, jobs=1)
+    assert [r["seed"] for r in result["runs"]] == [0, 1]
+    assert {"tracks", "rmse_last_third", "identifier_rmse_last_third"} <= set(result["runs"][0])
+    assert result["median"]["seeds"] == 2
+    assert parse_seeds("0-3,7") == [0, 1, 2, 3, 7]
+    for bad in ("5-2", "x", "-1", "1-"):
+        with pytest.raises(UsageError):
+            parse_seeds(bad)
+
+
+def test_user_plant_tracks_with_default_rates():
+    """a plant no config was tuned on: only plant, reference and actuator range set."""
+    cfg = {"/**": {"ros__parameters": {"duration": 8.0, "u_min": -3.0, "u_max": 3.0,
+                                       "seed": 0}},
+           "plant_sim": {"ros__parameters": {"model": "user_plant:SaturatingPlant"}},
+           "reference_model": {"ros__parameters": {"signal": "sin", "amplitude": 0.5}}}
+    for seed in (0, 1):
+        s = run(cfg, seed=seed).summary()
+        assert tracks(s), s
+
+
+def test_divergence_guard_gives_safe_output_and_reports_failure():
+    """a controller forced to diverge: safe output, no NaN, failure named, no warnings."""
+    cfg = raw("example1")
+    c = cfg["controller"]["ros__parameters"]
+    c.update(rate_normalisation=False, rate_a0=100.0, stability_check=False, anti_windup=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # no RuntimeWarning flood either
+        traj = run(cfg, duration=1.0)
+    assert traj.failure and "controller" in traj.failure
+    assert traj.summary()["diverged"]
+    u = traj.u[np.isfinite(traj.y)]
+    assert np.isfinite(u).all()
+    assert (traj.field("controller/status", "safe")[-10:] == 1.0).all()
+    assert (u[-10:] == 0.0).all()               # safe_command
+
+
+def test_identifier_guard_keeps_weights_finite():
+    """an identifier forced to diverge restores healthy weights, stops, reports failure."""
+    ident = Identifier(resolve("identifier", {"rate_normalisation": False,
+                                              "learning_rate": 100.0, "weight_limit": 1e4}), 0)
+    rng = np.random.default_rng(0)
+    y = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(200):
+            ident.observe(y, float(rng.uniform(-1, 1)))
+            y = float(rng.uniform(-1, 1))
+    assert ident.failure and not ident.learning
+    assert np.isfinite(ident.weights_payload()).all()
+
+
+def test_nlms_step_corrects_a_fixed_fraction_whatever_the_scale():
+    """rate_normalisation: one step removes ~step of the error, for any input scale."""
+    for scale in (0.01, 1.0, 100.0):
+        net = MLP(3, 5, 1, np.random.default_rng(1))
+        x = scale * np.array([0.3, -0.2, 0.5])
+        before = float(net.forward(x)[0])
+        normalised_step(net, 1e-3, 1.0, 0.5, 1e-12, 0.0)
+        after = float(net.forward(x)[0])
+        assert (after - before) / 1e-3 == pytest.approx(0.5, rel=0.05)
+
+
+def controller(**kw) -> Controller:
+    p = resolve("controller", {"u_min": -2.0, "u_max": 2.0, "warmup": 0.01,
+                               "warmup_max": 0.05, **kw})
+    return Controller(p, 0)
+
+
+def test_actuator_normalisation_and_excitation_from_range():
+    """Remark 2 and the warm-up amplitude come from [u_min, u_max]."""
+    c = controller(excitation_range_fraction=0.5)
+    assert (c.u_offset, c.u_scale) == (0.0, 2.0)
+    us = [c.step(k, 0.0, 0.0, 0.0, None, None) for k in range(10)]
+    assert max(abs(u) for u in us) <= 1.0 and max(abs(u) for u in us) > 0.5
+    assert Controller(resolve("controller", {}), 0).u_scale == 1.0   # no range: manual
+
+
+def test_init_output_scale_zero_starts_at_u_offset():
+    """NNC's output layer starts at zero: no random kick at switch-in."""
+    c = controller(init_output_scale=0.0, warmup=0.0, warmup_max=0.0)
+    assert c.step(0, 0.3, 0.5, 0.2, None, None) == 0.0
+
+
+def test_warmup_extends_until_the_jacobian_is_sane():
+    """J = 0 (gate closed) keeps the excitation on up to warmup_max; a steady J ends it."""
+    c = controller()
+    for k in range(60):
+        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert c.switch_k == 50                        # warmup_max / Ts
+    c = controller()
+    for k in range(60):
+        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
+    assert c.switch_k == 10                        # warmup / Ts
+
+
+def test_jacobian_floor_keeps_the_learned_sign():
+    """after switch-in a wrong-signed or tiny J is replaced by sign * floor."""
+    c = controller(jacobian_floor=0.1)
+    for k in range(20):
+        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
+    assert c._sane_jacobian(-0.5) == pytest.approx(0.1 * c.j_floor / 0.1)
+    assert c._sane_jacobian(0.6) == 0.6
+    assert c.j_floor > 0.0 and c._sane_jacobian(0.0) == c.j_floor
+
+
+def test_sensitivity_gate_publishes_zero_until_the_identifier_predicts():
+    """the gate holds J = 0 while the identifier's error is large, opens once it is small."""
+    p = resolve("identifier", {"learning_rate": 0.5})
+    ident = Identifier(p, 0)
+    sens = Sensitivity(resolve("sensitivity", {"gate_window": 50, "gate_error_ratio": 0.2,
+                                               "gate_timeout": 0.0}))
+    rng = np.random.default_rng(0)
+    y, u, js, opened = 0.0, 0.0, [], None
+    for k in range(4000):
+        ident.observe(y, u)
+        u = float(rng.uniform(-1, 1))
+        js.append(sens.jacobian(ident.weights_payload(), u, ident.weights_shapes))
+        if sens.gate_open and opened is None:
+            opened = k
+        y = 0.5 * y + u
+    assert opened is not None and opened > 50
+    assert all(j == 0.0 for j in js[:opened]) and js[-1] != 0.0
+
+
+def test_stability_check_reduces_the_rate_when_delta_v_fails():
+    """eq 13-15: a growing |e| (Delta V > 0) shrinks alpha_c; a shrinking one restores it."""
+    def rates(errors, check):
+        c = controller(warmup=0.0, warmup_max=0.0, stability_check=check, rate_a1=0.0,
+                       stability_dead_zone=0.0, anti_windup=False)
+        out = []
+        for k, e in enumerate(errors):
+            c.step(k, -e, 0.0, 0.0, 0.01, 0.5)
+            out.append(c.learning_rate)
+        return out, c
+    growing = [0.1 * 1.05 ** k for k in range(30)]
+    on, c = rates(growing, True)
+    off, _ = rates(growing, False)
+    assert on[-1] < 0.2 * off[-1] and c.stability_failures > 20
+    assert math.isclose(off[-1], 0.3)
+    shrinking = growing + [growing[-1] * 0.9 ** k for k in range(1, 300)]
+    on, _ = rates(shrinking, True)
+    assert on[-1] > 0.9 * 0.3
+
+
+def test_anti_windup_skips_steps_past_the_limit():
+    """a saturated command is not pushed further: the step is skipped (rate 0)."""
+    c = controller(warmup=0.0, warmup_max=0.0, init_output_scale=0.0, stability_check=False)
+    c.net.b2[:] = 5.0                          # out = 10 > u_max = 2: clipped high
+    c.step(0, 0.0, 0.0, 0.0, None, None)
+    c.step(1, 0.0, 0.0, 1.0, 1.0, 0.5)           # eps > 0, J > 0: wants more u
+    assert c.learning_rate == 0.0
+    c.step(2, 0.0, 0.0, -1.0, -1.0, 0.5)         # wants less u: learns
+    assert c.learning_rate > 0.0
+
+
+def test_paper_configs_keep_every_option_off():
+    """config/paper/ runs the scheme as printed: the robustness options are off."""
+    for path in sorted((CONFIGS / "paper").glob("*.yaml")):
+        cfg = load_config(path)
+        c, i = cfg.params("controller"), cfg.params("identifier")
+        assert not c["rate_normalisation"] and not i["rate_normalisation"]
+        assert not c["stability_check"] and not c["anti_windup"]
+        assert c["jacobian_floor"] == 0.0 and c["excitation_range_fraction"] == 0.0
+        assert c["u_normalisation"] == i["u_normalisation"] == "manual"
+        assert cfg.params("sensitivity")["gate_error_ratio"] == 0.0
