@@ -8,7 +8,8 @@ back-propagation (eq 8) on ``F_i = ((y(k+1) - y_hat(k+1)) / y_scale)^2``.
 Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
 
 - ``u_normalisation: auto|actuator``: Remark 2's command offset and scale taken
-  from the actuator range (auto: when one was given), so the regressor is O(1) whatever the plant's volts.
+  from the actuator range (auto: when one was given), so the regressor is O(1)
+  whatever the plant's volts.
 - ``rate_normalisation``: the eq 8 step is divided by ``2 (delta + |g|^2)``,
   ``g = d out / d w`` (NLMS): ``learning_rate`` is then the fraction of the
   prediction error removed per sample, stable for any signal scale in (0, 2).
