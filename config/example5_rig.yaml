@@ -1,0 +1,67 @@
+# Example 5 against the rig as section 5.5.1 describes it (model two_tank_rig): DC pump
+# with a 1 V dead band, AC pump on/off at full power for any negative u, volume held in
+# [0, 10] gal, pump-gain noise D1 and level measurement noise D2. The graph this file
+# configures is the one pointed at the hardware: same limits, same safe command.
+# Volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
+# Identifier and controller as config/example5.yaml (eq 35 model) except one option:
+# stability_check is off. On the rig the hold region u in [0, 1) V moves nothing, so
+# Delta V > 0 after every step command until u leaves the dead band, and the eq 13-15
+# check then shrinks the rate exactly when the controller has to move: with it on, 3 of
+# 4 seeds lost the volume (drained to 0 or filled to the brim); with it off all
+# settle (doc/safety.md has the figures).
+/**:
+  ros__parameters:
+    sample_time: 0.001
+    seed: 0
+    duration: 30.0
+    mode: lockstep
+    u_min: -10.0          # V: any negative u runs the AC (drain) pump at full power
+    u_max: 10.0           # V: DC (fill) pump
+    safe_command: 0.0     # V: inside the DC dead band and not negative: both pumps off
+plant_sim:
+  ros__parameters:
+    model: two_tank_rig
+    y0: 2.0
+    capacity: 10.0        # gal
+    dead_band: 1.0        # V
+    noise_input: 0.1      # D1: relative pump-gain noise (std)
+    noise_output: 0.002   # D2: level measurement noise (gal, std)
+    noise_hold: 0.01      # s: band-limited (each value held 10 ms)
+    watchdog_timeout: 0.2 # s without a valid command: pumps off
+reference_model:
+  ros__parameters:
+    signal: steps
+    levels: [2.0, 5.0, 8.0, 4.0, 6.0, 3.0]
+    step_period: 5.0
+    model: identity
+augmented_output:
+  ros__parameters:
+    A: [0.8]
+    B: [0.1]
+identifier:
+  ros__parameters:
+    hidden: 6
+    y_taps: 3
+    u_taps: 2
+    learning_rate: 0.1
+    momentum: 0.1
+    y_offset: 5.0
+    y_scale: 5.0
+controller:
+  ros__parameters:
+    hidden: 5
+    y_taps: 2
+    u_taps: 4
+    r_taps: 2
+    rate_a0: 0.3
+    rate_a1: 0.0
+    momentum: 0.01
+    warmup: 0.2
+    y_offset: 5.0
+    y_scale: 5.0
+    r_offset: 5.0
+    r_scale: 5.0
+    stability_check: false
+orchestrator:
+  ros__parameters:
+    plant: sim
