@@ -166,8 +166,9 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         status.append(ctrl.status)
         j = sens.jacobian(w, u, shapes)
         sens_s.append((j,))
-        if ctrl.failure and failure is None:
-            failure = ctrl.failure
+        if failure is None and (ctrl.failure or ident.failure):
+            failure = (f"controller: {ctrl.failure}" if ctrl.failure
+                       else f"identifier: {ident.failure}")
         if k == n - 1:
             break
         y = float(plant.step(u))
