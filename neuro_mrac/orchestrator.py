@@ -56,6 +56,48 @@ EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 CAPTURE_TOPICS = tuple(t for t in topics.DATA_TOPICS if t is not topics.IDENTIFIER_WEIGHTS)
 
 
+# Stop order: what drives the actuator first, so the plant never sees a command after
+# it stopped; the recorder last, so it records the plant's safe-stop report.
+STOP_ORDER = (("controller",), LOOP_NODES, (RECORDER,))
+# Learner failures a node reports in its stats (the divergence guards of core/).
+NODE_FAILURE_KEYS = (("controller", "controller_failure"), ("identifier", "identifier_failure"))
+
+
+def discovery_env(exp: dict[str, Any]) -> dict[str, str]:
+    """The discovery variables of the config's ``discovery`` and ``static_peers``.
+
+    The config is authoritative (an inherited value is overridden): reaching off this
+    host, where anything could command the plant, is an explicit setting.
+    """
+    return {"ROS_AUTOMATIC_DISCOVERY_RANGE":
+            "SUBNET" if exp.get("discovery") == "subnet" else "LOCALHOST",
+            "ROS_STATIC_PEERS": str(exp.get("static_peers", "") or "")}
+
+
+def apply_discovery(env: Any, exp: dict[str, Any]) -> None:
+    """Set (or clear) the discovery variables in ``env`` (a dict or ``os.environ``)."""
+    for key, value in discovery_env(exp).items():
+        if value:
+            env[key] = value
+        else:
+            env.pop(key, None)
+
+
+def stop_in_order(children: list[Child], grace: tuple[float, float]) -> dict[str, str]:
+    """:func:`stop_children` group by group in ``STOP_ORDER`` (each group fully first)."""
+    how: dict[str, str] = {}
+    done: set[str] = set()
+    for group in STOP_ORDER:
+        batch = [c for c in children if c.name in group and c.name not in done]
+        if batch:
+            how.update(stop_children(batch, grace))
+            done.update(c.name for c in batch)
+    rest = [c for c in children if c.name not in done]
+    if rest:
+        how.update(stop_children(rest, grace))
+    return how
+
+
 class RunFailedError(Exception):
     """The run cannot go on; the message says why (names the node when one is to blame)."""
 
@@ -427,10 +469,10 @@ class Run:
         return cmd
 
     def child_env(self, domain: int) -> dict[str, str]:
-        """The children's environment: our domain, localhost discovery unless set."""
+        """The children's environment: our domain, the config's discovery settings."""
         env = dict(os.environ)
         env["ROS_DOMAIN_ID"] = str(domain)
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        apply_discovery(env, self.exp)
         env["PYTHONUNBUFFERED"] = "1"
         return env
 
@@ -507,7 +549,7 @@ class Run:
         if self.bag_path is not None:
             self.bag_path.parent.mkdir(parents=True, exist_ok=True)
         os.environ["ROS_DOMAIN_ID"] = str(self.domain)
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        apply_discovery(os.environ, self.exp)
         old_handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
         def on_signal(signum: int, frame: Any) -> None:
@@ -537,7 +579,7 @@ class Run:
                 else DEATH_STOP_S
             if self.failure and self.progress:
                 sys.stderr.write("\n")
-            how = stop_children(self.children, grace)
+            how = stop_in_order(self.children, grace)
             self._shutdown_ros()
             lock.release()
             for s, h in old_handlers.items():
@@ -548,8 +590,8 @@ class Run:
         print(text)
         if self.args.json:
             Path(self.args.json).write_text(text + "\n")
-        if self.failure:
-            print(f"neuro-mrac run: {self.failure}", file=sys.stderr)
+        if self.failure or summary.get("failure"):
+            print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
         if interrupted is not None:
             print("neuro-mrac run: interrupted; every process stopped", file=sys.stderr)
             return EXIT_INTERRUPTED if interrupted.signum == signal.SIGINT else EXIT_TERMINATED
@@ -728,6 +770,9 @@ class Run:
 
         stats = {c.name: c.stats() for c in self.children}
         st = self.status or {}
+        node_failure = next((f"{name}: {(stats.get(name) or {})[key]}"
+                             for name, key in NODE_FAILURE_KEYS
+                             if (stats.get(name) or {}).get(key)), None)
         samples = int(st.get("produced", st.get("k", -1) + 1)) if st else 0
         plant_wall = float(st.get("wall_s", 0.0)) if st else 0.0
         out: dict[str, Any] = {
@@ -740,7 +785,7 @@ class Run:
             "run_wall_s": wall_total,
             "deadline_misses": int(st.get("deadline_misses", 0)),
             "jitter": st.get("jitter"),
-            "failure": self.failure or st.get("failure"),
+            "failure": self.failure or st.get("failure") or node_failure,
             "interrupted": interrupted is not None,
             "bag": str(self.bag_path) if self.bag_path else None,
             "logs": str(logs),
@@ -792,7 +837,9 @@ class Run:
                          **{t.replace("/", "."): v for t, v in signals.items()})
         out["metrics"] = metrics
         out["metrics_source"] = source_name
+        out["diverged"] = bool(node_failure or (metrics or {}).get("diverged"))
         out["ok"] = bool(self.failure is None and interrupted is None and not lost
+                         and node_failure is None
                          and not st.get("failure") and samples == self.samples
                          and metrics is not None and not metrics.get("diverged"))
         return out

@@ -112,7 +112,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "autostart": _p(False, "lockstep: start publishing y(0) once every link of this node "
                         "matched, without waiting for graph/start (for ros2 run)"),
         "watchdog_timeout": _p(0.5, "seconds without a valid command before the plant "
-                               "applies safe_command (realtime mode; 0 disables)", 0.0, 1e3),
+                               "applies safe_command until commands return (realtime: "
+                               "steps with it; lockstep: holds it as the applied command "
+                               "and reports it; 0 disables)", 0.0, 1e3),
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
                                   "safe_command")},
     },
@@ -234,6 +236,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "ready_timeout": _p(20.0, "seconds to wait for every link of the graph to match",
                             0.1, 1e4),
         "stall_timeout": _p(5.0, "seconds a lockstep run may make no progress", 0.1, 1e4),
+        "discovery": _p("localhost", "DDS discovery of every node it starts: localhost (this "
+                         "host only, so nothing elsewhere on the network can command "
+                         "the plant) or subnet (e.g. a plant on another host)",
+                         choices=("localhost", "subnet")),
+        "static_peers": _p("", "ROS_STATIC_PEERS for the nodes it starts: ';'-separated "
+                           "addresses of hosts to discover (e.g. the plant's), also "
+                           "with discovery: localhost; empty: none"),
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "pipelined")},
     },
 }

@@ -643,6 +643,10 @@ def run_node(cls: type[LoopNode], args: list[str] | None = None) -> int:
         if node is not None:
             print(STATS_PREFIX + json.dumps(node.stats(), sort_keys=True), flush=True)
             try:
+                # Reliable to the end: a writer destroyed with unacked samples loses
+                # them (a recorder stopped after this node would miss the last ones).
+                for pub, _ in node._pubs.values():
+                    pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
                 node.node.destroy_node()
             except Exception:  # noqa: BLE001 - shutting down anyway
                 pass

@@ -25,14 +25,26 @@ class IdentifierNode(LoopNode):
         self.add_output(topics.IDENTIFIER_WEIGHTS,
                         Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))
         self.add_output(topics.IDENTIFIER_PREDICTION)
+        self._reported_failure = False
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
         y, u_applied = (float(v) for v in inputs[OUT])
         y_hat = self.ident.observe(y, u_applied)
+        if self.ident.failure and not self._reported_failure:
+            self._reported_failure = True
+            self.log.error(f"sample {k}: {self.ident.failure}; learning stopped at the last "
+                           "healthy weights")
         self.publish(topics.IDENTIFIER_WEIGHTS.name, k, self.ident.weights_payload())
         if y_hat is not None:  # the prediction of y(k), made at k-1, travels as sample k-1
             self.publish(topics.IDENTIFIER_PREDICTION.name, k - 1, (y_hat,))
+
+
+    def stats(self) -> dict:
+        """Counters plus the identifier's divergence-guard failure, if any."""
+        out = super().stats()
+        out["identifier_failure"] = self.ident.failure
+        return out
 
 
 def main(args: list[str] | None = None) -> None:

@@ -5,6 +5,10 @@ y(k+1) as soon as u(k) arrives, until the run's N samples are out.
 realtime: sample on a wall-clock schedule k*Ts; a u(k) not there by sample
 k+1 is not waited for (the last command is held and a deadline miss counted),
 and the publishing jitter against the schedule is recorded.
+Both modes: no valid command for ``watchdog_timeout`` s engages the watchdog
+(safe_command becomes the applied command, reported once in the log, on
+``graph/status`` and in the stats) until commands return; the end of the run
+and any shutdown apply safe_command too (doc/plant_contract.md).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from neuro_mrac.core.plants import make_plant
 from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
 
 STATUS_PERIOD_S = 0.2
+WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
+SAFE_STOP_ACK_S = 0.5     # at shutdown, wait this long for the safe-stop report to be acked
 
 
 def jitter_summary(jitter_s: list[float]) -> dict[str, float]:
@@ -63,6 +69,14 @@ class PlantSimNode(LoopNode):
         self.jitter: list[float] = []
         self.t_start = self.t_end = 0.0
         self.last_command_t = 0.0
+        # Watchdog (as a hardware driver has): no valid command for watchdog_timeout s
+        # -> safe_command is the applied command until commands return.
+        self.watchdog_engaged = False
+        self.watchdog_engagements = 0
+        self.watchdog_latency_s: list[float] = []   # last command -> engagement, per event
+        self.safe_stop: dict[str, Any] | None = None
+        if self.watchdog > 0:
+            self.every(min(WATCHDOG_POLL_S, self.watchdog / 4), self._check_watchdog)
         self.every(STATUS_PERIOD_S, self._status)
         self.last_progress_t = time.monotonic()
         self._stall_logged = -1
@@ -109,6 +123,7 @@ class PlantSimNode(LoopNode):
         if failure:
             self.failure = failure
             self.log.error(failure)
+        self.u_held = self.safe_command   # the run is over: nothing may stay switched on
         self._status()
 
     # ------------------------------------------------------------ commands
@@ -132,13 +147,15 @@ class PlantSimNode(LoopNode):
                           f"command for sample {k}, plant at sample {self.k}")
             else:
                 self.pending[k] = self._command_value(float(payload[0]))
-                self.last_command_t = time.monotonic()
+                self._command_arrived()
             return
         if k != self.k:
             self.drop(name, "stale" if k < self.k else "future",
                       f"command for sample {k}, plant waits for {self.k}")
             return
         u = self._command_value(float(payload[0]))
+        self.u_held = u
+        self._command_arrived()
         if k >= self.n - 1:
             self._finish()
             return
@@ -155,16 +172,65 @@ class PlantSimNode(LoopNode):
                 self.misses += 1
                 if len(self.miss_samples) < 100:
                     self.miss_samples.append(k)
-                if self.watchdog > 0 and now - self.last_command_t > self.watchdog:
-                    u = self.safe_command
-                else:
-                    u = self.u_held
+                self._check_watchdog()
+                u = self.safe_command if self.watchdog_engaged else self.u_held
             self.u_held = u
             if k >= self.n - 1:
                 self._finish()
                 return
             y = float(self.plant.step(u))
             self._emit(k + 1, y, u, self.t_start + (k + 1) * self.ts)
+
+    # ------------------------------------------------------------ watchdog / safe stop
+    def _check_watchdog(self) -> None:
+        """Engage when no valid command came for watchdog_timeout s during the run."""
+        if self.watchdog <= 0 or self.watchdog_engaged or not self.started or self.done:
+            return
+        silent = time.monotonic() - self.last_command_t
+        if silent <= self.watchdog:
+            return
+        self.watchdog_engaged = True
+        self.watchdog_engagements += 1
+        self.watchdog_latency_s.append(silent)
+        # realtime: the next samples step with it; lockstep: held as the applied command
+        # (a lockstep plant steps only on a command, but a driver's output stays on).
+        self.u_held = self.safe_command
+        if self.watchdog_engagements == 1:
+            self.log.warning(f"watchdog: no valid {topics.PLANT_COMMAND.name} for "
+                             f"{silent:.3f} s (timeout {self.watchdog:g} s) at sample "
+                             f"{self.k}: applying safe_command = {self.safe_command:g} "
+                             "(further engagements are only counted)")
+        self._status()
+
+    def _command_arrived(self) -> None:
+        """A valid command: feed the watchdog, release it if it was engaged."""
+        self.last_command_t = time.monotonic()
+        if self.watchdog_engaged:
+            self.watchdog_engaged = False
+            if self.watchdog_engagements == 1:
+                self.log.info(f"watchdog: commands resumed at sample {self.k}")
+            self._status()
+
+    def spin(self) -> None:
+        """Spin; whatever ends it (end of run, SIGINT, SIGTERM, an error), stop safe."""
+        try:
+            super().spin()
+        finally:
+            self._stop_safe()
+
+    def _stop_safe(self) -> None:
+        """Apply safe_command and say so: one log line, graph/status, the final stats."""
+        self.u_held = self.safe_command
+        self.safe_stop = {"u_applied": self.safe_command, "k": self.k, "started": self.started}
+        self.log.info(f"stopping: applied safe_command = {self.safe_command:g}")
+        report = {"node": self.NAME, "event": "safe_stop", "k": self.k, "done": self.done,
+                  "samples": self.n, "u_applied": self.safe_command, "safe": True}
+        try:
+            self.publish_json(self.status_pub, report)
+            self.status_pub.wait_for_all_acked(
+                self._rclpy.duration.Duration(seconds=SAFE_STOP_ACK_S))
+        except Exception as exc:  # noqa: BLE001 - the context may already be shut down
+            self.log.warning(f"safe-stop report not sent: {exc}")
 
     def _check_command_stall(self) -> None:
         if self.mode != "lockstep" or not self.started or self.done:
@@ -184,7 +250,10 @@ class PlantSimNode(LoopNode):
         samples = self.k + 1
         report = {"node": self.NAME, "k": self.k, "samples": self.n, "done": self.done,
                   "mode": self.mode, "deadline_misses": self.misses,
-                  "wall_s": wall, "samples_per_s": samples / wall}
+                  "wall_s": wall, "samples_per_s": samples / wall,
+                  "u_applied": self.u_held, "watchdog": self.watchdog_engaged,
+                  "watchdog_engagements": self.watchdog_engagements,
+                  "safe": self.watchdog_engaged or self.done}
         if self.done:
             report.update(produced=samples, failure=self.failure,
                           jitter=jitter_summary(self.jitter), clipped_commands=self.clipped)
@@ -199,7 +268,11 @@ class PlantSimNode(LoopNode):
         out.update(deadline_misses=self.misses, missed_samples=self.miss_samples,
                    jitter=jitter_summary(self.jitter),
                    samples=self.k + 1 if self.started else 0, done=self.done,
-                   clipped_commands=self.clipped)
+                   clipped_commands=self.clipped,
+                   watchdog={"timeout_s": self.watchdog, "engagements": self.watchdog_engagements,
+                             "latency_s": self.watchdog_latency_s[:100],
+                             "engaged": self.watchdog_engaged},
+                   safe_stop=self.safe_stop)
         return out
 
 
