@@ -1,0 +1,77 @@
+"""``neuro-mrac check-plant`` against the simulated plant (both modes) and broken plants."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import CONFIGS, ROOT, ros_env
+from safety_env import safety_domain  # noqa: F401 - fixture
+
+pytestmark = pytest.mark.ros
+
+RIG = CONFIGS / "example5_rig.yaml"
+PLANT = [str(ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_sim"), "--ros-args",
+         "--params-file", str(RIG)]
+BROKEN = [sys.executable, str(ROOT / "test" / "broken_plant.py")]
+
+
+def check(domain: int, plant: list[str], tmp_path, mode: str | None = None
+          ) -> tuple[int, dict, str]:
+    """Run check-plant; (exit code, its JSON, its stdout)."""
+    out = tmp_path / "check.json"
+    cmd = [sys.executable, "-m", "neuro_mrac.cli", "check-plant", "--config", str(RIG),
+           "--domain-id", str(domain), "--json", str(out)]
+    if mode:
+        cmd += ["--mode", mode]
+    r = subprocess.run(cmd + ["--", *plant], cwd=tmp_path, env=ros_env(domain),
+                       capture_output=True, text=True, timeout=60)
+    return r.returncode, json.loads(out.read_text()), r.stdout + r.stderr
+
+
+def verdicts(result: dict) -> dict[str, bool]:
+    return {c["name"]: c["ok"] for c in result["clauses"]}
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):  # noqa: F811
+    rc, res, text = check(safety_domain, PLANT, tmp_path, mode)
+    assert rc == 0, text
+    v = verdicts(res)
+    assert all(v.values()) and res["mode"] == mode, text
+    common = {"process", "ready", "quiet_before_start", "start", "limits", "rejects_invalid",
+              "watchdog", "resume", "status", "safe_stop"}
+    assert common <= set(v), v
+    assert ({"lockstep_steps", "waits_for_command"} if mode == "lockstep"
+            else {"realtime_rate", "realtime_applies"}) <= set(v)
+    wd = res["measured"]["watchdog"]
+    # the rig config's watchdog is 0.2 s: engaged no earlier, and promptly after it
+    assert 0.2 <= wd["applied_s"] <= 0.3 and 0.2 <= wd["report_s"] <= 0.3, wd
+    assert text.count("PASS ") == len(v)
+
+
+def test_plant_without_watchdog_or_safe_stop_fails(safety_domain, tmp_path):  # noqa: F811
+    rc, res, text = check(safety_domain, BROKEN, tmp_path)
+    assert rc == 1, text
+    v = verdicts(res)
+    # what it does right passes; what it lacks fails
+    assert v["ready"] and v["start"] and v["lockstep_steps"] and v["limits"], text
+    assert not v["watchdog"] and not v["safe_stop"], text
+    assert "FAIL watchdog" in text and "FAIL safe_stop" in text
+
+
+def test_plant_publishing_nan_fails(safety_domain, tmp_path):  # noqa: F811
+    rc, res, text = check(safety_domain, BROKEN + ["--nan"], tmp_path)
+    assert rc == 1
+    v = verdicts(res)
+    assert v["start"] and not v["lockstep_steps"], text
+    assert "non_finite" in text
+
+
+def test_no_plant_command_is_a_usage_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "check-plant", "--config",
+                        str(RIG), "--"], cwd=tmp_path, env=ros_env(0), capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "no plant command" in r.stderr
