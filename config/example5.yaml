@@ -2,11 +2,15 @@
 # volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
 # Changed from config/paper/example5.yaml: the learning rates (NLMS steps) and
 # Remark 2 for the volume (offset 5 gal, scale 5 gal: the networks see O(1) signals).
-# Every robustness option of core/config.py is at its default (warm-up amplitude
-# from the actuator range, Remark 2 for u from the actuator range, NLMS steps,
-# Jacobian sanity, eq 13-15 rate check, divergence guards).
-# NOT RELIABLE: only some seeds track (doc/results.md); the fine pump map near u = 0
-# (dead band above 0 V, steep drain below) is not learned reliably in the 2 s warm-up.
+# Two options beyond the defaults, both for the integrating plant:
+# - identifier predict_increment: y_hat(k+1) = y(k) + 0.05 NNI(x). The volume changes by at
+#   most ~0.05 gal per sample, ~1 % of the normalised output; predicting y(k+1) whole, NNI
+#   learned the pump map (and so dy_hat/du) on only some seeds.
+# - controller step_rule gauss_newton: Delta u = alpha_c eps / J, |J| >= 0.005 gal/V. Eq 35's
+#   slope spans 5e-4 (dead band) to 0.28 gal/V (drain branch), so the eq 11 gradient
+#   step stalled where the map is flat (a tank left draining at -10 V) or chattered.
+# Every other robustness option of core/config.py is at its default. 10 of 10 seeds
+# track (doc/results.md).
 /**:
   ros__parameters:
     sample_time: 0.001
@@ -39,6 +43,8 @@ identifier:
     momentum: 0.1
     y_offset: 5.0         # Remark 2: volume (gal) centred on the 0-10 gal tank
     y_scale: 5.0
+    predict_increment: true    # skip connection: y_hat(k+1) = y(k) + 0.05 NNI(x)
+    increment_scale: 0.05      # gal/sample: about the largest fill (0.049) or drain (0.039)
 controller:
   ros__parameters:
     hidden: 5
@@ -53,6 +59,8 @@ controller:
     y_scale: 5.0
     r_offset: 5.0
     r_scale: 5.0
+    step_rule: gauss_newton    # Delta u = alpha_c eps / J: no collapse on the flat pump map
+    jacobian_min: 0.005        # gal/V: |J| floor of the Gauss-Newton step
 orchestrator:
   ros__parameters:
     plant: sim

@@ -32,11 +32,22 @@ def test_examples_1_to_3_track_within_0_03(name):
     assert tracks(s)
 
 
-def test_example5_tracks_within_5_percent_of_the_volume_range():
-    """noise-free two tanks: rmse_last_third <= 5 % of the commanded range."""
-    s = summary(CONFIGS / "example5.yaml")
+# Control activity in the last third, V/s: two saturated steps (about 20 V each) make
+# ~4 V/s; +-10 V bang-bang on even 1 % of the samples would add 200 V/s. Measured on
+# seeds 0-19: at most 22 (noise-free) and 90 (noisy: the controller rejects the D2
+# random walk, u moving within about -0.1..1 V).
+TV_LIMIT = {"example5": 30.0, "example5_noisy": 150.0}
+
+
+@pytest.mark.parametrize("name", ["example5", "example5_noisy"])
+def test_example5_tracks_within_5_percent_of_the_volume_range(name):
+    """two tanks, eq 34-35 and eq 37-38: rmse_last_third <= 5 % of the commanded range,
+    with no chattering command in the last third."""
+    s = summary(CONFIGS / f"{name}.yaml")
     assert not s["diverged"], s["failure"]
     assert s["rmse_last_third"] <= 0.05 * s["yd_peak_to_peak"], s
+    assert s["u_total_variation_per_s_last_third"] <= TV_LIMIT[name], s
+    assert tracks(s)
 
 
 @pytest.mark.xfail(reason="not met: config/example4.yaml stays bounded on 6 of 10 seeds, and "

@@ -35,7 +35,10 @@ def run(raw_cfg: dict, **shared) -> dict:
 
 
 # Shortened runs where the dynamics allow; the tracking threshold is never loosened.
-QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0)]
+# Example 5's 12 s covers the 5 -> 8 gal step at 10 s: >= 61 samples of full fill put
+# the floor of rmse_last_third at ~0.21 gal (measured 0.218-0.223), the threshold 0.3.
+QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0), ("example5", 12.0),
+         ("example5_noisy", 12.0)]
 
 
 @pytest.mark.parametrize("name, duration", QUICK)
@@ -215,3 +218,106 @@ def test_paper_configs_keep_every_option_off():
         assert c["jacobian_floor"] == 0.0 and c["excitation_range_fraction"] == 0.0
         assert c["u_normalisation"] == i["u_normalisation"] == "manual"
         assert cfg.params("sensitivity")["gate_error_ratio"] == 0.0
+
+
+def increment_identifier(**kw) -> Identifier:
+    return Identifier(resolve("identifier", {"hidden": 4, "predict_increment": True,
+                                             "increment_scale": 0.05, "y_offset": 5.0,
+                                             "y_scale": 5.0, "u_min": -10.0, "u_max": 10.0,
+                                             **kw}), 3)
+
+
+def fed_increment_identifier() -> Identifier:
+    """An increment identifier after some samples of the eq 34-35 tank."""
+    from neuro_mrac.core.plants import pump_flow
+    ident = increment_identifier()
+    rng = np.random.default_rng(2)
+    y, u = 4.0, 0.0
+    for _ in range(300):
+        ident.observe(y, u)
+        u = float(rng.uniform(-10, 10))
+        y += pump_flow(u)
+    return ident
+
+
+def test_increment_identifier_sensitivity_matches_finite_difference():
+    """predict_increment: J from the weights payload = d y_hat(k+1)/du(k) of the identifier."""
+    ident = fed_increment_identifier()
+    payload = ident.weights_payload().copy()
+    sens = Sensitivity()
+    for u in (-9.0, -0.3, -0.005, 0.0, 0.4, 6.0):
+        jac = sens.jacobian(payload, u, ident.weights_shapes)
+
+        def y_hat(uu):
+            x = ident.x.copy()
+            x[ident.ny] = (uu - ident.u_offset) / ident.u_scale
+            return ident.predict(x)
+        h = 1e-4
+        fd = (y_hat(u + h) - y_hat(u - h)) / (2 * h)
+        assert jac == pytest.approx(fd, rel=1e-5, abs=1e-12)
+        assert jac != 0.0
+
+
+def test_increment_payload_network_outputs_the_prediction():
+    """the payload, read as one network, gives (y_hat(k+1) - y_offset)/y_scale: the gate
+    scores the identifier's real prediction."""
+    ident = fed_increment_identifier()
+    payload = ident.weights_payload()
+    (h, n), _, _, _, _, _ = ident.weights_shapes
+    assert h == ident.net.hidden + 1
+    W1 = payload[:h * n].reshape(h, n)
+    b1 = payload[h * n:h * n + h]
+    w2 = payload[h * n + h:h * n + 2 * h]
+    b2 = payload[h * n + 2 * h]
+    assert payload[-1] == ident.y_scale
+    for u in (-5.0, 0.0, 3.0):
+        x = ident.x.copy()
+        x[ident.ny] = (u - ident.u_offset) / ident.u_scale
+        out = float(w2 @ np.tanh(W1 @ x + b1) + b2)
+        y_hat = ident.predict(x)
+        assert ident.y_offset + ident.y_scale * out == pytest.approx(y_hat, abs=1e-6)
+        assert y_hat - (ident.y_offset + ident.y_scale * x[0]) != 0.0
+
+
+def test_increment_identifier_learns_the_pump_map():
+    """the skip connection makes the eq 35 increment the network's whole output: it is
+    learned to a fraction of y's own change, several times better than without."""
+    from neuro_mrac.core.plants import pump_flow
+    errs = {}
+    for increment in (False, True):
+        ident = Identifier(resolve("identifier", {
+            "hidden": 6, "predict_increment": increment, "increment_scale": 0.05,
+            "y_offset": 5.0, "y_scale": 5.0, "u_min": -10.0, "u_max": 10.0}), 0)
+        rng = np.random.default_rng(0)
+        y, u, e, dy = 5.0, 0.0, [], []
+        for _ in range(10000):
+            y_hat = ident.observe(y, u)
+            if y_hat is not None:
+                e.append(y - y_hat)
+            u = float(rng.uniform(0.0, 10.0))
+            u = u if y < 5.0 else -u                      # keep the level near 5 gal
+            dy.append(pump_flow(u))
+            y += dy[-1]
+        errs[increment] = float(np.sqrt(np.mean(np.square(e[-1000:]))))
+    rms_dy = float(np.sqrt(np.mean(np.square(dy))))
+    # Measured: 0.0073 with the skip connection, 0.0188 without (which stalls there).
+    assert errs[True] < 0.25 * rms_dy and errs[True] < 0.5 * errs[False], (errs, rms_dy)
+
+
+def test_gauss_newton_step_moves_u_by_eps_over_j():
+    """step_rule gauss_newton: u(k) - u(k-1) = alpha_c eps / J, |J| floored, clipped."""
+    def moved(eps, jac, **kw):
+        c = controller(warmup=0.0, warmup_max=0.0, step_rule="gauss_newton",
+                       rate_a1=0.0, rate_a0=0.5, stability_check=False, jacobian_floor=0.0,
+                       rate_delta=1e-9, momentum=0.0, **kw)
+        u0 = c.step(0, 0.0, 0.0, 0.0, None, None)
+        u1 = c.step(1, 0.0, 0.0, 0.0, eps, jac)   # y, r unchanged: same regressor but u taps
+        return u0, u1
+    u0, u1 = moved(0.01, 0.02)
+    assert u0 == 0.0 and u1 == pytest.approx(0.5 * 0.01 / 0.02, rel=0.05)
+    _, u1 = moved(0.01, 1e-5, jacobian_min=0.01)     # a flat map: the step does not blow up
+    assert u1 == pytest.approx(0.5, rel=0.05)
+    _, u1 = moved(-0.01, -1e-5, jacobian_min=0.01)   # the sign of J is kept
+    assert u1 == pytest.approx(0.5, rel=0.05)
+    _, u1 = moved(1.0, 0.01)                          # target 50 V: clipped to u_max = 2
+    assert u1 == pytest.approx(2.0, rel=0.05)

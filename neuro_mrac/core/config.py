@@ -159,6 +159,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 0.0, 100.0),
         "rate_delta": _p(0.1, "rate_normalisation: regulariser delta of the NLMS step",
                          1e-12, 1e9),
+        "predict_increment": _p(False, "skip connection: y_hat(k+1) = y(k) + increment_scale"
+                                " NNI(x), NNI trained on the increment normalised by "
+                                "increment_scale (for integrating plants such as eq 34, whose"
+                                " u-dependent part is a small fraction of y)"),
+        "increment_scale": _p(1.0, "predict_increment: scale of y(k+1) - y(k) (e.g. its largest"
+                              " magnitude per sample)", 1e-12, 1e9),
         **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max")},
     },
     "sensitivity": {
@@ -212,6 +218,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"
                              " |mean J at switch-in|), sign = the sign of the running mean "
                              "of J (0: J used as given)", 0.0, 1e3),
+        "step_rule": _p("gradient", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
+                        "gauss_newton: NNC's output at x_c(k-1) is moved (one unit NLMS step)"
+                        " toward u(k-1) + alpha_c eps(k) / J(k-1), |J| floored at "
+                        "jacobian_min with its sign kept, clipped to [u_min, u_max]",
+                        choices=("gradient", "gauss_newton")),
+        "jacobian_min": _p(0.0, "gauss_newton: floor on |J| (output units per command unit)",
+                           0.0, 1e9),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
         "stability_check": _p(True, "eq 13-15: when Delta V = e(k)^2 - e(k-1)^2 > 0 (eq 14 "

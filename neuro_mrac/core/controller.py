@@ -25,6 +25,13 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
   its last command was clipped at (the plant never saw the unclipped command).
 - ``weight_limit``: non-finite or runaway weights, a non-finite Jacobian or
   input switch to ``safe_command`` and set ``failure``.
+- ``step_rule: gauss_newton``: the eq 11 gradient ``-2 eps J`` is replaced by the
+  Jacobian-normalised (Gauss-Newton) target ``Delta u = alpha_c eps(k) / J(k-1)``,
+  ``|J|`` floored at ``jacobian_min`` with its sign kept, ``u(k-1) + Delta u``
+  clipped to the actuator range; one NLMS step then moves NNC's output at
+  x_c(k-1) toward it. The step no longer collapses where the plant's gain is
+  small (a flat pump map, eq 35), and never asks for a command the actuator
+  cannot give (anti-windup by construction).
 """
 
 from __future__ import annotations
@@ -95,6 +102,8 @@ class Controller:
         self.recover = float(g("stability_recover", 1.0))
         self.min_factor = float(g("stability_min_factor", 0.0))
         self.anti_windup = bool(g("anti_windup", False))
+        self.gauss_newton = g("step_rule", "gradient") == "gauss_newton"
+        self.j_min = float(g("jacobian_min", 0.0))
         self._clipped = 0.0     # +1 / -1: NNC's output at k-1 was above u_max / below u_min
         self.net = MLP(self.ny + self.nu + self.nr, int(params["hidden"]), 1,
                        seeds.generator(seed, seeds.CONTROLLER_WEIGHTS),
@@ -186,6 +195,10 @@ class Controller:
             self.learning_rate = 0.0
             return
         rate = self.rate_a0 * math.exp(min(self.rate_a1 * abs(e), 50.0))
+        if self.gauss_newton:
+            self.learning_rate = min(rate, self.rate_max) * self.stability_factor
+            self._gauss_newton_step(eps, jacobian)
+            return
         if self.normalised:
             rate = min(rate, self.rate_max)
             self.learning_rate = rate * self.stability_factor
@@ -196,6 +209,20 @@ class Controller:
         self.learning_rate = rate * self.stability_factor
         dF_du = controller_error_gradient(eps / self.y_scale, jacobian)
         self.net.train_step(dF_du * self.u_scale, self.learning_rate, self.momentum)
+
+    def _gauss_newton_step(self, eps: float, jacobian: float) -> None:
+        """Move NNC's output at x_c(k-1) toward u(k-1) + alpha_c eps(k) / J(k-1), clipped."""
+        sign = 1.0 if jacobian >= 0.0 else -1.0
+        j = sign * max(abs(jacobian), self.j_min)
+        if j == 0.0:
+            return
+        # u(k-1) is the command the plant saw (clipped); NNC's raw output may lie past it.
+        target = min(self.u_max, max(self.u_min,
+                                     self.u_prev + self.learning_rate * eps / j))
+        out = float(self.net.out[0])          # NNC(x_c(k-1)): the last forward pass
+        err = (target - self.u_offset) / self.u_scale - out
+        # Unit NLMS step on F = err^2: the output moves by ~err |g|^2 / (delta + |g|^2).
+        normalised_step(self.net, err, 1.0, 1.0, self.rate_delta, self.momentum)
 
     def _fail(self, reason: str) -> None:
         self.safe = True

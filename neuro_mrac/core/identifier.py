@@ -17,6 +17,11 @@ Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
 - ``weight_limit``: a non-finite prediction, or weights of runaway norm, restore
   the last healthy weights, stop learning and set ``failure``; the published
   weights are never NaN.
+- ``predict_increment`` (skip connection): ``y_hat(k+1) = y(k) + increment_scale
+  NNI(x(k))``, trained on ``F_i = ((y(k+1) - y_hat(k+1)) / increment_scale)^2``.
+  For an integrating plant (eq 34) the u-dependent part of y(k+1) is then the
+  whole of the network's O(1) output instead of ~1 % of it, so dy_hat/du is
+  learned from the part that depends on u.
 """
 
 from __future__ import annotations
@@ -33,6 +38,11 @@ from neuro_mrac.core.mlp import MLP
 UNBOUNDED = 1e3
 # Healthy weights are snapshotted this often (samples): a copy, not an allocation.
 SNAPSHOT_EVERY = 256
+# predict_increment: the skip connection y(k) travels in the weights payload as one
+# extra tanh unit with this input weight on x_0 = y_n(k) and output weight 1/SKIP_GAIN:
+# tanh(g x)/g = x (1 - (g x)^2/3 + ..), off by ~3e-9 x^3 for |x| ~ 1, and it has no
+# weight on u(k), so the payload's dy_hat/du is exactly the identifier's.
+SKIP_GAIN = 1e-4
 
 
 def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
@@ -87,6 +97,10 @@ class Identifier:
                        seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS),
                        float(params["init_scale"]))
         self.net.W2 *= float(params.get("init_output_scale", 1.0))
+        self.increment = bool(params.get("predict_increment", False))
+        # Output normalisation: y_scale, or the increment's own scale (skip connection).
+        self.out_scale = (float(params.get("increment_scale", 1.0)) if self.increment
+                          else self.y_scale)
         self._healthy = self.net.params.copy()
         self.learning = True
         self.failure: str | None = None
@@ -94,13 +108,32 @@ class Identifier:
         self.k = 0
         self.last_error = float("nan")
         n = self.net
-        self.weights_shapes = n.shapes + ((self.ny + self.nu,), (4,))
-        self._payload = np.zeros(n.size + self.ny + self.nu + 4)
+        nx = self.ny + self.nu
+        # The payload is one one-hidden-layer network whose output is y_hat(k+1)
+        # normalised by y_scale; with the skip connection it has one extra unit.
+        h = n.hidden + (1 if self.increment else 0)
+        self.weights_shapes = ((h, nx), (h,), (1, h), (1,), (nx,), (4,))
+        self._payload = np.zeros(h * (nx + 2) + 1 + nx + 4)
         self._payload[-4:] = (self.ny, self.u_offset, self.u_scale, self.y_scale)
+        if self.increment:
+            i = h * nx
+            w1 = self._payload[:i].reshape(h, nx)
+            w1[-1, 0] = SKIP_GAIN                    # the skip unit reads y_n(k) only
+            self._payload[i + h + h - 1] = 1.0 / SKIP_GAIN   # its output weight
+            # Views of the payload's W1 rows, b1, W2 row and b2 of the learned units.
+            self._pw1 = w1[:-1]
+            self._pb1 = self._payload[i:i + h - 1]
+            self._pw2 = self._payload[i + h:i + 2 * h - 1]
+            self._pb2 = self._payload[i + 2 * h:i + 2 * h + 1]
+            self._ratio = self.out_scale / self.y_scale
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
-        return self.y_offset + self.y_scale * float(self.net.forward(x)[0])
+        out = float(self.net.forward(x)[0])
+        if self.increment:
+            # Skip connection: y(k) (de-normalised x_0) plus the scaled increment.
+            return self.y_offset + self.y_scale * float(x[0]) + self.out_scale * out
+        return self.y_offset + self.y_scale * out
 
     def _fail(self, reason: str) -> None:
         # The last healthy weights keep the Jacobian finite and meaningful; learning stops.
@@ -138,7 +171,7 @@ class Identifier:
         else:
             x[self.ny] = (u_applied - self.u_offset) / self.u_scale   # completes x(k-1)
             y_hat = self.predict(x)
-            err = (y - y_hat) / self.y_scale
+            err = (y - y_hat) / self.out_scale
             self.last_error = y - y_hat
             if self.learning and self._guard(y_hat) and math.isfinite(err):
                 if self.normalised:
@@ -154,8 +187,22 @@ class Identifier:
         return y_hat
 
     def weights_payload(self) -> np.ndarray:
-        """W1, b1, W2, b2, x(k) (u(k) entry 0), and (u slot, u offset, u scale, y scale)."""
+        """W1, b1, W2, b2, x(k) (u(k) entry 0), and (u slot, u offset, u scale, y scale).
+
+        With ``predict_increment`` the network written is NNI with its output layer
+        times ``increment_scale / y_scale`` plus the skip unit, so its output is
+        ``(y_hat(k+1) - y_offset) / y_scale`` as without it (eq 11 through it is exact).
+        """
+        nx = len(self.x)
+        if self.increment:
+            net = self.net
+            self._pw1[:] = net.W1
+            self._pb1[:] = net.b1
+            np.multiply(net.W2[0], self._ratio, out=self._pw2)
+            np.multiply(net.b2, self._ratio, out=self._pb2)
+            self._payload[-4 - nx:-4] = self.x
+            return self._payload
         n = self.net.size
         self.net.write_weights(self._payload[:n])
-        self._payload[n:n + len(self.x)] = self.x
+        self._payload[n:n + nx] = self.x
         return self._payload
