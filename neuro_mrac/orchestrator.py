@@ -51,6 +51,7 @@ DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own
 LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-domains"
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
 NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
+DEFAULT_RT_PRIORITY = 10
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 # Topics the orchestrator subscribes to itself when it captures the trajectory.
 CAPTURE_TOPICS = tuple(t for t in topics.DATA_TOPICS if t is not topics.IDENTIFIER_WEIGHTS)
@@ -59,6 +60,7 @@ CAPTURE_TOPICS = tuple(t for t in topics.DATA_TOPICS if t is not topics.IDENTIFI
 # Stop order: what drives the actuator first, so the plant never sees a command after
 # it stopped; the recorder last, so it records the plant's safe-stop report.
 STOP_ORDER = (("controller",), LOOP_NODES, (RECORDER,))
+FAILURE_STOP_ORDER = (("controller",), LOOP_NODES + (RECORDER,))
 # Learner failures a node reports in its stats (the divergence guards of core/).
 NODE_FAILURE_KEYS = (("controller", "controller_failure"), ("identifier", "identifier_failure"))
 
@@ -83,11 +85,12 @@ def apply_discovery(env: Any, exp: dict[str, Any]) -> None:
             env.pop(key, None)
 
 
-def stop_in_order(children: list[Child], grace: tuple[float, float]) -> dict[str, str]:
-    """:func:`stop_children` group by group in ``STOP_ORDER`` (each group fully first)."""
+def stop_in_order(children: list[Child], grace: tuple[float, float],
+                  order: tuple[tuple[str, ...], ...] = STOP_ORDER) -> dict[str, str]:
+    """:func:`stop_children` group by group in ``order`` (each group fully first)."""
     how: dict[str, str] = {}
     done: set[str] = set()
-    for group in STOP_ORDER:
+    for group in order:
         batch = [c for c in children if c.name in group and c.name not in done]
         if batch:
             how.update(stop_children(batch, grace))
@@ -132,6 +135,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra ROS parameter handed to every node (e.g. stall_timeout:=5)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--rt-priority", type=int, metavar="P",
+                        help="SCHED_FIFO priority for the critical-path processes (plant, "
+                             "controller, and unless pipelined identifier and sensitivity); "
+                             f"default {DEFAULT_RT_PRIORITY} in realtime mode where "
+                             "permitted, 0 = normal scheduling")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -214,10 +222,56 @@ class DomainLock:
             self.fd = None
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the orchestrator dies, even by SIGKILL."""
-    with contextlib.suppress(Exception):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+def _child_setup(niceness: int, rt_priority: int) -> Any:
+    """What a child runs before exec: die with the orchestrator, take its CPU share.
+
+    Set before exec, the scheduling class is inherited by every thread the
+    middleware starts later, its receive threads included.
+    """
+    def setup() -> None:
+        with contextlib.suppress(Exception):  # SIGTERM when the orchestrator dies, even by
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # SIGKILL
+        if niceness:
+            with contextlib.suppress(OSError):
+                os.nice(niceness)
+        if rt_priority:
+            with contextlib.suppress(OSError):   # not permitted: stay in the normal class
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+    return setup
+
+
+def rt_permitted(priority: int) -> bool:
+    """Whether this process may give a child SCHED_FIFO at ``priority``."""
+    if priority <= 0:
+        return False
+    try:
+        pid = os.fork()
+    except OSError:
+        return False
+    if pid == 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            os._exit(0)
+        except BaseException:  # noqa: BLE001 - a forked child must never return
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
+
+
+def niceness_of(name: str, pipelined: bool) -> int:
+    """Scheduling weight of a process: the critical path first when cores are short.
+
+    With ~8 processes on 2 cores, y(k) wakes five of them at once; the ones the
+    next sample waits for (plant, controller, and unless pipelined the identifier
+    and sensitivity branch that delivers J(k-1)) could get a core first.
+    ``NEURO_MRAC_NICE=N`` raises the others' niceness by N (no privilege needed).
+    """
+    env = os.environ.get("NEURO_MRAC_NICE", "")
+    if not env.isdigit() or int(env) == 0:
+        return 0   # off by default: no measurable gain here, and a starved recorder lags
+    critical = {"plant_sim", "controller"} | (set() if pipelined else
+                                               {"identifier", "sensitivity"})
+    return 0 if name in critical else int(env)
 
 
 def _yaml_str(text: str) -> str:
@@ -273,6 +327,16 @@ class Child:
                 with contextlib.suppress(ValueError):
                     found = json.loads(line[len(STATS_PREFIX):])
         return found
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time a live process used so far."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def shm_files_of(pid: int) -> set[str]:
@@ -447,6 +511,13 @@ class Run:
         self.bag_path = (Path(exp["bag_dir"]) / f"{self.config.name}-{stamp}").resolve() \
             if self.record else None
         self.progress = not self.args.quiet and sys.stderr.isatty()
+        # realtime: the processes a sample waits for may get a realtime scheduling class
+        prio = self.args.rt_priority
+        if prio is None:
+            prio = DEFAULT_RT_PRIORITY if exp["mode"] == "realtime" else 0
+        self.rt_priority = prio if rt_permitted(prio) else 0
+        self.rt_nodes = {"plant_sim", "controller"} | (
+            set() if exp["pipelined"] else {"identifier", "sensitivity"})
 
     # ------------------------------------------------------------ commands
     def node_command(self, prefix: Path, exe: str) -> list[str]:
@@ -484,7 +555,9 @@ class Run:
             out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
             proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
                                     env=env, start_new_session=True,
-                                    preexec_fn=_die_with_parent)
+                                    preexec_fn=_child_setup(
+                                        niceness_of(name, bool(self.exp["pipelined"])),
+                                        self.rt_priority if name in self.rt_nodes else 0))
             self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f)))
 
     # ------------------------------------------------------------ supervision
@@ -579,7 +652,10 @@ class Run:
                 else DEATH_STOP_S
             if self.failure and self.progress:
                 sys.stderr.write("\n")
-            how = stop_in_order(self.children, grace)
+            # After a failure the rest stop together: each node's flush may wait on a
+            # dead peer, and run one after the other these waits would add up past 2 s.
+            how = stop_in_order(self.children, grace,
+                                STOP_ORDER if grace is NORMAL_STOP_S else FAILURE_STOP_ORDER)
             self._shutdown_ros()
             lock.release()
             for s, h in old_handlers.items():
@@ -698,6 +774,8 @@ class Run:
         """Tell the plant to publish y(0)."""
         msg = self._string()
         msg.data = json.dumps({"start": True, "samples": self.samples})
+        self.cpu0 = {c.name: cpu_seconds(c.pid) for c in self.children}
+        self.cpu0["orchestrator"] = time.process_time()
         self.start_pub.publish(msg)
         self.t_start = time.monotonic()
         print(f"neuro-mrac run: graph of {len(self.graph)} processes connected on ROS domain "
@@ -717,6 +795,11 @@ class Run:
                 last_k, last_change = st.get("k", -1), now
             if st is not None and st.get("done"):
                 self.t_done = now
+                # CPU of the run itself: what each process used between start and done
+                cpu = {c.name: cpu_seconds(c.pid) for c in self.children}
+                cpu["orchestrator"] = time.process_time()
+                self.cpu = {n: (v - self.cpu0[n]) if v is not None and
+                            self.cpu0.get(n) is not None else None for n, v in cpu.items()}
                 if self.progress:
                     self._draw(st, final=True)
                 return
@@ -754,11 +837,13 @@ class Run:
         if self.capture is None:
             return
         produced = int(self.status.get("produced", self.samples)) if self.status else 0
+        # every topic carries one message per sample, the prediction one fewer; the
+        # off-path ones (the last J, say) may still be on their way when the plant is done
+        want = {t.name: produced - (t is topics.IDENTIFIER_PREDICTION) for t in CAPTURE_TOPICS}
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             counts = self.capture.counts()
-            if counts["plant/output"] >= produced and counts["plant/command"] >= produced:
-                self.spin_for(0.05)  # the other topics trail by at most a message or two
+            if all(counts[name] >= n for name, n in want.items()):
                 return
             self.spin_for(0.05)
 
@@ -791,6 +876,9 @@ class Run:
             "logs": str(logs),
             "stopped_with": how,
             "pids": {c.name: c.pid for c in self.children},
+            "cpu_s": getattr(self, "cpu", None),
+            "rt_priority": {n: self.rt_priority for n in self.rt_nodes
+                            if n in self.graph} if self.rt_priority else None,
         }
         out["dropped_messages"] = {n: s["dropped"] for n, s in stats.items()
                                    if s and s.get("dropped")}

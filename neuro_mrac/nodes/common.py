@@ -56,6 +56,9 @@ PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
 }
 _MAX_WAIT_S = 0.05  # bound on a blocking wait, so a signal is seen within this time
 _READY_POLL_S = 0.1
+PUB_DEPTH = 1000
+ACK_WAIT_S = 0.5
+_SERVICE_POLL_S = 0.2
 
 
 # --------------------------------------------------------------------------- QoS
@@ -192,6 +195,11 @@ class Aligner:
         return [f"{i.name}[{k - i.lag}]" for i in self.needed(k)
                 if (k - i.lag) not in self.buffers[i.name]]
 
+    def missing_names(self) -> list[str]:
+        """Topics the next sample still waits for (cheap: called before every wait)."""
+        k, bufs = self.next_k, self.buffers
+        return [i.name for i in self.inputs if k - i.lag >= 0 and (k - i.lag) not in bufs[i.name]]
+
     def partial(self) -> bool:
         """True when the next sample has begun (an unlagged input is in) but is incomplete.
 
@@ -310,6 +318,11 @@ class LoopNode:
         self.node = Node(self.NAME, enable_rosout=False)
         self.log = self.node.get_logger()
         self.loop_qos = qos_profile(topics.LOOP_QOS)
+        # A reliable keep-last writer forgets samples beyond its depth whether or not every
+        # reader has them: a recorder that falls 100 samples behind in a burst would lose
+        # data. Writers keep more; the readers' depth (matching needs no equality) stays.
+        self.pub_qos = qos_profile(dict(topics.LOOP_QOS,
+                                        depth=max(topics.LOOP_QOS["depth"], PUB_DEPTH)))
         self.ready_qos = qos_profile(topics.READY_QOS)
         self.drops = DropCounter()
         self.received: dict[str, int] = {}
@@ -389,7 +402,7 @@ class LoopNode:
         codec = codec or Codec.of(topic.fields)
         self.published[topic.name] = 0
         self._pubs[topic.name] = (
-            self.node.create_publisher(self._msg_type, topic.name, self.loop_qos), codec)
+            self.node.create_publisher(self._msg_type, topic.name, self.pub_qos), codec)
 
     def add_control(self, name: str, callback: Callable[[dict[str, Any]], None]) -> Any:
         """Subscribe to a JSON String supervisory topic (transient_local)."""
@@ -506,6 +519,21 @@ class LoopNode:
             self.log.error(reason)
         self._stop = True
 
+    def flush(self, timeout_s: float) -> bool:
+        """Wait (bounded) until every reader acknowledged what this node published.
+
+        Stopping a writer drops what it still holds: a reader that lags (the
+        recorder) would lose the end of the run.
+        """
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout_s
+        ok = True
+        for pub, _ in self._pubs.values():
+            left = deadline - time.monotonic()
+            if left <= 0 or not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                ok = False
+        return ok
+
     def request_stop(self) -> None:
         """Stop the spin loop (from a signal handler)."""
         self._stop = True
@@ -563,39 +591,51 @@ class LoopNode:
         clocks = {i.name for i in self.inputs if i.clock}
         data = [(s.handle, self._on_raw, name) for name, s in
                 sorted(self._subs.items(), key=lambda item: item[0] in clocks)]
+        aligned = {i.name for i in self.inputs}
+        always = {name for name in self._subs if name not in aligned}
+        if self.mode == "realtime":
+            always |= clocks   # a newer sample must wake the node even while it waits
         control = [(s.handle, cb) for s, cb in self._control_subs]
-        services = [s.handle for s in self.node.services]
         ctx = self.node.context
-        ws = _rclpy.WaitSet(len(data) + len(control), 0, 0, 0, len(services), 0, ctx.handle)
+        ws = _rclpy.WaitSet(len(data) + len(control), 0, 0, 0, 0, 0, ctx.handle)
         msg_type, string = self._msg_type, self._string
+        # The parameter services are served by the executor a few times a second
+        # instead of sitting in every wait: each entity in a wait set costs on every wait.
+        self.every(_SERVICE_POLL_S, lambda: executor.spin_once(timeout_sec=0.0))
+        al = self.aligner
         while not self._stop and ctx.ok():
             timeout = self._run_due()
             if self._stop:
                 break
+            # Wait only on what blocks the next sample; inputs that arrive early stay
+            # queued in the middleware and are taken at the next wake-up. One wake-up
+            # per sample instead of one per message: wake-ups are what costs CPU here.
+            if al is not None:
+                waiting = set(al.missing_names())
+                waiting = (waiting or aligned) | always
+            else:
+                waiting = aligned | always
             ws.clear_entities()
-            for h, _, _ in data:
-                ws.add_subscription(h)
+            for h, _, name in data:
+                if name in waiting:
+                    ws.add_subscription(h)
             for h, _ in control:
                 ws.add_subscription(h)
-            for h in services:
-                ws.add_service(h)
             ws.wait(max(0, int(timeout * 1e9)))
             ready = ws.get_ready_entities("subscription")
             if ready:
                 for h, handler, name in data:
-                    if h.pointer in ready:
-                        while not self._stop:
-                            got = h.take_message(msg_type, True)
-                            if got is None:
-                                break
-                            handler(name, got[0])
+                    # every input, not only the ready ones: early arrivals are taken now
+                    while not self._stop:
+                        got = h.take_message(msg_type, True)
+                        if got is None:
+                            break
+                        handler(name, got[0])
                 for h, cb in control:
                     if h.pointer in ready:
                         got = h.take_message(string, False)
                         if got is not None:
                             cb(got[0])
-            if services and ws.get_ready_entities("service"):
-                executor.spin_once(timeout_sec=0.0)
 
 
 def install_stop_handlers(node_ref: list[LoopNode | None]) -> None:
@@ -641,12 +681,9 @@ def run_node(cls: type[LoopNode], args: list[str] | None = None) -> int:
         code = 1
     finally:
         if node is not None:
+            node.flush(ACK_WAIT_S)
             print(STATS_PREFIX + json.dumps(node.stats(), sort_keys=True), flush=True)
             try:
-                # Reliable to the end: a writer destroyed with unacked samples loses
-                # them (a recorder stopped after this node would miss the last ones).
-                for pub, _ in node._pubs.values():
-                    pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
                 node.node.destroy_node()
             except Exception:  # noqa: BLE001 - shutting down anyway
                 pass

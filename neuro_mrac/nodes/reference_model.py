@@ -1,7 +1,7 @@
 """reference_model: r(k), yd(k), yd(k+1), a little ahead of the plant.
 
-The reference does not depend on y, so on y(k) it already publishes sample
-k + LOOKAHEAD: the controller then has r(k) when y(k) reaches it, and the
+The reference does not depend on y, so it stays at least LOOKAHEAD samples
+ahead of the plant: the controller has r(k) when y(k) reaches it, and the
 reference is not a hop on the critical path.
 """
 
@@ -14,6 +14,9 @@ from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.nodes.common import LoopNode, main_for, samples_of
 
 LOOKAHEAD = 2
+# Samples published back to back (each its own message): the subscribers then take
+# them in one wake-up instead of one wake-up per sample, which is what CPU is spent on.
+BURST = 32
 
 
 class ReferenceModelNode(LoopNode):
@@ -30,8 +33,10 @@ class ReferenceModelNode(LoopNode):
         self.add_output(topics.REFERENCE)
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
-        """Publish every reference sample up to k + LOOKAHEAD (in order, each once)."""
-        last = min(k + LOOKAHEAD, self.n - 1)
+        """Keep at least LOOKAHEAD samples published ahead of k, BURST at a time."""
+        if self.next_k > k + LOOKAHEAD:
+            return
+        last = min(k + LOOKAHEAD + BURST, self.n - 1)
         while self.next_k <= last:
             self.publish(topics.REFERENCE.name, self.next_k, self.ref.sample(self.next_k))
             self.next_k += 1

@@ -31,7 +31,10 @@ class SensitivityNode(LoopNode):
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Publish J(k)."""
         shapes = self.weights_codec.codec.shapes
-        jac = self.sens.jacobian(inputs[W], float(inputs[C][0]), shapes)
+        # A view into the received bytes may be misaligned, and numpy then sums the dot
+        # products in another order (last-bit differences from the in-process loop).
+        weights = np.array(inputs[W], dtype=float)
+        jac = self.sens.jacobian(weights, float(inputs[C][0]), shapes)
         self.publish(topics.SENSITIVITY.name, k, (jac,))
 
 

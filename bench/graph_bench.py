@@ -1,0 +1,187 @@
+"""Node-graph throughput beside the in-process loop and two floors measured in the same run.
+
+    .venv/bin/python bench/graph_bench.py [CONFIG] [--duration S] [--skip-realtime]
+
+Prints, for Example 1 (full duration unless --duration):
+
+* the in-process loop (``core.loop.run_loop``), samples/s;
+* floor 1: a two-process rclpy ping-pong (raw bytes, wait-set spin), round trip ms;
+* floor 2: a bare ring of three processes that only forward the sample index,
+  samples/s (the rate of a 3-hop loop that does nothing);
+* the node graph (``neuro-mrac run``) in lockstep and pipelined mode with the
+  recorder on, samples/s, and in realtime mode at Ts = 4 ms, misses and jitter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+BENCH_DOMAINS = (196, 197, 198, 199)
+
+
+def env_for(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    return env
+
+
+# --------------------------------------------------------------------------- floor roles
+
+def _ring_member(index: int, members: int, n: int) -> None:
+    """Forward the sample index from topic ring<i> to ring<i+1>; member 0 starts and times."""
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from neuro_mrac import topics
+    from neuro_mrac.nodes.common import qos_profile
+    from neuro_mrac.wire import Codec
+
+    rclpy.init()
+    node = rclpy.create_node(f"ring{index}")
+    qos = qos_profile(topics.LOOP_QOS)
+    codec = Codec.of(("y",))
+    pub = node.create_publisher(Float64MultiArray, f"ring{(index + 1) % members}", qos)
+    sub = node.create_subscription(Float64MultiArray, f"ring{index}", lambda m: None, qos,
+                                   raw=True)
+    while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(1.5)   # both ends of every link matched (the other members wait too)
+    ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+    t0 = time.perf_counter()
+    if index == 0:
+        pub.publish(codec.encode(0, [0.0]))
+    laps = 0
+    while laps < n:
+        ws.clear_entities()
+        ws.add_subscription(sub.handle)
+        ws.wait(2_000_000_000)
+        got = sub.handle.take_message(Float64MultiArray, True)
+        if got is None:
+            if index == 0:
+                print(json.dumps({"error": "ring stalled", "laps": laps}), flush=True)
+                return
+            continue
+        k, _ = codec.decode(got[0])
+        laps = k + 1
+        if index == 0:
+            if laps < n:
+                pub.publish(codec.encode(k + 1, [0.0]))
+        else:
+            pub.publish(codec.encode(k, [0.0]))
+    if index == 0:
+        dt = time.perf_counter() - t0
+        print(json.dumps({"laps": n, "lap_ms": dt / n * 1e3, "laps_per_s": n / dt}), flush=True)
+    time.sleep(0.3)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def ring(members: int, n: int, domain: int) -> dict:
+    """Run a ring of ``members`` processes for ``n`` laps; member 0's measurement."""
+    procs = [subprocess.Popen([sys.executable, __file__, "_ring", str(i), str(members), str(n)],
+                              env=env_for(domain), stdout=subprocess.PIPE, text=True)
+             for i in range(members)]
+    out = procs[0].communicate(timeout=300)[0]
+    for p in procs[1:]:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return json.loads(out.strip().splitlines()[-1])
+
+
+# --------------------------------------------------------------------------- graph runs
+
+def graph_run(config: Path, domain: int, *extra: str) -> dict:
+    """``neuro-mrac run`` once; its JSON summary."""
+    with tempfile.TemporaryDirectory() as tmp:
+        r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(config),
+                            "--domain-id", str(domain), "--quiet", *extra],
+                           cwd=tmp, env=env_for(domain), capture_output=True, text=True,
+                           timeout=900)
+    try:
+        summary = json.loads(r.stdout[r.stdout.index("{"):])
+    except ValueError:
+        raise SystemExit(f"run failed ({r.returncode}):\n{r.stderr}") from None
+    if r.returncode != 0:
+        print(f"  (exit {r.returncode}: {summary.get('failure')})", file=sys.stderr)
+    return summary
+
+
+def main() -> None:
+    from neuro_mrac.core.config import load_config
+    from neuro_mrac.core.loop import run_loop
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("config", nargs="?", default=str(ROOT / "config/paper/example1.yaml"))
+    ap.add_argument("--duration", type=float)
+    ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--json", help="write the numbers to this file")
+    args = ap.parse_args()
+    config = Path(args.config)
+    over = {"duration": args.duration} if args.duration else {}
+    cfg = load_config(config, over)
+    dur = ["--duration", str(args.duration)] if args.duration else []
+    res: dict = {"config": str(config), "samples": cfg.samples}
+
+    traj = run_loop(cfg, record_weights=False)
+    res["in_process_samples_per_s"] = traj.samples / traj.wall_s
+    print(f"in-process loop        {res['in_process_samples_per_s']:9.0f} samples/s "
+          f"({traj.samples} samples)")
+
+    pp = ring(2, 3000, BENCH_DOMAINS[0])
+    res["pingpong_round_trip_ms"] = pp["lap_ms"]
+    print(f"floor: ping-pong       {pp['lap_ms']:9.3f} ms round trip (2 processes)")
+    ch = ring(3, 5000, BENCH_DOMAINS[1])
+    res["bare_chain3_samples_per_s"] = ch["laps_per_s"]
+    print(f"floor: bare 3-chain    {ch['laps_per_s']:9.0f} samples/s")
+
+    for label, extra in (("lockstep", []), ("pipelined", ["--pipelined"])):
+        s = graph_run(config, BENCH_DOMAINS[2], *dur, *extra)
+        res[f"{label}_samples_per_s"] = s["samples_per_s"]
+        res[f"{label}_ok"] = s["ok"]
+        print(f"graph {label:10s}       {s['samples_per_s']:9.0f} samples/s with recorder "
+              f"({s['samples']} samples, ok={s['ok']}, dropped={s['dropped_messages']}, "
+              f"lost={s['data_lost']})")
+
+    if not args.skip_realtime:
+        rt_cfg = Path(tempfile.mkstemp(suffix=".yaml", prefix="rt4ms-")[1])
+        text = config.read_text()
+        rt_cfg.write_text(text.replace("sample_time: 0.001", "sample_time: 0.004"))
+        try:
+            s = graph_run(rt_cfg, BENCH_DOMAINS[3], *dur, "--mode", "realtime")
+        finally:
+            rt_cfg.unlink()
+        n = max(1, s["samples"])
+        res.update(realtime_samples=s["samples"], realtime_misses=s["deadline_misses"],
+                   realtime_miss_pct=100.0 * s["deadline_misses"] / n,
+                   realtime_jitter=s["jitter"])
+        j = s["jitter"] or {}
+        print(f"graph realtime Ts=4ms  {s['deadline_misses']:9d} misses of {n} "
+              f"({100.0 * s['deadline_misses'] / n:.2f}%), jitter p50 "
+              f"{j.get('p50_ms', 0):.2f} p99 {j.get('p99_ms', 0):.2f} max "
+              f"{j.get('max_ms', 0):.2f} ms")
+    lock, pipe = res["lockstep_samples_per_s"], res["pipelined_samples_per_s"]
+    chain = res["bare_chain3_samples_per_s"]
+    print(f"ratios: lockstep/in-process {lock / res['in_process_samples_per_s']:.3f}, "
+          f"lockstep/bare-chain {lock / chain:.2f}, pipelined/bare-chain {pipe / chain:.2f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "_ring":
+        _ring_member(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))
+    else:
+        main()
