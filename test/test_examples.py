@@ -35,7 +35,7 @@ def test_examples_1_to_3_track_within_0_03(name):
 # Control activity in the last third, V/s: two saturated steps (about 20 V each) make
 # ~4 V/s; +-10 V bang-bang on even 1 % of the samples would add 200 V/s. Measured on
 # seeds 0-19: at most 22 (noise-free) and 90 (noisy: the controller rejects the D2
-# random walk, u moving within about -0.1..1 V).
+# random walk, u moving within about -0.4..1 V).
 TV_LIMIT = {"example5": 30.0, "example5_noisy": 150.0}
 
 
