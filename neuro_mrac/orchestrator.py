@@ -339,16 +339,23 @@ def cpu_seconds(pid: int) -> float | None:
         return None
 
 
+SHM_PREFIXES = ("fastdds_", "fastrtps_")   # Fast DDS 3 and 2 segment names
+
+
 def shm_files_of(pid: int) -> set[str]:
-    """Fast DDS shared-memory files a live process maps (its own segments, not port files)."""
+    """Fast DDS shared-memory segments a live process maps (not the shared port files).
+
+    A participant's own segment is mapped by its writers' peers too, so this is
+    a superset of what the process owns; only files of dead processes are removed.
+    """
     out: set[str] = set()
     try:
         with open(f"/proc/{pid}/maps") as f:
             for line in f:
                 path = line.rstrip("\n").split(maxsplit=5)[-1]
                 name = os.path.basename(path)
-                if path.startswith("/dev/shm/") and name.startswith("fastrtps_") and \
-                        not name.startswith("fastrtps_port"):
+                if path.startswith("/dev/shm/") and name.startswith(SHM_PREFIXES) and \
+                        "_port" not in name and not name.endswith("_el"):
                     out.add(path)
     except OSError:
         pass
@@ -356,14 +363,30 @@ def shm_files_of(pid: int) -> set[str]:
 
 
 def clean_shm(paths: Iterable[str]) -> int:
-    """Remove a killed process's segments and their lock/semaphore companions."""
+    """Remove the segments among ``paths`` whose owner is gone; return how many.
+
+    A Fast DDS participant holds an flock on ``<segment>_el`` while it lives; a
+    SIGKILLed one never unlinks its files. Taking that lock proves nobody owns it.
+    """
     removed = 0
     for path in paths:
-        name = os.path.basename(path)
-        for cand in (path, path + "_el", f"/dev/shm/sem.{name}_mutex", f"/dev/shm/sem.{name}"):
-            with contextlib.suppress(OSError):
-                os.unlink(cand)
-                removed += 1
+        lock_path = path + "_el"
+        try:
+            fd = os.open(lock_path, os.O_RDWR)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue   # its owner is alive
+        try:
+            for cand in (path, lock_path):
+                with contextlib.suppress(OSError):
+                    os.unlink(cand)
+                    removed += 1
+        finally:
+            os.close(fd)
     return removed
 
 
@@ -495,6 +518,7 @@ class Run:
     reports: dict[str, dict[str, Any]] = field(default_factory=dict)
     status: dict[str, Any] | None = None
     failure: str | None = None
+    shm: dict[str, set[str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         exp = self.config.experiment
@@ -656,6 +680,7 @@ class Run:
             # dead peer, and run one after the other these waits would add up past 2 s.
             how = stop_in_order(self.children, grace,
                                 STOP_ORDER if grace is NORMAL_STOP_S else FAILURE_STOP_ORDER)
+            self._clean_killed_shm()
             self._shutdown_ros()
             lock.release()
             for s, h in old_handlers.items():
@@ -764,11 +789,20 @@ class Run:
             self.check_children()
             missing = self.unready()
             if not missing:
+                # each participant's own segment is mapped by now: remembered so it can
+                # be removed if the process is killed
+                self.shm = {c.name: shm_files_of(c.pid) for c in self.children}
                 return
             if time.monotonic() > deadline:
                 raise RunFailedError(f"graph not connected after {timeout:g} s: "
                                 + "; ".join(missing))
             self.spin_for(0.05)
+
+    def _clean_killed_shm(self) -> None:
+        """Remove the segments of children that died by a signal (they never unlink)."""
+        for c in self.children:
+            if c.returncode is not None and c.returncode < 0:
+                clean_shm(self.shm.get(c.name, set()))
 
     def send_start(self) -> None:
         """Tell the plant to publish y(0)."""
