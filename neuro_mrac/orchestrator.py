@@ -435,7 +435,8 @@ def _rows(n: int, width: int, k: np.ndarray, values: np.ndarray) -> np.ndarray:
     out = np.full((n, width), np.nan)
     k = np.asarray(k, dtype=np.int64)
     values = np.asarray(values, dtype=float).reshape(len(k), width)
-    ok = np.flatnonzero((k >= 0) & (k < n))
+    # a rejected message (non-finite: no node accepted it) never stands for its sample
+    ok = np.flatnonzero((k >= 0) & (k < n) & np.isfinite(values).all(axis=1))
     _, first = np.unique(k[ok], return_index=True)
     idx = ok[first]
     out[k[idx]] = values[idx]

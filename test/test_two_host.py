@@ -1,0 +1,136 @@
+"""The plant on one "host", the rest of the graph on another: two network namespaces.
+
+The namespaces are joined by a veth pair with addresses used only inside them
+(10.231.0.1/30, 10.231.0.2/30). Fast DDS runs UDPv4 only (no shared memory:
+both namespaces share /dev/shm, and shared memory is not what would carry the
+traffic between two real hosts); the test checks no node maps a Fast DDS
+segment. The plant (``plant_sim``, started as a hardware driver would be) runs
+in nsA; ``neuro-mrac run`` with ``plant: external`` and ``discovery: subnet``
+in nsB. The run must complete and its bag hold every sample.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import numpy as np
+import pytest
+import yaml
+from conftest import CONFIGS, ROOT, pids_on_domain, ros_env
+from safety_env import safety_domain  # noqa: F401 - fixture
+
+from neuro_mrac.bag.reader import read_bag
+from neuro_mrac.orchestrator import shm_files_of
+
+pytestmark = pytest.mark.ros
+
+ADDR_A, ADDR_B = "10.231.0.1", "10.231.0.2"
+PLANT = ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_sim"
+
+
+def ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+
+
+@pytest.fixture
+def netns():
+    """Two namespaces joined by a veth pair; removed afterwards whatever happens."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2 (ip)")
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"nmA{tag}", f"nmB{tag}"
+    va, vb = f"vA{tag}", f"vB{tag}"
+    try:
+        r = ip("netns", "add", a)
+        if r.returncode != 0:
+            pytest.skip(f"cannot create a network namespace: {r.stderr.strip()}")
+        steps = [("netns", "add", b),
+                 ("link", "add", va, "type", "veth", "peer", "name", vb),
+                 ("link", "set", va, "netns", a), ("link", "set", vb, "netns", b),
+                 ("-n", a, "addr", "add", f"{ADDR_A}/30", "dev", va),
+                 ("-n", b, "addr", "add", f"{ADDR_B}/30", "dev", vb),
+                 ("-n", a, "link", "set", "lo", "up"), ("-n", b, "link", "set", "lo", "up"),
+                 ("-n", a, "link", "set", va, "up"), ("-n", b, "link", "set", vb, "up")]
+        for step in steps:
+            r = ip(*step)
+            if r.returncode != 0:
+                pytest.skip(f"ip {' '.join(step)}: {r.stderr.strip()}")
+        ping = subprocess.run(["ip", "netns", "exec", b, "ping", "-c", "1", "-W", "2", ADDR_A],
+                              capture_output=True, text=True, timeout=10)
+        if ping.returncode != 0 and shutil.which("ping"):
+            pytest.skip(f"the veth link does not carry traffic: {ping.stdout}{ping.stderr}")
+        time.sleep(1.5)   # nodes started < ~1 s after link-up never discovered each other
+        yield a, b
+    finally:
+        ip("netns", "del", a)
+        ip("netns", "del", b)
+
+
+def test_plant_on_another_host(netns, safety_domain, tmp_path):  # noqa: F811
+    ns_a, ns_b = netns
+    raw = yaml.safe_load((CONFIGS / "example5_rig.yaml").read_text())
+    raw["/**"]["ros__parameters"]["duration"] = 0.5
+    raw["plant_sim"]["ros__parameters"]["watchdog_timeout"] = 1.0
+    raw["orchestrator"]["ros__parameters"].update(plant="external", discovery="subnet",
+                                                   ready_timeout=30.0)
+    cfg = tmp_path / "two_host.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    env = ros_env(safety_domain, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
+                  FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    plant = subprocess.Popen(["ip", "netns", "exec", ns_a, str(PLANT), "--ros-args",
+                              "--params-file", str(cfg)], cwd=tmp_path, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    try:
+        run = subprocess.Popen(["ip", "netns", "exec", ns_b, sys.executable, "-m",
+                                "neuro_mrac.cli", "run", str(cfg), "--domain-id",
+                                str(safety_domain), "--quiet"], cwd=tmp_path, env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+        # while it runs: no node of either side maps a Fast DDS shared-memory segment
+        shm = set()
+        deadline = time.monotonic() + 60
+        while run.poll() is None and time.monotonic() < deadline:
+            for pid in pids_on_domain(safety_domain):
+                shm |= shm_files_of(pid)
+            time.sleep(0.3)
+        out, err = run.communicate(timeout=30)
+        assert run.returncode == 0, err + out[-3000:]
+        assert not shm, shm
+        import json
+        s = json.loads(out[out.index("{"):])
+        assert s["ok"] and s["samples"] == s["samples_expected"] == 500, s["failure"]
+        assert "plant_sim" not in s["pids"]          # the plant was not started by the run
+        # the bag is complete: every sample of every loop topic, by both readers
+        bag = read_bag(s["bag"])
+        for t in ("plant/output", "plant/command", "reference", "augmented_output",
+                  "identifier/weights", "sensitivity", "controller/status"):
+            assert np.array_equal(np.sort(bag.topic(t).k), np.arange(500)), t
+        from pathlib import Path
+
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+        with AnyReader([Path(s["bag"])],
+                       default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts["/plant/output"] == counts["/plant/command"] == 500, counts
+        ko, ua = bag.topic("plant/output").k, bag.topic("plant/output").column("u_applied")
+        kc, u = bag.topic("plant/command").k, bag.topic("plant/command").column("u")
+        assert np.array_equal(ua[np.argsort(ko)][1:], u[np.argsort(kc)][:-1])
+    finally:
+        with_pg = [p for p in (plant,) if p.poll() is None]
+        for p in with_pg:
+            os.killpg(p.pid, signal.SIGINT)
+        for p in with_pg:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+    _, perr = plant.communicate(timeout=10)
+    assert "stopping: applied safe_command = 0" in perr, perr[-2000:]
