@@ -1,16 +1,39 @@
 # Example 4 (section 5.4), the variant that tracks. G(s) = 2s/(s^2 - 1), unstable,
-# zero-order hold; r eq 31, yd = 5 sin r (eq 32); A = 0.1, B = 0.05; NNI 5-5-1, NNC 8-5-1.
-# Changed from config/paper/example4.yaml: the learning rates (NLMS steps; the paper
-# prints none for this example) and the sample time.
-# Sample time 10 ms, not 1 ms: with ZOH, G(z) = 2 sinh(Ts) (z - 1) / (z^2 - 2 cosh(Ts) z + 1),
-# so the input gain dy(k+1)/du(k) is 2 sinh(Ts): 0.002 at 1 ms, 0.02 at 10 ms. At 1 ms the
-# identifier's Jacobian is 1e-3 of its other weights' effect and drowns; at 10 ms the
-# unstable pole (+1 rad/s) still moves only 1 % per sample and yd (0.2 and 1 rad/s) has
-# 300+ samples per period. 5 ms and 20 ms were worse in a 4-seed scan (0/4 tracked).
-# NOT RELIABLE: 5 of 10 seeds track, 4 run away (doc/results.md).
-# Every robustness option of core/config.py is at its default (warm-up amplitude
-# from the actuator range, Remark 2 for u from the actuator range, NLMS steps,
-# Jacobian sanity, eq 13-15 rate check, divergence guards).
+# zero-order hold; r eq 31, yd = 5 sin r (eq 32); A = 0.1, B = 0.05; NNI 5-5-1.
+# Changed from config/paper/example4.yaml, each measured on seeds 0-39 (doc/results.md):
+#
+# Sample time 10 ms, not 1 ms. With ZOH, G(z) = 2 sinh(Ts) (z - 1) / (z^2 - 2 cosh(Ts) z + 1):
+# y(k+1) = 2 cosh(Ts) y(k) - y(k-1) + 2 sinh(Ts) (u(k) - u(k-1)), so dy(k+1)/du(k) is
+# 2 sinh(Ts) = 0.02 at 10 ms (0.002 at 1 ms) while the unstable pole moves 1 % per sample.
+# With everything below: 1 ms and 5 ms track 10/10 but 6 and 1 of 10 seeds keep a chattering
+# u (TV 16-29 /s); 20 ms tracks 10/10 with 3-6x the error of 10 ms.
+#
+# The plant: 2s/(s^2-1) = 1/(s-1) + 1/(s+1); its zero at s = 0 means a slow y needs
+# u = y'/2 - (1/2) int y dt + c: u wanders over ~26 (p-p) around a free constant c
+# (yd = 5 sin r has zero mean over the 31.4 s period of r), and only u(k) - u(k-1)
+# reaches y(k+1). Tracking u stays within about -15..15 here.
+#
+# Identifier: predict_increment (y_hat(k+1) = y(k) + 0.1 NNI(x)): the u-dependent part of
+# y(k+1) is ~1 % of y but ~all of y(k+1) - y(k). u enters NNI as u/10 (not u/50 from the
+# actuator range) so the warm-up's +-2.5 excitation is O(0.25), learning rate 0.5: J is
+# within ~25 % of 0.02 within ~1 s of warm-up on every seed (u/20: 7 of 40 seeds chattered).
+#
+# Controller: step_rule gauss_newton (Delta u = alpha_c eps / J, alpha_c 0.3, no
+# exp(a1 |e|) growth: the 4.2 initial error of yd(0) = 5 sin 1 must not ask for a jump to
+# the +-50 limit on an unstable plant). This learning step is itself the integrator the
+# zero at s = 0 needs. y enters NNC as y/100 and NNC has 2 u taps instead of the printed 4
+# (NNC 6-5-1): with y/5 and 4 u taps NNC's learned dependence on its own past commands and
+# on y closes a feedback loop that bursts into 10-30 rad/s oscillation (8 of 30 seeds with 4 u
+# taps, u TV 7-24 /s; y/5 with 4 taps: 0/10 track); with these inputs small the command is
+# carried by the learning and by the r feedforward.
+# Jacobian sanity: floor 0.5 x the 20 s running mean of |J|, sign from the running mean of J
+# (jacobian_floor_window): the identifier's J drifts low for seconds while the tracking
+# command carries little excitation, and a floor taken at switch-in (a 0.1 s mean still
+# full of the gate's zeros) let eps/J blow up into bursts.
+# Warm-up: excitation 0.05 of the actuator half-range (+-2.5, not +-25): on seeds 0-9 NNC
+# switches in at 1.9-2.0 s (the sensitivity gate's 2 s timeout, J then 0.015-0.018 against
+# 0.020), y has drifted at most 1.04 by then. Shortening it to 1 s or 0.5 s (warmup_max and
+# gate_timeout) still tracked 40/40 but left 1 and 5 of 40 seeds chattering.
 /**:
   ros__parameters:
     sample_time: 0.01
@@ -39,18 +62,30 @@ identifier:
     hidden: 5
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1    # NLMS step (default); printed 0.002 is a plain-gradient rate that learns little at 1 ms
+    learning_rate: 0.5    # NLMS step; the printed 0.002 is a plain-gradient rate
     momentum: 0.01
+    y_scale: 5.0          # Remark 2: |yd| <= 5
+    u_normalisation: manual
+    u_offset: 0.0
+    u_scale: 10.0
+    predict_increment: true
+    increment_scale: 0.1  # |y(k+1) - y(k)| per 10 ms sample, order of magnitude
 controller:
   ros__parameters:
     hidden: 5
     y_taps: 2
-    u_taps: 4
+    u_taps: 2
     r_taps: 2
-    rate_a0: 0.3          # NLMS step (default); printed 3e-4 is a plain-gradient rate
-    rate_a1: 0.3
+    y_scale: 100.0
+    r_scale: 1.5          # |r| <= 1.5 (eq 31)
+    step_rule: gauss_newton
+    rate_a0: 0.3          # fraction of eps(k) / J(k-1) taken per step
+    rate_a1: 0.0
     momentum: 0.01
     warmup: 0.2
+    excitation_range_fraction: 0.05
+    jacobian_floor: 0.5
+    jacobian_floor_window: 20.0
 orchestrator:
   ros__parameters:
     plant: sim

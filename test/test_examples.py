@@ -1,8 +1,8 @@
 """The shipped examples: each tracking config meets its target on seed 0; paper configs run.
 
 Targets: Examples 1-3 rmse_last_third <= 0.03; Example 5 (noise-free) <= 5 % of the
-commanded volume range; Example 4 bounded (not diverged). Every run must also
-`track` in the sweep's sense (neuro_mrac.sweep.tracks).
+commanded volume range; Example 4 bounded, within 5 % of yd's range, with a smooth u.
+Every run must also `track` in the sweep's sense (neuro_mrac.sweep.tracks).
 """
 
 from __future__ import annotations
@@ -50,12 +50,15 @@ def test_example5_tracks_within_5_percent_of_the_volume_range(name):
     assert tracks(s)
 
 
-@pytest.mark.xfail(reason="not met: config/example4.yaml stays bounded on 6 of 10 seeds, and "
-                          "seed 0 runs away (doc/results.md)", strict=False)
-def test_example4_is_stabilised():
-    """the unstable G(s) = 2s/(s^2-1) stays bounded under the controller."""
+def test_example4_is_stabilised_and_tracks():
+    """the unstable G(s) = 2s/(s^2-1): bounded, rmse_last_third <= 5 % of yd's range, and a
+    smooth command: u = y'/2 - (1/2) int y dt needs 1.81 /s of total variation for this yd
+    (measured 1.89 on seeds 0-39); 3 /s leaves no room for a sustained oscillation."""
     s = summary(CONFIGS / "example4.yaml")
     assert not s["diverged"], s["failure"]
+    assert s["rmse_last_third"] <= 0.05 * s["yd_peak_to_peak"], s
+    assert s["u_total_variation_per_s_last_third"] <= 3.0, s
+    assert tracks(s)
 
 
 @pytest.mark.parametrize("path", sorted((CONFIGS / "paper").glob("*.yaml")),

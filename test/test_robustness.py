@@ -37,8 +37,9 @@ def run(raw_cfg: dict, **shared) -> dict:
 # Shortened runs where the dynamics allow; the tracking threshold is never loosened.
 # Example 5's 12 s covers the 5 -> 8 gal step at 10 s: >= 61 samples of full fill put
 # the floor of rmse_last_third at ~0.21 gal (measured 0.218-0.223), the threshold 0.3.
-QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0), ("example5", 12.0),
-         ("example5_noisy", 12.0)]
+# Example 4's 12 s: NNC switches in at ~2 s, the last third (8-12 s) is past the transient.
+QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0), ("example4", 12.0),
+         ("example5", 12.0), ("example5_noisy", 12.0)]
 
 
 @pytest.mark.parametrize("name, duration", QUICK)
@@ -158,6 +159,26 @@ def test_jacobian_floor_keeps_the_learned_sign():
     assert c.j_floor > 0.0 and c._sane_jacobian(0.0) == c.j_floor
 
 
+def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
+    """jacobian_floor_window: floor and sign come from plain means of |J| and J since the first
+    non-zero J (until the window fills), not from the 0.1 s mean at switch-in, which still
+    holds the zeros the closed gate published."""
+    def fed(js, **kw):
+        c = controller(jacobian_floor=0.5, **kw)
+        for k, j in enumerate(js):
+            c.step(k, 0.0, 0.0, 0.0, None, j)
+        return c
+    js = [0.0] * 30 + [0.8] * 30                   # gate closed for 30 samples, then J = 0.8
+    plain, slow = fed(js), fed(js, jacobian_floor_window=1.0)
+    assert plain.switch_k == slow.switch_k == 30    # consistent at the first non-zero J
+    assert plain._sane_jacobian(0.01) < 0.05        # 0.5 x a mean diluted by the zeros
+    assert slow._sane_jacobian(0.01) == pytest.approx(0.4)
+    assert slow._sane_jacobian(-0.3) == pytest.approx(0.4)     # the learned sign is kept
+    slow = fed(js + [-0.2] * 20, jacobian_floor_window=1.0)    # a short wrong-signed spell
+    assert slow._sane_jacobian(0.01) == pytest.approx(0.5 * (30 * 0.8 + 20 * 0.2) / 50)
+    assert slow._sane_jacobian(-0.2) > 0.0          # mean J (30 x 0.8 - 20 x 0.2) / 50 > 0
+
+
 def test_sensitivity_gate_publishes_zero_until_the_identifier_predicts():
     """the gate holds J = 0 while the identifier's error is large, opens once it is small."""
     p = resolve("identifier", {"learning_rate": 0.5})
@@ -216,6 +237,7 @@ def test_paper_configs_keep_every_option_off():
         assert not c["rate_normalisation"] and not i["rate_normalisation"]
         assert not c["stability_check"] and not c["anti_windup"]
         assert c["jacobian_floor"] == 0.0 and c["excitation_range_fraction"] == 0.0
+        assert c["jacobian_floor_window"] == 0.0
         assert c["u_normalisation"] == i["u_normalisation"] == "manual"
         assert cfg.params("sensitivity")["gate_error_ratio"] == 0.0
 

@@ -218,6 +218,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"
                              " |mean J at switch-in|), sign = the sign of the running mean "
                              "of J (0: J used as given)", 0.0, 1e3),
+        "jacobian_floor_window": _p(0.0, "when > 0: the floor's reference magnitude and the "
+                                    "sign are running means of |J| and J over this many "
+                                    "seconds (a plain mean from the first non-zero J until "
+                                    "the window is full) instead of the switch-in means "
+                                    "(0: switch-in)", 0.0, 1e6),
         "step_rule": _p("gradient", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
                         "gauss_newton: NNC's output at x_c(k-1) is moved (one unit NLMS step)"
                         " toward u(k-1) + alpha_c eps(k) / J(k-1), |J| floored at "

@@ -96,6 +96,15 @@ class Controller:
         self.j_forget = min(1.0, ts / float(g("jacobian_window", 0.1)))
         self.j_consistency = float(g("jacobian_consistency", 0.9))
         self.j_floor_fraction = float(g("jacobian_floor", 0.0))
+        # jacobian_floor_window > 0: the floor's reference and the sign follow slow running
+        # means of |J| and J (from the first non-zero J on), not the switch-in snapshot: the
+        # 0.1 s mean at switch-in still holds the zeros the sensitivity gate published, and a
+        # J that drifts low for a few seconds (weak excitation while tracking) would
+        # otherwise drag the floor and the sign with it.
+        window = float(g("jacobian_floor_window", 0.0))
+        self.j_slow_forget = min(1.0, ts / window) if window > 0.0 else 0.0
+        self.j_slow = self.j_abs_slow = 0.0
+        self._j_count = 0
         self.stability = bool(g("stability_check", False))
         self.dead_zone2 = (float(g("stability_dead_zone", 0.0)) * self.y_scale) ** 2
         self.shrink = float(g("stability_shrink", 1.0))
@@ -155,6 +164,12 @@ class Controller:
         f = self.j_forget
         self.j_mean += f * (jacobian - self.j_mean)
         self.j_abs_mean += f * (abs(jacobian) - self.j_abs_mean)
+        if self.j_slow_forget > 0.0 and (self._j_count or jacobian != 0.0):
+            # A plain mean until the window is full, then exponential forgetting.
+            self._j_count += 1
+            fs = max(self.j_slow_forget, 1.0 / self._j_count)
+            self.j_slow += fs * (jacobian - self.j_slow)
+            self.j_abs_slow += fs * (abs(jacobian) - self.j_abs_slow)
 
     def _jacobian_consistent(self) -> bool:
         return (self.j_abs_mean > 0.0
@@ -173,6 +188,10 @@ class Controller:
 
     def _sane_jacobian(self, jacobian: float) -> float:
         """J with its learned sign and at least the floor's magnitude."""
+        if self.j_slow_forget > 0.0 and self.j_abs_slow > 0.0:
+            self.j_sign = 1.0 if self.j_slow >= 0.0 else -1.0
+            floor = self.j_floor_fraction * self.j_abs_slow
+            return self.j_sign * max(self.j_sign * jacobian, floor)
         if self.j_floor <= 0.0:
             return jacobian
         if self.j_mean != 0.0:
