@@ -79,3 +79,18 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "hiden" in lines[0], r.stderr
+
+
+def test_children_die_with_a_killed_orchestrator(domain, tmp_path):
+    """Even SIGKILL of the orchestrator leaves no node behind (parent-death signal)."""
+    o = Orchestrator([find_config("example1"), "--duration", 60, "--no-bag"], domain,
+                     tmp_path)
+    o.wait_started()
+    nodes = [p for p in pids_on_domain(domain) if p != o.proc.pid]
+    assert len(nodes) >= 6, nodes
+    os.kill(o.proc.pid, signal.SIGKILL)
+    o.wait(10)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and [p for p in nodes if alive(p)]:
+        time.sleep(0.05)
+    assert not [p for p in nodes if alive(p)]
