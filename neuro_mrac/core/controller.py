@@ -17,7 +17,10 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 - ``init_output_scale``: the output layer starts small (u near u_offset at switch-in).
 - Jacobian sanity (section 2.6): the warm-up is extended (up to ``warmup_max``)
   until J(k-1) is non-zero with a consistent sign; after switch-in ``J`` is
-  floored at ``jacobian_floor`` of its switch-in magnitude, with its learned sign.
+  floored at ``jacobian_floor`` of its switch-in magnitude, with its learned sign;
+  with ``jacobian_floor_window`` the floor's magnitude and the sign follow running
+  means of |J| and J over that window instead (a J that drifts low for a while,
+  weakly excited, cannot drag the eq 11 step's eps/J up with it).
 - ``stability_check`` (eq 13-15): Delta V = e(k)^2 - e(k-1)^2, which by eq 12
   equals the right-hand side of eq 14; when it is positive (eq 15 fails) outside
   a dead zone the rate shrinks, and recovers while it holds.
