@@ -64,7 +64,7 @@ class AugmentedOutput:
     def update(self, y: float | np.ndarray, yd: float | np.ndarray,
                yd_next: float | np.ndarray) -> float | np.ndarray:
         """ym(k+1) from y(k), yd(k), yd(k+1) (and the stored e(k-1))."""
-        if self.n == 1 and np.ndim(y) == 0:
+        if self.n == 1 and isinstance(y, float | int):
             # SISO: the same eq 4 in scalars, ~20x cheaper than 1x1 matrix products.
             e = float(yd) - float(y)
             ym = float(yd_next) - self.a * e - self.b * self.e_prev_scalar

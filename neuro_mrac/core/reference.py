@@ -82,6 +82,12 @@ class ReferenceModel:
             return float(self.C @ self.x)
         return self.yd_hist[0]
 
+    def _coefficients(self, k: int) -> tuple[list[float], list[float]]:
+        """Eq 19 before ``switch_time``, eq 20 from then on."""
+        if 0.0 <= self.params["switch_time"] <= k * self.ts:
+            return self.params["a_after"], self.params["b_after"]
+        return self.params["a"], self.params["b"]
+
     def sample(self, k: int) -> tuple[float, float, float]:
         """``(r(k), yd(k), yd(k+1))`` for the next sample index (must equal the count so far)."""
         if k != self.k:
@@ -89,13 +95,20 @@ class ReferenceModel:
         r = reference_input(self.params, k * self.ts)
         yd = self.yd
         if self.kind == "difference":
-            after = 0.0 <= self.params["switch_time"] <= k * self.ts
-            a = self.params["a_after" if after else "a"]
-            b = self.params["b_after" if after else "b"]
-            self.r_hist = [r] + self.r_hist[:-1]
-            yd_next = (sum(ai * yi for ai, yi in zip(a, self.yd_hist, strict=False))
-                       + sum(bj * rj for bj, rj in zip(b, self.r_hist, strict=False)))
-            self.yd_hist = [yd_next] + self.yd_hist[:-1]
+            a, b = self._coefficients(k)
+            r_hist, yd_hist = self.r_hist, self.yd_hist
+            r_hist.insert(0, r)
+            r_hist.pop()
+            # Left to right, as sum() would: the same rounding in every process.
+            acc = 0.0
+            for ai, yi in zip(a, yd_hist, strict=False):
+                acc += ai * yi
+            acc_r = 0.0
+            for bj, rj in zip(b, r_hist, strict=False):
+                acc_r += bj * rj
+            yd_next = acc + acc_r
+            yd_hist.insert(0, yd_next)
+            yd_hist.pop()
         elif self.kind == "state_space":
             self.x = self.A @ self.x + self.B * r
             yd_next = float(self.C @ self.x)
