@@ -40,13 +40,12 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.common import GRAPH_START, STATS_PREFIX
 
 PACKAGE = "neuro_mrac"
 LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
               "sensitivity")
 RECORDER = "recorder"
-GRAPH_START = "graph/start"
-STATS_PREFIX = "NEURO_MRAC_STATS "
 DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own ranges
 LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-domains"
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)

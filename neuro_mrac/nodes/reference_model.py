@@ -11,7 +11,7 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.reference import ReferenceModel
-from neuro_mrac.nodes.common import LoopNode, main_for, samples_of
+from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
 
 LOOKAHEAD = 2
 # Samples published back to back (each its own message): the subscribers then take
@@ -29,17 +29,25 @@ class ReferenceModelNode(LoopNode):
         self.ref = ReferenceModel(self.params)
         self.n = samples_of(self.params)
         self.next_k = 0
+        # realtime is paced by the clock, not by CPU: a steady one message per sample
+        # keeps the bursts off the cores the next deadline needs
+        self.burst = BURST if self.mode == "lockstep" else 0
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.REFERENCE)
+        # On the start signal, the first samples go out beside y(0): sample 0 is then
+        # not one hop longer than the others.
+        self.add_control(GRAPH_START, lambda data: self._publish_to(LOOKAHEAD))
 
-    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
-        """Keep at least LOOKAHEAD samples published ahead of k, BURST at a time."""
-        if self.next_k > k + LOOKAHEAD:
-            return
-        last = min(k + LOOKAHEAD + BURST, self.n - 1)
+    def _publish_to(self, last: int) -> None:
+        last = min(last, self.n - 1)
         while self.next_k <= last:
             self.publish(topics.REFERENCE.name, self.next_k, self.ref.sample(self.next_k))
             self.next_k += 1
+
+    def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
+        """Keep at least LOOKAHEAD samples published ahead of k (BURST more at a time)."""
+        if self.next_k <= k + LOOKAHEAD:
+            self._publish_to(k + LOOKAHEAD + self.burst)
 
 
 def main(args: list[str] | None = None) -> None:
