@@ -94,3 +94,26 @@ def test_children_die_with_a_killed_orchestrator(domain, tmp_path):
     while time.monotonic() < deadline and [p for p in nodes if alive(p)]:
         time.sleep(0.05)
     assert not [p for p in nodes if alive(p)]
+
+
+def test_stalled_lockstep_names_the_missing_input(domain, tmp_path):
+    """A frozen sensitivity node: the controller logs what it waits for, the run ends."""
+    cfg = tmp_path / "stall.yaml"
+    text = find_config("example1").read_text()
+    assert "    plant: sim" in text
+    cfg.write_text(text.replace("    plant: sim", "    plant: sim\n    stall_timeout: 2.5"))
+    o = Orchestrator([cfg, "--duration", 60, "--no-bag", "-p", "stall_timeout:=1.0"],
+                     domain, tmp_path)
+    o.wait_started()
+    time.sleep(0.5)
+    frozen = node_pid(domain, "sensitivity")
+    os.kill(frozen, signal.SIGSTOP)
+    t0 = time.monotonic()
+    rc = o.wait(60)
+    assert rc == 1, o.stderr
+    assert time.monotonic() - t0 < 10
+    err = o.stderr
+    assert "no progress" in err
+    assert "controller: " in err and "stalled: sample" in err and "sensitivity[" in err, err
+    assert not alive(frozen)   # a stopped process ignores SIGINT/SIGTERM: it was killed
+    assert o.summary()["stopped_with"]["sensitivity"] == "SIGKILL"
