@@ -475,33 +475,44 @@ class BagSource:
 
 
 class LiveCapture:
-    """Signals the orchestrator subscribed to itself (raw, decoded after the run)."""
+    """Signals the orchestrator subscribed to itself, decoded into per-sample rows as they come.
 
-    def __init__(self) -> None:
-        self.raw: dict[str, list[bytes]] = {t.name: [] for t in CAPTURE_TOPICS}
+    Memory stays one row per sample however long the run; the first message of
+    a sample wins (a later one with the same k is a stray and is only counted).
+    """
+
+    def __init__(self, n: int) -> None:
+        from neuro_mrac.wire import Codec
+        self.n = n
+        self.codecs = {t.name: Codec.of(t.fields) for t in CAPTURE_TOPICS}
+        self.rows = {t.name: np.full((n, len(t.fields)), np.nan) for t in CAPTURE_TOPICS}
+        self.seen = {t.name: np.zeros(n, dtype=bool) for t in CAPTURE_TOPICS}
+        self.received = {t.name: 0 for t in CAPTURE_TOPICS}
+        self.invalid = {t.name: 0 for t in CAPTURE_TOPICS}
 
     def add(self, name: str, raw: bytes) -> None:
-        """Keep one serialized message (decoding waits until the run is over)."""
-        self.raw[name].append(raw)
+        """Decode one serialized message into its row."""
+        from neuro_mrac.wire import WireError
+        self.received[name] += 1
+        try:
+            k, values = self.codecs[name].decode(raw)
+        except WireError:
+            self.invalid[name] += 1
+            return
+        if k < self.n and not self.seen[name][k]:
+            self.seen[name][k] = True
+            self.rows[name][k] = values
 
     def counts(self) -> dict[str, int]:
-        """Messages captured per topic."""
-        return {k: len(v) for k, v in self.raw.items()}
+        """Distinct samples captured per topic."""
+        return {k: int(v.sum()) for k, v in self.seen.items()}
 
     def signals(self, n: int) -> dict[str, np.ndarray]:
-        """Decode what was captured into per-sample rows."""
-        from neuro_mrac.wire import Codec, WireError
+        """The captured rows, cut or padded to ``n`` samples."""
         out = {}
-        for t in CAPTURE_TOPICS:
-            codec = Codec.of(t.fields)
-            ks, vals = [], []
-            for raw in self.raw[t.name]:
-                with contextlib.suppress(WireError):
-                    k, v = codec.decode(raw)
-                    ks.append(k)
-                    vals.append(v)
-            out[t.name] = _rows(n, len(t.fields), np.array(ks, dtype=np.int64),
-                                np.array(vals).reshape(len(ks), len(t.fields)))
+        for name, rows in self.rows.items():
+            out[name] = rows[:n] if n <= self.n else np.vstack(
+                [rows, np.full((n - self.n, rows.shape[1]), np.nan)])
         return out
 
 
@@ -530,7 +541,7 @@ class Run:
         self.graph = self.nodes + ([RECORDER] if self.record else [])
         self.capture: LiveCapture | None = None
         if self.args.trajectory or not (self.record and BagSource.available()):
-            self.capture = LiveCapture()
+            self.capture = LiveCapture(self.samples)
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         self.bag_path = (Path(exp["bag_dir"]) / f"{self.config.name}-{stamp}").resolve() \
             if self.record else None
@@ -924,7 +935,7 @@ class Run:
             per_topic[t.name] = {"published": (pub_stats.get("published") or {}).get(t.name),
                                  "recorded": recorded.get(t.name) if self.record else None}
             if self.capture is not None and t in CAPTURE_TOPICS:
-                per_topic[t.name]["captured"] = len(self.capture.raw[t.name])
+                per_topic[t.name]["captured"] = self.capture.received[t.name]
         out["topics"] = per_topic
         out["node_stats"] = stats
         lost = [t for t, c in per_topic.items() if self.record and c["published"] is not None
