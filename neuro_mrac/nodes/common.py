@@ -27,6 +27,7 @@ needs. The base class
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -668,6 +669,11 @@ def run_node(cls: type[LoopNode], args: list[str] | None = None) -> int:
             print(f"{cls.NAME}: error: {exc}", file=sys.stderr, flush=True)
             return 2
         ref[0] = node
+        # Everything built so far (rclpy, numpy, the blocks) lives for the whole run:
+        # out of the collector's sight, a full collection no longer walks it (a pause of
+        # several ms, a missed deadline at Ts = 4 ms).
+        gc.collect()
+        gc.freeze()
         node.spin()
         code = 1 if node.failure else 0
     except KeyboardInterrupt:
