@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
@@ -56,6 +57,31 @@ def _metadata_matches(meta: dict | None, counts: dict[str, int]) -> bool:
     listed = {t["topic_metadata"]["name"]: int(t.get("message_count", -1))
               for t in meta.get("topics_with_message_count", [])}
     return listed == counts and int(meta.get("message_count", -1)) == sum(counts.values())
+
+
+def _copy_records(raw: RawScan, writer: Writer, copied: list[int]) -> None:
+    """Copy the metadata records and attachments scanned since the last call."""
+    for rec in raw.metadata[copied[0]:]:
+        if rec.name != "rosbag2":          # rewritten from the recovered counts instead
+            writer.add_metadata(rec.name, dict(rec.metadata))
+    for att in raw.attachments[copied[1]:]:
+        writer.add_attachment(att.create_time, att.log_time, att.name, att.media_type,
+                              att.data)
+    copied[:] = [len(raw.metadata), len(raw.attachments)]
+
+
+def _copy_channel(raw: RawScan, writer: Writer, channel: Any, schema_ids: dict[int, int],
+                  channel_ids: dict[int, int]) -> None:
+    """Register ``channel`` (and its schema, once) in the rewritten file."""
+    sid = 0
+    if channel.schema_id in raw.schemas:
+        if channel.schema_id not in schema_ids:
+            sch = raw.schemas[channel.schema_id]
+            schema_ids[channel.schema_id] = writer.register_schema(sch.name, sch.encoding,
+                                                                   sch.data)
+        sid = schema_ids[channel.schema_id]
+    channel_ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                      sid, dict(channel.metadata))
 
 
 def recover(
@@ -105,49 +131,21 @@ def recover(
         writer.start(profile="ros2", library=f"neuro_mrac {__version__} (recovered)")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
-        n_meta = n_att = 0
+        copied = [0, 0]   # metadata records, attachments already copied
         for channel, msg in scan(mcap_file, raw):
             # Records before this message, in file order: provenance first, as written.
-            for rec in raw.metadata[n_meta:]:
-                if rec.name != "rosbag2":
-                    writer.add_metadata(rec.name, dict(rec.metadata))
-            n_meta = len(raw.metadata)
-            for att in raw.attachments[n_att:]:
-                writer.add_attachment(att.create_time, att.log_time, att.name,
-                                      att.media_type, att.data)
-            n_att = len(raw.attachments)
+            _copy_records(raw, writer, copied)
             if channel.id not in channel_ids:
-                sid = 0
-                if channel.schema_id in raw.schemas:
-                    if channel.schema_id not in schema_ids:
-                        s = raw.schemas[channel.schema_id]
-                        schema_ids[channel.schema_id] = writer.register_schema(
-                            s.name, s.encoding, s.data)
-                    sid = schema_ids[channel.schema_id]
-                channel_ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata))
+                _copy_channel(raw, writer, channel, schema_ids, channel_ids)
             writer.add_message(channel_ids[channel.id], msg.log_time, msg.data,
                                msg.publish_time, msg.sequence)
             start = msg.log_time if start is None else min(start, msg.log_time)
             end = msg.log_time if end is None else max(end, msg.log_time)
-        for rec in raw.metadata[n_meta:]:
-            if rec.name != "rosbag2":
-                writer.add_metadata(rec.name, dict(rec.metadata))
-        for att in raw.attachments[n_att:]:
-            writer.add_attachment(att.create_time, att.log_time, att.name, att.media_type,
-                                  att.data)
+        _copy_records(raw, writer, copied)
         # Topics that never got a message still belong in the bag.
         for channel in raw.channels.values():
             if channel.id not in channel_ids:
-                sid = 0
-                if channel.schema_id in raw.schemas:
-                    if channel.schema_id not in schema_ids:
-                        s = raw.schemas[channel.schema_id]
-                        schema_ids[channel.schema_id] = writer.register_schema(
-                            s.name, s.encoding, s.data)
-                    sid = schema_ids[channel.schema_id]
-                channel_ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata))
+                _copy_channel(raw, writer, channel, schema_ids, channel_ids)
 
         topics = [{
             "name": c.topic,
