@@ -47,7 +47,7 @@ LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augme
               "sensitivity")
 RECORDER = "recorder"
 DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own ranges
-LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-domains"
+LOCK_DIR = Path("/tmp/neuro_mrac-domains")  # fixed: every run on the host must see the same
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
 NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
 DEFAULT_RT_PRIORITY = 10

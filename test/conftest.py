@@ -98,7 +98,8 @@ class Orchestrator:
         self.domain = domain
         self.cmd = [PYTHON, "-m", "neuro_mrac.cli", "run", *map(str, args),
                     "--domain-id", str(domain), "--quiet"]
-        self.proc = subprocess.Popen(self.cmd, cwd=cwd, env=ros_env(domain),
+        # TMPDIR: the run's process logs (kept after a failure) land in the test's tmp_path
+        self.proc = subprocess.Popen(self.cmd, cwd=cwd, env=ros_env(domain, TMPDIR=str(cwd)),
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, start_new_session=True)
         self.err_lines: list[str] = []

@@ -63,6 +63,7 @@ def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
     t0 = time.monotonic()
     rc = o.wait(30)
     elapsed = time.monotonic() - t0
+    print(f"killed node: run ended {elapsed:.2f} s after the kill")
     assert rc == 1, o.stderr
     assert elapsed < 2.0, elapsed
     assert "node controller" in o.stderr and "exited with code -9" in o.stderr
