@@ -1,72 +1,85 @@
 """Markdown tables of the topic contract and every node's parameters, for the README.
 
-``python -m neuro_mrac.reference_tables`` prints them; a test checks that the
-README carries exactly what ``topics.py`` and ``core.config.SCHEMA`` say, so
-the documentation cannot drift from the code.
+``python -m neuro_mrac.reference_tables`` rewrites the README's generated block; a
+test checks that the README carries exactly what ``topics.py``,
+``core.config.SCHEMA`` and the node plumbing say, so the documentation cannot
+drift from the code.
 """
 
 from __future__ import annotations
 
-from neuro_mrac import topics
-from neuro_mrac.core.config import SCHEMA, SHARED
+from pathlib import Path
 
-BEGIN, END = "<!-- tables:begin -->", "<!-- tables:end -->"
+from neuro_mrac import topics
+from neuro_mrac.core import config
+from neuro_mrac.nodes import common
+
+BEGIN, END = "<!-- generated: tables -->", "<!-- end generated -->"
+README = Path(__file__).resolve().parent.parent / "README.md"
 
 
 def _fmt(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f"`{value}`" if value else '`""`'
     if isinstance(value, list):
-        return "`[" + ", ".join(f"{v:g}" for v in value) + "]`"
+        return "[" + ", ".join(f"{v:g}" for v in value) + "]"
     if isinstance(value, float):
         return f"{value:g}"
-    return str(value)
+    return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def topic_table() -> str:
-    """The topic table: name, publisher, subscribers, fields, meaning."""
-    rows = ["| topic | publisher | subscribers | `data` = | meaning |", "|---|---|---|---|---|"]
+def render_tables() -> str:
+    """The topic tables and one parameter table per node, in Markdown."""
+    out = ["## Topics", "",
+           "Every data topic is `std_msgs/msg/Float64MultiArray`, `data[0]` = k, one layout "
+           "dimension per field. QoS: reliable, volatile, keep-last "
+           f"{topics.LOOP_QOS['depth']} (writers keep {common.PUB_DEPTH}).", "",
+           "| topic | publisher | subscribers | fields after k | meaning |",
+           "|---|---|---|---|---|"]
     for t in topics.DATA_TOPICS:
-        rows.append(f"| `{t.name}` | {t.publisher} | {', '.join(t.subscribers)} | "
-                    f"`k, {', '.join(t.fields)}` | {t.meaning} |")
-    return "\n".join(rows)
-
-
-def parameter_tables() -> str:
-    """One table per node (shared parameters once, under ``/**``)."""
-    out = ["#### `/**` (shared)", "", "| parameter | default | range | meaning |",
-           "|---|---|---|---|"]
-    out += [_row(name, p) for name, p in SHARED.items()]
-    for node, params in SCHEMA.items():
-        own = {k: p for k, p in params.items() if k not in SHARED}
-        shared = [k for k in params if k in SHARED]
-        out += ["", f"#### `{node}`", ""]
-        if shared:
-            out += [f"Reads from `/**`: {', '.join(f'`{k}`' for k in shared)}.", ""]
-        if own:
-            out += ["| parameter | default | range | meaning |", "|---|---|---|---|"]
-            out += [_row(name, p) for name, p in own.items()]
+        out.append(f"| `{t.name}` | {t.publisher} | {', '.join(t.subscribers)} | "
+                   f"{', '.join(t.fields)} | {t.meaning.replace('|', '/')} |")
+    out += ["", "Supervisory topics (`std_msgs/msg/String`, one JSON object, reliable, "
+            f"transient_local, depth {topics.READY_QOS['depth']}):", "",
+            "| topic | publisher | subscribers | content |", "|---|---|---|---|",
+            f"| `{topics.GRAPH_READY}` | every node, the recorder | orchestrator | "
+            "`{node, ready, pid, pubs: {topic: matched subscribers}, subs: {topic: matched "
+            "publishers}}`, re-sent when a count changes |",
+            f"| `{common.GRAPH_START}` | orchestrator | plant_sim | `{{start: true, samples}}` |",
+            f"| `{topics.GRAPH_STATUS}` | plant_sim | orchestrator, recorder | 5 Hz `{{k, "
+            "samples, done, mode, deadline_misses, wall_s, samples_per_s}`; the last has "
+            "`done: true`, `produced`, `jitter`, `failure` |", ""]
+    out += ["## Node parameters", "",
+            "Declared by each node from `core.config.SCHEMA` (dynamic typing: an integer "
+            "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
+            "`/**`. Every node also has the plumbing parameter(s): "
+            + ", ".join(f"`{k}` (default {_fmt(v[0])}: {v[1]})"
+                        for k, v in common.PLUMBING_PARAMS.items()) + ".", ""]
+    for node in config.NODE_NAMES:
+        out += [f"### `{node}`", "", "| parameter | default | range / choices | meaning |",
+                "|---|---|---|---|"]
+        for name, p in config.SCHEMA[node].items():
+            rng = ", ".join(p.choices) if p.choices else (
+                f"{_fmt(p.minimum)} .. {_fmt(p.maximum)}"
+                if p.minimum is not None or p.maximum is not None else "")
+            shared = " (shared, `/**`)" if p.shared else ""
+            out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | "
+                       f"{p.description.replace('|', '/')}{shared} |")
+        out.append("")
     return "\n".join(out)
 
 
-def _row(name: str, p: object) -> str:
-    lo, hi, choices = p.minimum, p.maximum, p.choices
-    if choices:
-        rng = " \\| ".join(choices)
-    elif lo is not None or hi is not None:
-        rng = f"[{_fmt(lo) if lo is not None else ''}, {_fmt(hi) if hi is not None else ''}]"
-    else:
-        rng = ""
-    return f"| `{name}` | {_fmt(p.default)} | {rng} | {p.description} |"
-
-
 def tables() -> str:
-    """Everything between the README's table markers."""
-    return "\n".join([BEGIN, "", "### Topics", "", topic_table(), "", "### Node parameters", "",
-                      parameter_tables(), "", END])
+    """Everything between the README's markers, markers included."""
+    return f"{BEGIN}\n{render_tables().strip()}\n{END}"
+
+
+def rewrite(path: Path = README) -> None:
+    """Replace the generated block of ``path`` with the current tables."""
+    text = path.read_text()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    path.write_text(head + tables() + tail)
 
 
 if __name__ == "__main__":
-    print(tables())
+    rewrite()
+    print(f"rewrote {README}")

@@ -82,9 +82,12 @@ TOPICS_BY_NAME = {t.name: t for t in DATA_TOPICS}
 # Supervisory channel (std_msgs/String carrying one JSON object), not part of the loop.
 GRAPH_READY = "graph/ready"     # each node announces itself once all its links match
 GRAPH_STATUS = "graph/status"   # plant progress, counters, run end
+GRAPH_START = "graph/start"     # the supervisor's go: the plant publishes y(0) when it arrives
 
 # A control loop drops nothing and queues little: reliable, keep-last, volatile.
 LOOP_QOS = {"reliability": "reliable", "durability": "volatile", "history": "keep_last",
             "depth": 100}
+# Writers keep more than readers queue, so a slow reader (the recorder) catches up.
+WRITER_DEPTH = 1000
 READY_QOS = {"reliability": "reliable", "durability": "transient_local",
              "history": "keep_last", "depth": 20}

@@ -25,14 +25,15 @@ ROOT = Path(__file__).resolve().parent.parent
 PYTHON = sys.executable
 CONFIGS = ROOT / "config"
 TEST_DOMAINS = range(140, 200)
+SAFETY_DOMAINS = range(200, 230)
 _LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-test-domains"
 _held: list[int] = []
 
 
-def claim_domain() -> int:
-    """A ROS domain in 140-199 nobody else (in any process) is using."""
+def claim_domain(domains: range = TEST_DOMAINS) -> int:
+    """A ROS domain in ``domains`` nobody else (in any process) is using."""
     _LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    for d in TEST_DOMAINS:
+    for d in domains:
         fd = os.open(_LOCK_DIR / f"{d}.lock", os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -41,7 +42,7 @@ def claim_domain() -> int:
             continue
         _held.append(fd)   # held until the pytest process ends
         return d
-    raise RuntimeError("no free test ROS domain in 140-199")
+    raise RuntimeError(f"no free test ROS domain in {domains.start}-{domains.stop - 1}")
 
 
 def ros_env(domain: int, **extra: str) -> dict[str, str]:
@@ -171,24 +172,30 @@ def kill_domain(domain: int) -> list[int]:
     return left
 
 
-@pytest.fixture
-def domain():
-    """A private ROS domain; whatever still runs on it afterwards is killed (and fails)."""
-    d = claim_domain()
+def _private_domain(domains: range = TEST_DOMAINS):
+    d = claim_domain(domains)
     yield d
     time.sleep(0.2)
     left = kill_domain(d)
     assert not left, f"processes outlived the test on domain {d}: {left}"
+
+
+@pytest.fixture
+def domain():
+    """A private ROS domain; whatever still runs on it afterwards is killed (and fails)."""
+    yield from _private_domain()
 
 
 @pytest.fixture
 def domain2():
     """A second private ROS domain (for two graphs at once)."""
-    d = claim_domain()
-    yield d
-    time.sleep(0.2)
-    left = kill_domain(d)
-    assert not left, f"processes outlived the test on domain {d}: {left}"
+    yield from _private_domain()
+
+
+@pytest.fixture
+def safety_domain():
+    """A private ROS domain in 200-229 (plant contract, safety, two-host tests)."""
+    yield from _private_domain(SAFETY_DOMAINS)
 
 
 # --------------------------------------------------------------------------- injection

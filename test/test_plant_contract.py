@@ -8,7 +8,6 @@ import sys
 
 import pytest
 from conftest import CONFIGS, ROOT, ros_env
-from safety_env import safety_domain  # noqa: F401 - fixture
 
 pytestmark = pytest.mark.ros
 
@@ -36,7 +35,7 @@ def verdicts(result: dict) -> dict[str, bool]:
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
-def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):  # noqa: F811
+def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):
     rc, res, text = check(safety_domain, PLANT, tmp_path, mode)
     assert rc == 0, text
     v = verdicts(res)
@@ -52,7 +51,7 @@ def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):  #
     assert text.count("PASS ") == len(v)
 
 
-def test_plant_without_watchdog_or_safe_stop_fails(safety_domain, tmp_path):  # noqa: F811
+def test_plant_without_watchdog_or_safe_stop_fails(safety_domain, tmp_path):
     rc, res, text = check(safety_domain, BROKEN, tmp_path)
     assert rc == 1, text
     v = verdicts(res)
@@ -62,7 +61,7 @@ def test_plant_without_watchdog_or_safe_stop_fails(safety_domain, tmp_path):  # 
     assert "FAIL watchdog" in text and "FAIL safe_stop" in text
 
 
-def test_plant_publishing_nan_fails(safety_domain, tmp_path):  # noqa: F811
+def test_plant_publishing_nan_fails(safety_domain, tmp_path):
     rc, res, text = check(safety_domain, BROKEN + ["--nan"], tmp_path)
     assert rc == 1
     v = verdicts(res)

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 import yaml
 from conftest import CONFIGS, ROOT, Orchestrator, node_pid, ros_env
-from safety_env import safety_domain  # noqa: F401 - fixture
 
 from neuro_mrac.bag.reader import read_bag
 
@@ -48,7 +47,7 @@ def signals(bag: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
-def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):  # noqa: F811
+def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
     # realtime at 10 ms: the whole graph keeps up on 2 cores (at 1 ms most commands are
     # late, and late commands rightly do not feed the watchdog)
     cfg = rig_config(tmp_path, "stall", **{"/**": {"sample_time": 0.01}}) \
@@ -93,7 +92,7 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
         assert np.all(ua[after & (to >= safe_from)] == SAFE)
 
 
-def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):  # noqa: F811
+def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
     inject = (
         "import sys, time\n"
         "from neuro_mrac.plant_contract import Probe, nan_command\n"
@@ -131,7 +130,7 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):  # noqa:
     assert status[-1]["event"] == "safe_stop" and status[-1]["u_applied"] == SAFE
 
 
-def test_diverging_controller_goes_safe_and_fails_the_run(safety_domain, tmp_path):  # noqa: F811
+def test_diverging_controller_goes_safe_and_fails_the_run(safety_domain, tmp_path):
     cfg = rig_config(tmp_path, "diverge",
                      controller={"rate_normalisation": False, "rate_a0": 100.0,
                                  "rate_a1": 100.0, "warmup_max": 0.2, "jacobian_floor": 0.0},
@@ -152,7 +151,7 @@ def test_diverging_controller_goes_safe_and_fails_the_run(safety_domain, tmp_pat
     assert np.all(st.column("safe")[st.k >= k_fail] == 1.0)
 
 
-def test_killed_plant_stops_the_graph_and_is_named(safety_domain, tmp_path):  # noqa: F811
+def test_killed_plant_stops_the_graph_and_is_named(safety_domain, tmp_path):
     o = Orchestrator([RIG, "--duration", 60], safety_domain, tmp_path)
     o.wait_started()
     time.sleep(0.5)

@@ -22,8 +22,7 @@ import uuid
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS, ROOT, pids_on_domain, ros_env
-from safety_env import safety_domain  # noqa: F401 - fixture
+from conftest import CONFIGS, ROOT, ros_env
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.orchestrator import shm_files_of
@@ -72,7 +71,7 @@ def netns():
         ip("netns", "del", b)
 
 
-def test_plant_on_another_host(netns, safety_domain, tmp_path):  # noqa: F811
+def test_plant_on_another_host(netns, safety_domain, tmp_path):
     ns_a, ns_b = netns
     raw = yaml.safe_load((CONFIGS / "example5_rig.yaml").read_text())
     raw["/**"]["ros__parameters"]["duration"] = 0.5
@@ -81,10 +80,13 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):  # noqa: F811
                                                    ready_timeout=30.0)
     cfg = tmp_path / "two_host.yaml"
     cfg.write_text(yaml.safe_dump(raw))
-    env = ros_env(safety_domain, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-                  FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env(safety_domain, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    # The "other host" offers UDP only, as a separate machine would: shared memory
+    # (one /dev/shm for both namespaces here) cannot carry the plant link. The graph
+    # keeps its default transports, so its own links stay local as on one host.
+    plant_env = dict(env, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     plant = subprocess.Popen(["ip", "netns", "exec", ns_a, str(PLANT), "--ros-args",
-                              "--params-file", str(cfg)], cwd=tmp_path, env=env,
+                              "--params-file", str(cfg)], cwd=tmp_path, env=plant_env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)
     try:
@@ -93,12 +95,11 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):  # noqa: F811
                                 str(safety_domain), "--quiet"], cwd=tmp_path, env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
-        # while it runs: no node of either side maps a Fast DDS shared-memory segment
+        # while it runs: the plant maps no Fast DDS shared-memory segment (UDP carries it)
         shm = set()
         deadline = time.monotonic() + 60
         while run.poll() is None and time.monotonic() < deadline:
-            for pid in pids_on_domain(safety_domain):
-                shm |= shm_files_of(pid)
+            shm |= shm_files_of(plant.pid)
             time.sleep(0.3)
         out, err = run.communicate(timeout=30)
         assert run.returncode == 0, err + out[-3000:]

@@ -46,9 +46,7 @@ from neuro_mrac.topics import Topic
 from neuro_mrac.wire import Codec, DropCounter, WireError, parse
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
-# The supervisor's go signal (std_msgs/String JSON, transient_local); the plant
-# publishes y(0) when it arrives.
-GRAPH_START = "graph/start"
+GRAPH_START = topics.GRAPH_START
 MODES = ("lockstep", "realtime")
 # Parameters of the node plumbing itself (not of the experiment), on every node.
 PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
@@ -57,7 +55,7 @@ PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
 }
 _MAX_WAIT_S = 0.05  # bound on a blocking wait, so a signal is seen within this time
 _READY_POLL_S = 0.1
-PUB_DEPTH = 1000
+PUB_DEPTH = topics.WRITER_DEPTH
 ACK_WAIT_S = 0.5
 _SERVICE_POLL_S = 0.2
 
