@@ -182,6 +182,9 @@ class Probe:
     sent: dict[int, tuple[float, float]] = field(default_factory=dict)
     last_send_t: float = 0.0
     responder: Callable[[int], float | None] | None = None
+    realtime_ts: float = 0.0          # > 0: skip answering stale outputs (realtime mode)
+    stale_outputs: int = 0
+    _best_offset: float = math.inf
 
     def __post_init__(self) -> None:
         import rclpy
@@ -204,9 +207,15 @@ class Probe:
                                                   loop_qos)
         self.start_pub = self.node.create_publisher(String, GRAPH_START, ready_qos)
         self._subs = [self.node.create_subscription(
-            Float64MultiArray, topics.PLANT_OUTPUT.name,
-            self._on_output if i == 0 else (lambda raw: None), loop_qos, raw=True)
-            for i in range(len(OUTPUT_SUBSCRIBERS))]
+            Float64MultiArray, topics.PLANT_OUTPUT.name, self._on_output, loop_qos, raw=True)]
+        # The plant waits for every loop node's subscription; the stand-ins live on a
+        # node that is never spun, so their copies cost DDS work but no Python callback
+        # (at 1 kHz, three spun stand-ins tripled the probe's load and it fell behind).
+        self._sink = rclpy.create_node("plant_contract_sink", context=self._ctx,
+                                       enable_rosout=False, start_parameter_services=False)
+        self._subs += [self._sink.create_subscription(
+            Float64MultiArray, topics.PLANT_OUTPUT.name, lambda raw: None, loop_qos, raw=True)
+            for _ in range(len(OUTPUT_SUBSCRIBERS) - 1)]
         self._subs.append(self.node.create_subscription(
             String, topics.GRAPH_STATUS, lambda m: self._on_json(self.statuses, m), ready_qos))
         self._subs.append(self.node.create_subscription(
@@ -219,6 +228,7 @@ class Probe:
         with contextlib.suppress(Exception):
             self.executor.shutdown(timeout_sec=0.1)
             self.node.destroy_node()
+            self._sink.destroy_node()
         with contextlib.suppress(Exception):
             self._ctx.try_shutdown()
 
@@ -234,6 +244,15 @@ class Probe:
             with contextlib.suppress(WireError):
                 self.layouts.append([d[0] for d in parse(raw)[0]])
         self.outputs.append(Output(t, k, float(v[0]), float(v[1])))
+        if self.realtime_ts:
+            # A realtime controller answers the newest sample, not a backlog: an output
+            # that arrived more than half a sample later than the best-seen arrival
+            # (relative to the plant's k Ts schedule) is stale; a command for it is late.
+            offset = t - k * self.realtime_ts
+            self._best_offset = min(self._best_offset, offset)
+            if offset - self._best_offset > 0.5 * self.realtime_ts:
+                self.stale_outputs += 1
+                return
         if self.responder is not None:
             u = self.responder(k)
             if u is not None:
@@ -329,7 +348,8 @@ class Check:
         except OSError as exc:
             raise UsageError(f"cannot start the plant command {self.cmd[0]!r}: "
                              f"{exc.strerror}") from None
-        self.probe = Probe(self.domain)
+        self.probe = Probe(self.domain, realtime_ts=(self.spec.sample_time
+                                                     if self.spec.mode == "realtime" else 0.0))
         try:
             self._clauses()
         finally:
