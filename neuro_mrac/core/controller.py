@@ -45,7 +45,11 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
-from neuro_mrac.core.identifier import actuator_normalisation, normalised_step
+from neuro_mrac.core.identifier import (
+    NORM_CHECK_EVERY,
+    actuator_normalisation,
+    normalised_step,
+)
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
@@ -251,7 +255,7 @@ class Controller:
         self.failure = self.failure or reason
 
     def _weights_ran_away(self) -> bool:
-        if self.weight_limit <= 0.0:
+        if self.weight_limit <= 0.0 or self.k % NORM_CHECK_EVERY:
             return False
         p = self.net.params
         norm2 = float(np.dot(p, p))

@@ -38,6 +38,10 @@ from neuro_mrac.core.mlp import MLP
 UNBOUNDED = 1e3
 # Healthy weights are snapshotted this often (samples): a copy, not an allocation.
 SNAPSHOT_EVERY = 256
+# Runaway weight norms are checked this often (samples; SNAPSHOT_EVERY is a multiple).
+# A non-finite output is caught every sample; a norm growing past weight_limit within
+# a few samples changes nothing before the next check.
+NORM_CHECK_EVERY = 8
 # predict_increment: the skip connection y(k) travels in the weights payload as one
 # extra tanh unit with this input weight on x_0 = y_n(k) and output weight 1/SKIP_GAIN:
 # tanh(g x)/g = x (1 - (g x)^2/3 + ..), off by ~3e-9 x^3 for |x| ~ 1, and it has no
@@ -148,7 +152,7 @@ class Identifier:
             self._fail(f"identifier prediction became non-finite at sample {self.k}")
             return False
         p = self.net.params
-        if self.weight_limit > 0.0:
+        if self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0:
             norm2 = float(np.dot(p, p))
             if not norm2 <= self.weight_limit * self.weight_limit:   # also catches NaN
                 self._fail(f"identifier weights ran away at sample {self.k} "

@@ -76,7 +76,7 @@ class Sensitivity:
         x_src = payload[i:i + n]
         meta = payload[i + n:i + n + 4]
         self._buf = payload
-        self._views = (W1, b1, w2, x_src, meta, np.empty(n), np.empty(h))
+        self._views = (W1, b1, w2, x_src, meta.tolist(), np.empty(n), np.empty(h))
         return self._views
 
     def jacobian(self, weights_payload: np.ndarray, u: float,
@@ -87,7 +87,9 @@ class Sensitivity:
         the weights message's layout carries them.
         """
         W1, b1, w2, x_src, meta, x, a1 = self._parse(weights_payload, shapes)
-        slot, u_offset, u_scale, y_scale = meta.tolist()
+        # The loop reuses one payload buffer whose u_slot entries never change, so they
+        # are read once with the views.
+        slot, u_offset, u_scale, y_scale = meta
         slot = int(slot)
         x[:] = x_src
         x[slot] = (u - u_offset) / u_scale
