@@ -566,17 +566,7 @@ class LoopNode:
 
     def spin(self) -> None:
         """Spin until stopped: the lean wait-set loop, or the stock executor."""
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor()
-        executor.add_node(self.node)
-        try:
-            if os.environ.get("NEURO_MRAC_SPIN", "") == "executor":
-                self._spin_executor(executor)
-            else:
-                self._spin_waitset(executor)
-        finally:
-            executor.remove_node(self.node)
-            executor.shutdown(timeout_sec=0.1)
+        spin_with(self.node, self._spin_waitset, self._spin_executor)
 
     def _spin_executor(self, executor: Any) -> None:
         while not self._stop and self._rclpy.ok():
@@ -635,6 +625,25 @@ class LoopNode:
                         got = h.take_message(string, False)
                         if got is not None:
                             cb(got[0])
+
+
+def spin_with(node: Any, spin_waitset: Callable[[Any], None],
+              spin_executor: Callable[[Any], None]) -> None:
+    """Run a node's spin loop beside a ``SingleThreadedExecutor`` that serves its services.
+
+    ``NEURO_MRAC_SPIN=executor`` chooses the stock-executor loop for everything.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        if os.environ.get("NEURO_MRAC_SPIN", "") == "executor":
+            spin_executor(executor)
+        else:
+            spin_waitset(executor)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0.1)
 
 
 def install_stop_handlers(node_ref: list[LoopNode | None]) -> None:

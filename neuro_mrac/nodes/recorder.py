@@ -34,6 +34,7 @@ from typing import Any
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.common import spin_with
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 NODE_NAME = "recorder"
@@ -223,17 +224,7 @@ class Recorder:
     # -- spinning -----------------------------------------------------------------------
     def spin(self) -> None:
         """Record until stopped, then drain what was already delivered."""
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor()
-        executor.add_node(self.node)
-        try:
-            if os.environ.get("NEURO_MRAC_SPIN", "") == "executor":
-                self._spin_executor(executor)
-            else:
-                self._spin_waitset(executor)
-        finally:
-            executor.remove_node(self.node)
-            executor.shutdown(timeout_sec=0.1)
+        spin_with(self.node, self._spin_waitset, self._spin_executor)
 
     def _spin_executor(self, executor: Any) -> None:
         # The executor path: same drain-by-take, driven from its timer-free spin_once.
