@@ -34,7 +34,7 @@ from typing import Any
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import spin_with
+from neuro_mrac.nodes.common import qos_profile, spin_with
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 NODE_NAME = "recorder"
@@ -42,19 +42,6 @@ _WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are see
 _READY_POLL_S = 0.1
 _DRAIN_IDLE_S = 0.2
 _DRAIN_MAX_S = 2.0
-
-
-def _qos(spec: dict[str, Any]):  # -> rclpy.qos.QoSProfile
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(
-        reliability={"reliable": ReliabilityPolicy.RELIABLE,
-                     "best_effort": ReliabilityPolicy.BEST_EFFORT}[spec["reliability"]],
-        durability={"volatile": DurabilityPolicy.VOLATILE,
-                    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[spec["durability"]],
-        history={"keep_last": HistoryPolicy.KEEP_LAST,
-                 "keep_all": HistoryPolicy.KEEP_ALL}[spec["history"]],
-        depth=int(spec["depth"]),
-    )
 
 
 def _policy_name(value: Any) -> str:
@@ -141,7 +128,7 @@ class Recorder:
             seed=None if int(seed) < 0 else int(seed), compression=ctype)
 
         loop = dict(topics.LOOP_QOS, depth=max(int(depth), topics.LOOP_QOS["depth"]))
-        qos = _qos(loop)
+        qos = qos_profile(loop)
         self._fallback_qos = loop
         # (relative name, subscription, message type name)
         self.subs: list[tuple[str, Any, str]] = []
@@ -154,7 +141,7 @@ class Recorder:
         self._channel: dict[str, int] = {}
         self.recorded: dict[str, int] = {name: 0 for name, _, _ in self.subs}
         self._ready_pub = node.create_publisher(String, topics.GRAPH_READY,
-                                                _qos(topics.READY_QOS))
+                                                qos_profile(topics.READY_QOS))
         self._string = String
         self.ready = False
         self._next_ready_poll = 0.0
