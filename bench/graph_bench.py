@@ -107,7 +107,7 @@ def graph_run(config: Path, domain: int, *extra: str) -> dict:
     """``neuro-mrac run`` once; its JSON summary."""
     with tempfile.TemporaryDirectory() as tmp:
         r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(config),
-                            "--domain-id", str(domain), "--quiet", *extra],
+                            "--domain-id", str(domain), "--quiet", "--json", "-", *extra],
                            cwd=tmp, env=env_for(domain), capture_output=True, text=True,
                            timeout=900)
     try:

@@ -123,7 +123,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pipelined", action="store_true", default=None,
                         help="the controller learns with J(k-2): never waits for the "
                              "sensitivity")
-    parser.add_argument("--json", metavar="FILE", help="also write the summary to FILE")
+    parser.add_argument("--json", metavar="FILE",
+                        help="write the full summary as JSON to FILE ('-': to stdout instead "
+                             "of the short text summary)")
     parser.add_argument("--no-bag", action="store_true", help="do not start the recorder")
     parser.add_argument("--domain-id", type=int, metavar="N",
                         help="ROS_DOMAIN_ID to run on (default: $ROS_DOMAIN_ID, else a free "
@@ -699,9 +701,12 @@ class Run:
         wall_total = time.monotonic() - t_begin
         summary = self.summarize(how, wall_total, logs, interrupted)
         text = json.dumps(_clean(summary), indent=2, sort_keys=True, default=str)
-        print(text)
-        if self.args.json:
-            Path(self.args.json).write_text(text + "\n")
+        if self.args.json == "-":
+            print(text)
+        else:
+            print(format_run_summary(summary))
+            if self.args.json:
+                Path(self.args.json).write_text(text + "\n")
         if self.failure or summary.get("failure"):
             print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
         if interrupted is not None:
@@ -970,12 +975,39 @@ class Run:
                          **{t.replace("/", "."): v for t, v in signals.items()})
         out["metrics"] = metrics
         out["metrics_source"] = source_name
+        # The metric keys of `neuro-mrac sim` at the top level too: one summary shape.
+        for key, value in (metrics or {}).items():
+            out.setdefault(key, value)
         out["diverged"] = bool(node_failure or (metrics or {}).get("diverged"))
         out["ok"] = bool(self.failure is None and interrupted is None and not lost
                          and node_failure is None
                          and not st.get("failure") and samples == self.samples
                          and metrics is not None and not metrics.get("diverged"))
         return out
+
+
+def format_run_summary(summary: dict[str, Any]) -> str:
+    """The run's headline figures as text (the JSON holds everything)."""
+    from neuro_mrac.simulate import format_summary
+
+    dropped = sum(n for per_node in (summary.get("dropped_messages") or {}).values()
+                  for per_topic in per_node.values() for n in per_topic.values())
+    topics_ = summary.get("topics") or {}
+    recorded = sum((c.get("recorded") or 0) for c in topics_.values())
+    published = sum((c.get("published") or 0) for c in topics_.values())
+    head = {"ok": summary.get("ok"), "samples": summary.get("samples"),
+            "samples_per_s": summary.get("samples_per_s")}
+    for key in ("rmse", "rmse_last_third", "max_abs_error_last_third",
+                "identifier_rmse_last_third", "u_total_variation_per_s_last_third"):
+        if key in summary:
+            head[key] = summary[key]
+    head.update(deadline_misses=summary.get("deadline_misses"), dropped_messages=dropped,
+                messages_recorded=f"{recorded} of {published}" if summary.get("bag") else
+                "not recorded", data_lost=", ".join(summary.get("data_lost") or []) or "none",
+                failure=summary.get("failure"), bag=summary.get("bag"))
+    return (f"neuro-mrac run {summary.get('config')} (seed {summary.get('seed')}, "
+            f"{summary.get('mode')}{', pipelined' if summary.get('pipelined') else ''})\n"
+            + format_summary(head))
 
 
 def _clean(obj: Any) -> Any:

@@ -97,8 +97,10 @@ class Orchestrator:
 
     def __init__(self, args: list[str], domain: int, cwd: Path) -> None:
         self.domain = domain
-        self.cmd = [PYTHON, "-m", "neuro_mrac.cli", "run", *map(str, args),
-                    "--domain-id", str(domain), "--quiet"]
+        args = [str(a) for a in args]
+        as_json = [] if "--json" in args else ["--json", "-"]   # the summary on stdout
+        self.cmd = [PYTHON, "-m", "neuro_mrac.cli", "run", *args,
+                    "--domain-id", str(domain), "--quiet", *as_json]
         # TMPDIR: the run's process logs (kept after a failure) land in the test's tmp_path
         self.proc = subprocess.Popen(self.cmd, cwd=cwd, env=ros_env(domain, TMPDIR=str(cwd)),
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,

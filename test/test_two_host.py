@@ -92,7 +92,8 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):
     try:
         run = subprocess.Popen(["ip", "netns", "exec", ns_b, sys.executable, "-m",
                                 "neuro_mrac.cli", "run", str(cfg), "--domain-id",
-                                str(safety_domain), "--quiet"], cwd=tmp_path, env=env,
+                                str(safety_domain), "--quiet", "--json", "-"],
+                               cwd=tmp_path, env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
         # while it runs: the plant maps no Fast DDS shared-memory segment (UDP carries it)
