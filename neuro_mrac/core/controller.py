@@ -132,7 +132,7 @@ class Controller:
         self.excitation = Excitation(params["excitation"], float(params["excitation_center"]),
                                      amplitude, int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
-        self.x = np.zeros(self.ny + self.nu + self.nr)
+        self.x = self.net.x      # x_c(k), built in the network's input buffer (no copy)
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0

@@ -108,7 +108,8 @@ class Identifier:
         self._healthy = self.net.params.copy()
         self.learning = True
         self.failure: str | None = None
-        self.x = np.zeros(self.ny + self.nu)     # normalised regressor x(k), u(k) slot last set
+        # Normalised regressor x(k), built in the network's input buffer (no copy).
+        self.x = self.net.x
         self.k = 0
         self.last_error = float("nan")
         n = self.net
