@@ -5,13 +5,21 @@
 so each node also ships as a small POSIX-shell launcher installed as a data
 file into ``lib/neuro_mrac/``. The launcher runs the interpreter of its own
 prefix when there is one (a virtualenv), else ``python3`` (a colcon install).
+
+The per-sample MLP kernel (``neuro_mrac/core/_mlp_kernel.c``) is an optional
+extension: where it cannot be compiled the package runs the numpy reference of
+the same equations. Child processes of the tests and benchmarks run the source
+tree (``PYTHONPATH``), so the build also leaves the compiled kernel beside its
+source, as ``build_ext --inplace`` would.
 """
 
 import os
+import shutil
 import stat
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 package_name = 'neuro_mrac'
 
@@ -48,10 +56,28 @@ def _write_launchers() -> list[str]:
     return paths
 
 
+class BuildExtAlsoInSource(build_ext):
+    """build_ext that also copies each built extension into the source tree."""
+
+    def run(self):
+        super().run()
+        if self.inplace:
+            return
+        for ext in self.extensions:
+            built = self.get_ext_fullpath(ext.name)
+            source = os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                  self.get_ext_filename(ext.name))
+            if os.path.exists(built) and os.access(os.path.dirname(source), os.W_OK):
+                shutil.copyfile(built, source)
+
+
 setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench']),
+    ext_modules=[Extension('neuro_mrac.core._mlp_kernel', ['neuro_mrac/core/_mlp_kernel.c'],
+                           extra_compile_args=['-O3'], optional=True)],
+    cmdclass={'build_ext': BuildExtAlsoInSource},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -65,7 +91,7 @@ setup(
         'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
         'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros'],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer='neuro_mrac maintainers',
     maintainer_email='neuro-mrac@example.com',
     description='Online neuro-adaptive model-reference control as a ROS 2 node graph.',

@@ -4,9 +4,10 @@ import pytest
 from neuro_mrac.core.mlp import MLP
 
 
-@pytest.fixture
-def net():
-    return MLP(4, 6, 1, np.random.default_rng(3))
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def net(request):
+    """The same network, on the compiled kernel (when built) and on the numpy reference."""
+    return MLP(4, 6, 1, np.random.default_rng(3), compiled=request.param)
 
 
 def loss(net, x, target):
@@ -46,9 +47,10 @@ def test_input_jacobian_matches_finite_differences(net):
     np.testing.assert_allclose(jac, numeric, rtol=1e-6, atol=1e-9)
 
 
-def test_train_step_is_eq8_by_hand():
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "numpy"])
+def test_train_step_is_eq8_by_hand(compiled):
     """two momentum steps equal eq 8 computed by hand on a 1-1-1 network."""
-    net = MLP(1, 1, 1, np.random.default_rng(0))
+    net = MLP(1, 1, 1, np.random.default_rng(0), compiled=compiled)
     net.W1[:] = 0.5
     net.b1[:] = 0.1
     net.W2[:] = -0.3
@@ -79,7 +81,7 @@ def test_wire_layout_round_trip(net):
     """weights written in the wire layout read back to the same network."""
     flat = np.empty(net.size)
     net.write_weights(flat)
-    other = MLP(4, 6, 1, np.random.default_rng(99))
+    other = MLP(4, 6, 1, np.random.default_rng(99), compiled=net._k is not None)
     other.read_weights(flat)
     x = np.arange(4.0)
     assert other.forward(x)[0] == net.forward(x)[0]

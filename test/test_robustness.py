@@ -13,7 +13,7 @@ import yaml
 
 from neuro_mrac.core.config import from_dict, load_config, resolve
 from neuro_mrac.core.controller import Controller
-from neuro_mrac.core.identifier import Identifier, normalised_step
+from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import Sensitivity
@@ -111,7 +111,7 @@ def test_nlms_step_corrects_a_fixed_fraction_whatever_the_scale():
         net = MLP(3, 5, 1, np.random.default_rng(1))
         x = scale * np.array([0.3, -0.2, 0.5])
         before = float(net.forward(x)[0])
-        normalised_step(net, 1e-3, 1.0, 0.5, 1e-12, 0.0)
+        net.normalised_step(1e-3, 1.0, 0.5, 1e-12, 0.0)
         after = float(net.forward(x)[0])
         assert (after - before) / 1e-3 == pytest.approx(0.5, rel=0.05)
 

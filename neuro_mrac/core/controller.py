@@ -12,7 +12,7 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 
 - ``excitation_range_fraction``: warm-up amplitude from the actuator range.
 - ``u_normalisation``: Remark 2 for u from the actuator range.
-- ``rate_normalisation``: NLMS step (``identifier.normalised_step``) with gain
+- ``rate_normalisation``: NLMS step (``MLP.normalised_step``) with gain
   ``J u_scale / y_scale``: ``rate_a0`` is the fraction of eps removed per step.
 - ``init_output_scale``: the output layer starts small (u near u_offset at switch-in).
 - Jacobian sanity (section 2.6): the warm-up is extended (up to ``warmup_max``)
@@ -45,11 +45,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
-from neuro_mrac.core.identifier import (
-    NORM_CHECK_EVERY,
-    actuator_normalisation,
-    normalised_step,
-)
+from neuro_mrac.core.identifier import NORM_CHECK_EVERY, actuator_normalisation
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
@@ -228,9 +224,9 @@ class Controller:
         if self.normalised:
             rate = min(rate, self.rate_max)
             self.learning_rate = rate * self.stability_factor
-            normalised_step(self.net, eps / self.y_scale,
-                            jacobian * self.u_scale / self.y_scale, self.learning_rate,
-                            self.rate_delta, self.momentum)
+            self.net.normalised_step(eps / self.y_scale,
+                                     jacobian * self.u_scale / self.y_scale,
+                                     self.learning_rate, self.rate_delta, self.momentum)
             return
         self.learning_rate = rate * self.stability_factor
         dF_du = controller_error_gradient(eps / self.y_scale, jacobian)
@@ -248,7 +244,7 @@ class Controller:
         out = float(self.net.out[0])          # NNC(x_c(k-1)): the last forward pass
         err = (target - self.u_offset) / self.u_scale - out
         # Unit NLMS step on F = err^2: the output moves by ~err |g|^2 / (delta + |g|^2).
-        normalised_step(self.net, err, 1.0, 1.0, self.rate_delta, self.momentum)
+        self.net.normalised_step(err, 1.0, 1.0, self.rate_delta, self.momentum)
 
     def _fail(self, reason: str) -> None:
         self.safe = True
@@ -288,7 +284,7 @@ class Controller:
             if math.isfinite(eps):
                 self.learn(e, eps, self._sane_jacobian(jacobian))
         self._regressor(y, r)
-        out = self.u_offset + self.u_scale * float(self.net.forward(self.x)[0])
+        out = self.u_offset + self.u_scale * self.net.forward1(self.x)
         if self.safe:
             u = self.safe_command
         elif not switched:

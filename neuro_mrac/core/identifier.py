@@ -58,28 +58,6 @@ def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
     return float(params["u_offset"]), float(params["u_scale"])
 
 
-def normalised_step(net: MLP, error: float, gain: float, step: float, delta: float,
-                    momentum: float) -> None:
-    """One eq 8 momentum step on ``F = error^2`` for ``d F / d out = -2 error gain``, NLMS-scaled.
-
-    Notes
-    -----
-    With ``g = d out / d w`` at the last forward pass, the rate
-    ``alpha = step / (2 (delta + gain^2 |g|^2))`` makes one step change
-    ``gain * out`` by about ``step * error`` (the normalised LMS of adaptive
-    filtering): the step is independent of the scales of x, out and gain.
-    Three in-place vector operations, as ``MLP.train_step``.
-    """
-    g = net.backward(1.0)
-    gg = float(np.dot(g, g))
-    # (1 - gamma) alpha s2 with s2 = -2 error gain: the eq 8 increment is -coef * g.
-    coef = -(1.0 - momentum) * step * error * gain / (delta + gain * gain * gg)
-    g *= coef
-    net.velocity *= momentum
-    net.velocity -= g
-    net.params += net.velocity
-
-
 class Identifier:
     """The online identifier of one SISO plant.
 
@@ -134,7 +112,7 @@ class Identifier:
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
-        out = float(self.net.forward(x)[0])
+        out = self.net.forward1(x)
         if self.increment:
             # Skip connection: y(k) (de-normalised x_0) plus the scaled increment.
             return self.y_offset + self.y_scale * float(x[0]) + self.out_scale * out
@@ -180,8 +158,8 @@ class Identifier:
             self.last_error = y - y_hat
             if self.learning and self._guard(y_hat) and math.isfinite(err):
                 if self.normalised:
-                    normalised_step(self.net, err, 1.0, self.learning_rate, self.rate_delta,
-                                    self.momentum)
+                    self.net.normalised_step(err, 1.0, self.learning_rate, self.rate_delta,
+                                             self.momentum)
                 else:
                     self.net.train_step(-2.0 * err, self.learning_rate, self.momentum)
             # Shift: x(k) = [y(k), y(k-1).., u(k)=?, u(k-1)..]
@@ -208,6 +186,6 @@ class Identifier:
             self._payload[-4 - nx:-4] = self.x
             return self._payload
         n = self.net.size
-        self.net.write_weights(self._payload[:n])
+        self.net.write_weights(self._payload)
         self._payload[n:n + nx] = self.x
         return self._payload

@@ -8,11 +8,28 @@ each layer's weights and bias sit side by side, ``[W1 | b1]`` acting on
 gradient one outer product; both layers live in one flat vector (and their
 momentum terms in another), so eq 8 updates every parameter with three
 in-place vector operations.
+
+Kernel: a single-output network (both of this package's) runs its per-sample
+steps in the compiled ``_mlp_kernel`` when it was built, on these same buffers:
+each step is then one call instead of 5-12 numpy calls of ~0.5 us overhead on a
+handful of numbers. The numpy methods here are the reference it is tested
+against (``NEURO_MRAC_KERNEL=numpy`` selects them); the two agree to rounding.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+try:
+    if os.environ.get("NEURO_MRAC_KERNEL", "") == "numpy":
+        raise ImportError("numpy reference selected")
+    from neuro_mrac.core import _mlp_kernel
+except ImportError:
+    _mlp_kernel = None
+
+KERNEL = "c" if _mlp_kernel is not None else "numpy"
 
 
 class MLP:
@@ -26,6 +43,9 @@ class MLP:
         Draws the initial weights.
     init_scale : float
         Weights are uniform in ``±init_scale / sqrt(fan_in)``; biases start at 0.
+    compiled : bool
+        Run the per-sample steps in the compiled kernel when it was built (single
+        output only); False runs the numpy reference.
 
     Examples
     --------
@@ -35,7 +55,7 @@ class MLP:
     """
 
     def __init__(self, n_in: int, hidden: int, n_out: int, rng: np.random.Generator,
-                 init_scale: float = 1.0) -> None:
+                 init_scale: float = 1.0, compiled: bool = True) -> None:
         for name, v in (("n_in", n_in), ("hidden", hidden), ("n_out", n_out)):
             if int(v) < 1:
                 raise ValueError(f"{name} must be >= 1, got {v!r}")
@@ -65,6 +85,9 @@ class MLP:
         self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
         self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
         self._w2_row, self._g2_row = self.W2[0], self.G2[0]   # single-output fast path
+        self._k = (_mlp_kernel.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
+                                   self.d1, self.out, self.s1, n, h)
+                   if compiled and _mlp_kernel is not None and m == 1 else None)
 
     def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, n, m = self.hidden, self.n_in, self.n_out
@@ -78,12 +101,23 @@ class MLP:
         """
         if x is not self.x:
             self.x[:] = x
+        if self._k is not None:
+            self._k.forward()
+            return self.out
         np.dot(self.L1, self.xa, out=self.a1)
         np.tanh(self.a1, out=self.a1)
         np.multiply(self.a1, self.a1, out=self.d1)
         np.subtract(1.0, self.d1, out=self.d1)
         np.dot(self.L2, self.aa, out=self.out)
         return self.out
+
+    def forward1(self, x: np.ndarray) -> float:
+        """``forward`` of a single-output network, as a float."""
+        if x is not self.x:
+            self.x[:] = x
+        if self._k is not None:
+            return self._k.forward()
+        return float(self.forward(x)[0])
 
     def backward(self, s2: np.ndarray | float, scale: float = 1.0) -> np.ndarray:
         """Gradient of the loss w.r.t. every parameter, for the last forward pass.
@@ -98,6 +132,9 @@ class MLP:
         if self.n_out == 1:
             s2 = float(np.asarray(s2).reshape(-1)[0]) * scale if not isinstance(
                 s2, float) else s2 * scale
+            if self._k is not None:
+                self._k.backward(s2)
+                return self.grad
             np.multiply(self._w2_row, s2, out=self.s1)
             np.multiply(self.aa, s2, out=self._g2_row)
         else:
@@ -119,9 +156,36 @@ class MLP:
         for every weight and bias at once (``α`` = learning_rate, ``γ`` = momentum).
         The factor ``(1-γ) α`` is folded into ``s2``: the gradient is linear in it.
         """
+        if self._k is not None:
+            s2 = float(np.asarray(s2).reshape(-1)[0]) if not isinstance(s2, float) else s2
+            self._k.train_step(s2 * ((1.0 - momentum) * learning_rate), momentum)
+            return
         self.backward(s2, (1.0 - momentum) * learning_rate)
         self.velocity *= momentum
         self.velocity -= self.grad
+        self.params += self.velocity
+
+    def normalised_step(self, error: float, gain: float, step: float, delta: float,
+                        momentum: float) -> None:
+        """One NLMS-scaled eq 8 momentum step on ``F = error^2``, ``dF/d out = -2 error gain``.
+
+        Notes
+        -----
+        With ``g = d out / d w`` at the last forward pass, the rate
+        ``alpha = step / (2 (delta + gain^2 |g|^2))`` makes one step change
+        ``gain * out`` by about ``step * error`` (the normalised LMS of adaptive
+        filtering): the step is independent of the scales of x, out and gain.
+        """
+        if self._k is not None:
+            self._k.normalised_step(error, gain, step, delta, momentum)
+            return
+        g = self.backward(1.0)
+        gg = float(np.dot(g, g))
+        # (1 - gamma) alpha s2 with s2 = -2 error gain: the eq 8 increment is -coef * g.
+        coef = -(1.0 - momentum) * step * error * gain / (delta + gain * gain * gg)
+        g *= coef
+        self.velocity *= momentum
+        self.velocity -= g
         self.params += self.velocity
 
     def input_jacobian(self) -> np.ndarray:
@@ -132,7 +196,13 @@ class MLP:
         return (self.W2 * self.d1) @ self.W1
 
     def write_weights(self, out: np.ndarray) -> None:
-        """Write W1, b1, W2, b2 row-major and concatenated (the wire layout) into ``out``."""
+        """Write W1, b1, W2, b2 row-major and concatenated (the wire layout) into ``out``.
+
+        ``out`` may be longer: its first ``size`` entries are written.
+        """
+        if self._k is not None:
+            self._k.write_weights(out)
+            return
         h, n, m = self.hidden, self.n_in, self.n_out
         i = h * n
         out[:i].reshape(h, n)[:] = self.W1

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from neuro_mrac.core.mlp import _mlp_kernel
+
 
 def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
                         slot: int, in_scale: float, out_scale: float) -> float:
@@ -47,6 +49,7 @@ class Sensitivity:
 
     def __init__(self, params: dict[str, Any] | None = None) -> None:
         self._buf: np.ndarray | None = None
+        self._compiled = False
         self._views: tuple = ()
         params = params or {}
         self.gate_ratio = float(params.get("gate_error_ratio", 0.0))
@@ -77,6 +80,7 @@ class Sensitivity:
         meta = payload[i + n:i + n + 4]
         self._buf = payload
         self._views = (W1, b1, w2, x_src, meta.tolist(), np.empty(n), np.empty(h))
+        self._compiled = _mlp_kernel is not None and m == 1
         return self._views
 
     def jacobian(self, weights_payload: np.ndarray, u: float,
@@ -91,6 +95,16 @@ class Sensitivity:
         # are read once with the views.
         slot, u_offset, u_scale, y_scale = meta
         slot = int(slot)
+        if self._compiled:
+            # The same sums in one compiled call (see the kernel note of core/mlp.py).
+            h, n = len(a1), len(x)
+            jac, pred = _mlp_kernel.payload_jacobian(weights_payload, h, n, slot,
+                                                     (u - u_offset) / u_scale, x)
+            if not self.gate_open:
+                self._score(float(x_src[0]), pred)
+                if not self.gate_open:
+                    return 0.0
+            return y_scale / u_scale * jac
         x[:] = x_src
         x[slot] = (u - u_offset) / u_scale
         # identifier_jacobian, in place (this runs every sample).
@@ -98,7 +112,8 @@ class Sensitivity:
         a1 += b1
         np.tanh(a1, out=a1)
         if not self.gate_open:
-            self._score(x_src, a1, w2)
+            # y_hat(k+1), normalised: w2 . tanh(W1 x + b1) + b2 (a1 holds tanh here).
+            self._score(float(x_src[0]), float(np.dot(w2, a1)) + float(self._b2[0]))
             if not self.gate_open:
                 return 0.0
         np.multiply(a1, a1, out=a1)
@@ -106,9 +121,12 @@ class Sensitivity:
         a1 *= w2
         return y_scale / u_scale * float(np.dot(a1, W1[:, slot]))
 
-    def _score(self, x_src: np.ndarray, a1: np.ndarray, w2: np.ndarray) -> None:
-        """Update the gate from y(k) in the regressor and this block's own prediction of it."""
-        yn = float(x_src[0])
+    def _score(self, yn: float, pred_next: float) -> None:
+        """Update the gate from y(k) and its prediction made at k-1; keep ``pred_next``.
+
+        ``yn`` is y(k) normalised (the regressor's first entry), ``pred_next`` this
+        sample's prediction of y(k+1).
+        """
         if self._count > 0:
             f = self._forget
             err, dy = yn - self._pred, yn - self._y_prev
@@ -116,8 +134,7 @@ class Sensitivity:
                 self._err2 += f * (err * err - self._err2)
                 self._dy2 += f * (dy * dy - self._dy2)
         self._count += 1
-        # y_hat(k+1), normalised: w2 . tanh(W1 x + b1) + b2 (a1 still holds tanh here).
-        self._pred = float(np.dot(w2, a1)) + float(self._b2[0])
+        self._pred = pred_next
         self._y_prev = yn
         if ((self._count > self._min_count
              and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)

@@ -1,0 +1,109 @@
+"""The compiled per-sample kernel computes what the numpy reference computes."""
+
+import io
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, ROOT
+
+from neuro_mrac.core import mlp
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.mlp import MLP
+from neuro_mrac.core.sensitivity import Sensitivity, identifier_jacobian
+
+SIZES = [(1, 1), (5, 5), (6, 5), (9, 12)]
+
+
+def pair(n: int, h: int, seed: int = 0) -> tuple[MLP, MLP]:
+    return (MLP(n, h, 1, np.random.default_rng(seed), compiled=True),
+            MLP(n, h, 1, np.random.default_rng(seed), compiled=False))
+
+
+def test_the_kernel_is_built():
+    """the set-up compiled the kernel, so the loop runs on it (not the numpy reference)."""
+    assert os.environ.get("NEURO_MRAC_KERNEL") != "numpy"
+    assert mlp.KERNEL == "c", ("neuro_mrac/core/_mlp_kernel.c was not compiled: "
+                               "pip install . builds it (needs a C compiler)")
+    assert MLP(2, 3, 1, np.random.default_rng(0))._k is not None
+
+
+@pytest.mark.parametrize("n,h", SIZES)
+def test_steps_match_the_numpy_reference(n, h):
+    """forward, backward, eq 8 and the NLMS step agree with numpy to rounding over 50 steps."""
+    fast, ref = pair(n, h)
+    assert fast._k is not None and ref._k is None
+    rng = np.random.default_rng(1)
+    for i in range(50):
+        x = rng.normal(size=n)
+        np.testing.assert_allclose(fast.forward(x), ref.forward(x), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(fast.d1, ref.d1, rtol=1e-12, atol=1e-14)
+        assert fast.forward1(x) == float(fast.out[0])
+        np.testing.assert_allclose(fast.backward(0.3, 0.5), ref.backward(0.3, 0.5),
+                                   rtol=1e-12, atol=1e-14)
+        if i % 2:
+            fast.train_step(0.2, 0.1, 0.3)
+            ref.train_step(0.2, 0.1, 0.3)
+        else:
+            fast.normalised_step(0.4, 1.5, 0.5, 0.1, 0.2)
+            ref.normalised_step(0.4, 1.5, 0.5, 0.1, 0.2)
+        np.testing.assert_allclose(fast.params, ref.params, rtol=1e-11, atol=1e-13)
+        np.testing.assert_allclose(fast.velocity, ref.velocity, rtol=1e-10, atol=1e-13)
+
+
+def test_write_weights_is_the_wire_layout():
+    """the kernel writes W1, b1, W2, b2 exactly as the reference, leaving the rest alone."""
+    fast, ref = pair(5, 7)
+    a, b = np.full(fast.size + 3, -1.0), np.full(fast.size + 3, -1.0)
+    fast.write_weights(a)
+    ref.write_weights(b)
+    np.testing.assert_array_equal(a, b)
+    assert (a[fast.size:] == -1.0).all()
+
+
+def test_kernel_rejects_wrong_buffers():
+    """a buffer of the wrong size or type is a ValueError naming it, not a crash."""
+    with pytest.raises(ValueError, match="xa"):
+        mlp._mlp_kernel.Net(*(np.zeros(s) for s in (31, 31, 31, 3, 6, 5, 1, 5)), 4, 5)
+    net = MLP(4, 5, 1, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="out must hold"):
+        net.write_weights(np.zeros(3))
+    with pytest.raises(ValueError, match="out must hold"):
+        net.write_weights(np.zeros(40, dtype=np.float32))
+
+
+@pytest.mark.parametrize("slot", [0, 3, 4])
+def test_payload_jacobian_matches_the_reference(slot):
+    """Sensitivity's compiled Jacobian equals identifier_jacobian (numpy) on a payload."""
+    rng = np.random.default_rng(slot)
+    h, n = 6, 5
+    W1, b1, W2, b2, x = (rng.normal(size=s) for s in ((h, n), h, (1, h), 1, n))
+    u_offset, u_scale, y_scale = 0.5, 4.0, 2.0
+    payload = np.concatenate([W1.ravel(), b1, W2.ravel(), b2, x,
+                              [slot, u_offset, u_scale, y_scale]])
+    shapes = ((h, n), (h,), (1, h), (1,), (n,), (4,))
+    u = 1.7
+    j = Sensitivity().jacobian(payload, u, shapes)
+    xu = x.copy()
+    xu[slot] = (u - u_offset) / u_scale
+    expect = identifier_jacobian(W1, b1, W2, xu, slot, u_scale, y_scale)
+    assert j == pytest.approx(expect, rel=1e-12)
+
+
+def test_a_whole_run_matches_the_numpy_reference():
+    """Example 3 on the kernel and on the numpy reference (another process): the same run."""
+    cfg = load_config(CONFIGS / "example3.yaml", {"duration": 5.0})
+    y = run_loop(cfg, record_weights=False).y
+    code = ("import sys, numpy as np; from neuro_mrac.core.config import load_config; "
+            "from neuro_mrac.core.loop import run_loop; "
+            "cfg = load_config(sys.argv[1], {'duration': 5.0}); "
+            "np.save(sys.stdout.buffer, run_loop(cfg, record_weights=False).y)")
+    env = dict(os.environ, NEURO_MRAC_KERNEL="numpy", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", code, str(CONFIGS / "example3.yaml")],
+                         capture_output=True, env=env, check=True, timeout=120)
+    y_ref = np.load(io.BytesIO(out.stdout))
+    assert len(y) == len(y_ref) == cfg.samples
+    np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-9)
