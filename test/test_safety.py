@@ -98,6 +98,8 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
         "from neuro_mrac.plant_contract import Probe, nan_command\n"
         "p = Probe(int(sys.argv[1]))\n"
         "p.spin_until(lambda: len(p.outputs) > 5, 20)\n"
+        "# plant, sensitivity and recorder: the recorder must see the injected ones too\n"
+        "p.spin_until(lambda: p.cmd_pub.get_subscription_count() >= 3, 20)\n"
         "for _ in range(5):\n"
         "    p.spin(0.05)\n"
         "    p.send_raw(nan_command(p.outputs[-1].k))   # u(k) = NaN for the current k\n"
