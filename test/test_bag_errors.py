@@ -82,6 +82,7 @@ def test_recorder_rejects_bad_parameters_in_one_line(tmp_path: Path) -> None:
         ("config_path:=/no/such/config.yaml", "config_path /no/such/config.yaml"),
         ("node_parameters_json:='[1, 2'", "node_parameters_json is not JSON"),
         ("compression:=rar", "compression 'rar'"),
+        ("batch_period:=0.5", "batch_period 0.5"),
     ]:
         args = ["-p", param]
         if not param.startswith("bag_path"):

@@ -55,6 +55,9 @@ PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
 }
 _MAX_WAIT_S = 0.05  # bound on a blocking wait, so a signal is seen within this time
 _READY_POLL_S = 0.1
+# Once ready and running, links are re-checked this seldom: a report costs graph
+# queries and a JSON dump, ~5 % of a loop node's CPU at 10 Hz.
+_READY_POLL_RUNNING_S = 2.0
 PUB_DEPTH = topics.WRITER_DEPTH
 ACK_WAIT_S = 0.5
 _SERVICE_POLL_S = 0.2
@@ -333,6 +336,9 @@ class LoopNode:
         self._control_subs: list[tuple[Any, Callable[[Any], None]]] = []
         self._periodic: list[list[Any]] = []  # [next_t, period, fn]
         self._stop = False
+        # > 0: at most one wake-up per this many seconds; inputs queue meanwhile (for a
+        # node with slack, e.g. the reference running ahead: fewer wake-ups, less CPU).
+        self.wake_period = 0.0
         self._ready_sent: str | None = None
         self._stall_logged_k = -1
         self.params = self._declare_parameters()
@@ -343,7 +349,7 @@ class LoopNode:
         self.setup()
         if self.inputs:
             self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime")
-        self.every(_READY_POLL_S, self._poll_ready)
+        self._ready_poll = self.every(_READY_POLL_S, self._poll_ready)
         self.every(0.5, self._check_stall)
 
     # ------------------------------------------------------------ parameters
@@ -501,6 +507,8 @@ class LoopNode:
     def _poll_ready(self) -> None:
         pubs, subs = self.match_counts()
         ready = self.is_ready(pubs, subs)
+        if ready and any(self.received.values()):
+            self._ready_poll[1] = _READY_POLL_RUNNING_S
         report = {"node": self.NAME, "ready": ready, "pid": os.getpid(),
                   "pubs": pubs, "subs": subs}
         text = json.dumps(report, sort_keys=True)
@@ -590,7 +598,23 @@ class LoopNode:
         msg_type, string = self._msg_type, self._string
         # The parameter services are served by the executor a few times a second
         # instead of sitting in every wait: each entity in a wait set costs on every wait.
-        self.every(_SERVICE_POLL_S, lambda: executor.spin_once(timeout_sec=0.0))
+        # A zero-timeout wait on the services alone tells whether a request is pending;
+        # the executor's own spin_once (it waits on every entity and may take a data
+        # message the slow way) runs only then.
+        services = [srv.handle for srv in self.node.services]
+        svc_ws = _rclpy.WaitSet(0, 0, 0, 0, len(services), 0, ctx.handle)
+
+        def serve() -> None:
+            for _ in range(len(services)):
+                svc_ws.clear_entities()
+                for h in services:
+                    svc_ws.add_service(h)
+                svc_ws.wait(0)
+                if not svc_ws.get_ready_entities("service"):
+                    return
+                executor.spin_once(timeout_sec=0.0)
+
+        self.every(_SERVICE_POLL_S, serve)
         al = self.aligner
         while not self._stop and ctx.ok():
             timeout = self._run_due()
@@ -611,6 +635,7 @@ class LoopNode:
             for h, _ in control:
                 ws.add_subscription(h)
             ws.wait(max(0, int(timeout * 1e9)))
+            woke = time.monotonic()
             ready = ws.get_ready_entities("subscription")
             if ready:
                 for h, handler, name in data:
@@ -625,6 +650,10 @@ class LoopNode:
                         got = h.take_message(string, False)
                         if got is not None:
                             cb(got[0])
+            if self.wake_period > 0.0 and not self._stop:
+                rest = min(woke + self.wake_period, time.monotonic() + timeout) - time.monotonic()
+                if rest > 0.0:
+                    time.sleep(rest)
 
 
 def spin_with(node: Any, spin_waitset: Callable[[Any], None],

@@ -12,7 +12,9 @@ records and what ``replay`` republishes with).
 Spinning: rclpy's executor costs ~250 us CPU per message here (it rebuilds its
 wait set and wraps each callback in a task); at ~5000 messages/s that is more
 than a core. The recorder instead waits on a wait set of its subscriptions and
-drains each ready one with ``take_message(raw=True)``; the stock
+drains each ready one with ``take_message(raw=True)``, in batches every
+``batch_period`` (the loop's messages queue in the subscriptions' histories
+meanwhile); the stock
 ``SingleThreadedExecutor`` still serves the parameter services
 (``NEURO_MRAC_SPIN=executor`` uses it for everything).
 
@@ -99,6 +101,13 @@ class Recorder:
                                                      "most a SIGKILL loses")
         compression = declare("compression", "none", "chunk compression: none, zstd or lz4 "
                                                      "(rosbag2 default: none)")
+        batch_period = declare("batch_period", 0.01,
+                               "seconds between drains: messages are taken in batches "
+                               "instead of one wake-up each (0: wake for every message); "
+                               "qos_depth must hold a period's messages per topic")
+        if not 0.0 <= float(batch_period) <= 0.1:
+            raise UsageError(f"batch_period {batch_period!r}: must be in [0, 0.1] s")
+        self.batch_period = float(batch_period)
 
         if not bag_path:
             bag_path = os.path.join("bags", time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
@@ -264,6 +273,7 @@ class Recorder:
             for h in services:
                 ws.add_service(h)
             ws.wait(int(_WAIT_S * 1e9))
+            woke = time.monotonic()
             ready = ws.get_ready_entities("subscription")
             if ready:
                 for name, sub, h, cls, t in data:
@@ -274,6 +284,11 @@ class Recorder:
             self.writer.tick()
             if not self.ready:
                 self._poll_ready()
+            # Let the next batch queue up in the subscriptions' histories (qos_depth deep):
+            # one wake-up per period instead of one per message is most of the CPU saved.
+            rest = woke + self.batch_period - time.monotonic()
+            if rest > 0.0 and not self._stop:
+                time.sleep(rest)
 
     def close(self) -> None:
         """Close the bag (summary, footer, metadata.yaml)."""

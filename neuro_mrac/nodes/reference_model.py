@@ -17,6 +17,9 @@ LOOKAHEAD = 2
 # Samples published back to back (each its own message): the subscribers then take
 # them in one wake-up instead of one wake-up per sample, which is what CPU is spent on.
 BURST = 32
+# Lockstep: this node wakes at most this often and refills once fewer than
+# LOOKAHEAD + BURST / 2 samples are ahead (~16 samples of margin at 1000 samples/s).
+WAKE_PERIOD_S = 0.004
 
 
 class ReferenceModelNode(LoopNode):
@@ -32,6 +35,7 @@ class ReferenceModelNode(LoopNode):
         # realtime is paced by the clock, not by CPU: a steady one message per sample
         # keeps the bursts off the cores the next deadline needs
         self.burst = BURST if self.mode == "lockstep" else 0
+        self.wake_period = WAKE_PERIOD_S if self.burst else 0.0
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.REFERENCE)
         # On the start signal, the first samples go out beside y(0): sample 0 is then
@@ -46,7 +50,7 @@ class ReferenceModelNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Keep at least LOOKAHEAD samples published ahead of k (BURST more at a time)."""
-        if self.next_k <= k + LOOKAHEAD:
+        if self.next_k <= k + LOOKAHEAD + self.burst // 2:
             self._publish_to(k + LOOKAHEAD + self.burst)
 
 
