@@ -137,8 +137,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="extra ROS parameter handed to every node (e.g. stall_timeout:=5)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--rt-priority", type=int, metavar="P",
-                        help="SCHED_FIFO priority for the critical-path processes (plant, "
-                             "controller, and unless pipelined identifier and sensitivity); "
+                        help="SCHED_FIFO priority for the processes a sample waits for "
+                             "(plant, controller, augmented_output, and unless pipelined "
+                             "identifier and sensitivity); "
                              f"default {DEFAULT_RT_PRIORITY} in realtime mode where "
                              "permitted, 0 = normal scheduling")
 
@@ -553,7 +554,7 @@ class Run:
         if prio is None:
             prio = DEFAULT_RT_PRIORITY if exp["mode"] == "realtime" else 0
         self.rt_priority = prio if rt_permitted(prio) else 0
-        self.rt_nodes = {"plant_sim", "controller"} | (
+        self.rt_nodes = {"plant_sim", "controller", "augmented_output"} | (
             set() if exp["pipelined"] else {"identifier", "sensitivity"})
 
     # ------------------------------------------------------------ commands
