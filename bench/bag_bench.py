@@ -1,8 +1,8 @@
 """Recorder throughput: the real recorder process against a publisher process flooding
 all 8 loop topics, at rising rates; loss, messages/s, MB/s and the recorder's CPU,
-side by side with what the graph needs (8 topics x 600 samples/s = 4800 messages/s).
+side by side with what the graph needs (8 topics x 1000 samples/s = 8000 messages/s).
 
-    .venv/bin/python bench/bag_bench.py [--seconds 3] [--rates 600 1200 2400 3600 4800 0]
+    .venv/bin/python bench/bag_bench.py [--seconds 3] [--rates 1000 2000 3000 4000 5000 0]
 
 A rate of 0 means "as fast as the publisher can". Each trial is one fresh pair of
 processes on its own ROS_DOMAIN_ID (120-126).
@@ -27,7 +27,7 @@ from make_sample_bag import start_publisher, start_recorder, stats_of, stop  # n
 
 from neuro_mrac import topics  # noqa: E402
 
-NEEDED_SAMPLES_PER_S = 600
+NEEDED_SAMPLES_PER_S = 1000   # about what the pipelined graph reaches
 N_TOPICS = len(topics.DATA_TOPICS)
 NEEDED_MSGS_PER_S = NEEDED_SAMPLES_PER_S * N_TOPICS
 
@@ -70,7 +70,7 @@ def trial(rate: float, seconds: float, domain: int, tmp: Path) -> dict:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--rates", type=float, nargs="+", default=[600, 1200, 2400, 3600, 4800, 0],
+    p.add_argument("--rates", type=float, nargs="+", default=[1000, 2000, 3000, 4000, 5000, 0],
                    help="samples/s per topic (0: unthrottled)")
     a = p.parse_args()
     rows = []

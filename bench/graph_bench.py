@@ -9,7 +9,10 @@ Prints, for Example 1 (full duration unless --duration):
 * floor 2: a bare ring of three processes that only forward the sample index,
   samples/s (the rate of a 3-hop loop that does nothing);
 * the node graph (``neuro-mrac run``) in lockstep and pipelined mode with the
-  recorder on, samples/s, and in realtime mode at Ts = 4 ms, misses and jitter.
+  recorder on, samples/s, and in realtime mode at Ts = 4 ms, misses and jitter;
+* floor 3 (with realtime): a process that only wakes on the same 4 ms grid for
+  as many samples, and how many of its wake-ups are more than 3.5 ms late (this
+  VM's own timer noise: each would be a miss of even a do-nothing loop).
 """
 
 from __future__ import annotations
@@ -101,6 +104,38 @@ def ring(members: int, n: int, domain: int) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def timer_floor(period: float, samples: int, late_s: float) -> dict:
+    """A process that does nothing but wake on a ``period`` grid, in SCHED_FIFO as the
+    realtime plant is where permitted: how late its wake-ups are on this machine.
+
+    ``late`` counts wake-ups more than ``late_s`` late: a do-nothing realtime loop
+    whose command needs the rest of the period would miss those samples.
+    """
+    code = ("import json, os, sys, time\n"
+            "period, n = float(sys.argv[1]), int(sys.argv[2])\n"
+            "try:\n"
+            "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))\n"
+            "    fifo = True\n"
+            "except OSError:\n"
+            "    fifo = False\n"
+            "lat, t = [], time.monotonic()\n"
+            "for _ in range(n):\n"
+            "    t += period\n"
+            "    d = t - time.monotonic()\n"
+            "    if d > 0:\n"
+            "        time.sleep(d)\n"
+            "    lat.append(time.monotonic() - t)\n"
+            "print(json.dumps({'fifo': fifo, 'lat': lat}))\n")
+    out = subprocess.run([sys.executable, "-c", code, str(period), str(samples)],
+                         capture_output=True, text=True, check=True, timeout=samples * period + 60)
+    r = json.loads(out.stdout)
+    lat = sorted(r["lat"])
+    n = len(lat)
+    return {"fifo": r["fifo"], "samples": n, "late": sum(1 for x in lat if x > late_s),
+            "p99_ms": 1e3 * lat[int(0.99 * (n - 1))], "p999_ms": 1e3 * lat[int(0.999 * (n - 1))],
+            "max_ms": 1e3 * lat[-1]}
+
+
 # --------------------------------------------------------------------------- graph runs
 
 def graph_run(config: Path, domain: int, *extra: str) -> dict:
@@ -172,6 +207,12 @@ def main() -> None:
               f"({100.0 * s['deadline_misses'] / n:.2f}%), jitter p50 "
               f"{j.get('p50_ms', 0):.2f} p99 {j.get('p99_ms', 0):.2f} max "
               f"{j.get('max_ms', 0):.2f} ms")
+        tf = timer_floor(0.004, n, 0.0035)
+        res["timer_floor"] = tf
+        print(f"floor: 4 ms timer      {tf['late']:9d} wake-ups > 3.5 ms late of {tf['samples']} "
+              f"({100.0 * tf['late'] / tf['samples']:.2f}%), p99 {tf['p99_ms']:.2f} p99.9 "
+              f"{tf['p999_ms']:.2f} max {tf['max_ms']:.2f} ms (a process doing nothing, "
+              f"{'SCHED_FIFO' if tf['fifo'] else 'normal scheduling'})")
     lock, pipe = res["lockstep_samples_per_s"], res["pipelined_samples_per_s"]
     chain = res["bare_chain3_samples_per_s"]
     print(f"ratios: lockstep/in-process {lock / res['in_process_samples_per_s']:.3f}, "

@@ -101,7 +101,7 @@ class Recorder:
                                                      "most a SIGKILL loses")
         compression = declare("compression", "none", "chunk compression: none, zstd or lz4 "
                                                      "(rosbag2 default: none)")
-        batch_period = declare("batch_period", 0.01,
+        batch_period = declare("batch_period", 0.005,
                                "seconds between drains: messages are taken in batches "
                                "instead of one wake-up each (0: wake for every message); "
                                "qos_depth must hold a period's messages per topic")
