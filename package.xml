@@ -11,6 +11,9 @@
   <maintainer email="neuro-mrac@example.com">neuro_mrac maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the optional C kernel of neuro_mrac/core/_mlp_kernel.c -->
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -610,8 +610,16 @@ class Run:
                                 f"the run; its last stderr lines:\n  {text}")
 
     def expected_links(self) -> dict[str, int]:
-        """Subscribers each loop topic must have, given what was started."""
+        """Subscribers each loop topic's publisher must have matched.
+
+        At least those that were started; and every subscription discovery shows on
+        the topic (a probe, a logger, `ros2 topic echo`): matching is not symmetric in
+        time, so a count that includes a foreign subscriber could otherwise be reached
+        before a subscriber of the graph was matched from the publisher's side, and
+        sample 0 would never reach it.
+        """
         subs = set(self.graph)
+        node = getattr(self, "node", None)
         out = {}
         for t in topics.DATA_TOPICS:
             n = sum(1 for s in t.subscribers if s in subs)
@@ -619,6 +627,8 @@ class Run:
                 n += 1
             if self.capture is not None and t in CAPTURE_TOPICS:
                 n += 1
+            if node is not None:
+                n = max(n, node.count_subscribers(t.name))
             out[t.name] = n
         return out
 
