@@ -707,17 +707,21 @@ class Run:
             self._clean_killed_shm()
             self._shutdown_ros()
             lock.release()
-            for s, h in old_handlers.items():
-                signal.signal(s, h)
-        wall_total = time.monotonic() - t_begin
-        summary = self.summarize(how, wall_total, logs, interrupted)
-        text = json.dumps(_clean(summary), indent=2, sort_keys=True, default=str)
-        if self.args.json == "-":
-            print(text)
-        else:
-            print(format_run_summary(summary))
-            if self.args.json:
-                Path(self.args.json).write_text(text + "\n")
+        # Signals stay ignored until the summary is out: a Ctrl-C that comes as the run
+        # ends must not cost the summary of a run that was already stopped.
+        try:
+            wall_total = time.monotonic() - t_begin
+            summary = self.summarize(how, wall_total, logs, interrupted)
+            text = json.dumps(_clean(summary), indent=2, sort_keys=True, default=str)
+            if self.args.json == "-":
+                print(text, flush=True)
+            else:
+                print(format_run_summary(summary), flush=True)
+                if self.args.json:
+                    Path(self.args.json).write_text(text + "\n")
+        finally:
+            for sig, handler in old_handlers.items():
+                signal.signal(sig, handler)
         if self.failure or summary.get("failure"):
             print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
         if interrupted is not None:

@@ -148,6 +148,9 @@ class Orchestrator:
     def summary(self) -> dict:
         """The JSON summary printed on stdout."""
         text = self.stdout
+        if "{" not in text:
+            raise AssertionError(f"no JSON summary on stdout (exit {self.proc.returncode}); "
+                                 f"stderr:\n{self.stderr}")
         return json.loads(text[text.index("{"):])
 
 

@@ -63,7 +63,8 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
     if mode == "lockstep":                 # resumed: let it run a little, then stop it
         time.sleep(1.0)
         os.killpg(o.proc.pid, signal.SIGINT)
-    o.wait(60)
+    rc = o.wait(60)
+    assert rc == (130 if mode == "lockstep" else 0), o.stderr
     s = o.summary()
     plant = s["node_stats"]["plant_sim"]
     wd = plant["watchdog"]
