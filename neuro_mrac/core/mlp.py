@@ -32,6 +32,11 @@ except ImportError:
 KERNEL = "c" if _mlp_kernel is not None else "numpy"
 
 
+def _scalar(v: np.ndarray | float) -> float:
+    """The output sensitivity of a single-output network as a float."""
+    return v if isinstance(v, float) else float(np.asarray(v).reshape(-1)[0])
+
+
 class MLP:
     """A two-layer network ``n_in -> hidden (tanh) -> n_out (linear)``.
 
@@ -130,8 +135,7 @@ class MLP:
         Returns the flat gradient times ``scale`` (a work buffer).
         """
         if self.n_out == 1:
-            s2 = float(np.asarray(s2).reshape(-1)[0]) * scale if not isinstance(
-                s2, float) else s2 * scale
+            s2 = _scalar(s2) * scale
             if self._k is not None:
                 self._k.backward(s2)
                 return self.grad
@@ -157,8 +161,7 @@ class MLP:
         The factor ``(1-γ) α`` is folded into ``s2``: the gradient is linear in it.
         """
         if self._k is not None:
-            s2 = float(np.asarray(s2).reshape(-1)[0]) if not isinstance(s2, float) else s2
-            self._k.train_step(s2 * ((1.0 - momentum) * learning_rate), momentum)
+            self._k.train_step(_scalar(s2) * ((1.0 - momentum) * learning_rate), momentum)
             return
         self.backward(s2, (1.0 - momentum) * learning_rate)
         self.velocity *= momentum
