@@ -40,7 +40,7 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import GRAPH_START, STATS_PREFIX
+from neuro_mrac.nodes.common import GRAPH_START, STATS_PREFIX, discovered_subscribers
 
 PACKAGE = "neuro_mrac"
 LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
@@ -609,27 +609,28 @@ class Run:
                 raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with code {rc} during "
                                 f"the run; its last stderr lines:\n  {text}")
 
-    def expected_links(self) -> dict[str, int]:
-        """Subscribers each loop topic's publisher must have matched.
+    def expected_links(self) -> dict[str, tuple[int, set[str]]]:
+        """Per loop topic: subscribers its publisher must match, started nodes not seen.
 
-        At least those that were started; and every subscription discovery shows on
-        the topic (a probe, a logger, `ros2 topic echo`): matching is not symmetric in
-        time, so a count that includes a foreign subscriber could otherwise be reached
-        before a subscriber of the graph was matched from the publisher's side, and
-        sample 0 would never reach it.
+        The count is at least those that were started, and every subscription discovery shows
+        on the topic (``nodes.common.discovered_subscribers``: a foreign subscriber
+        must not stand in for a graph node, or sample 0 never reaches that node).
         """
         subs = set(self.graph)
         node = getattr(self, "node", None)
         out = {}
         for t in topics.DATA_TOPICS:
-            n = sum(1 for s in t.subscribers if s in subs)
+            names = {s for s in t.subscribers if s in subs}
+            n = len(names)
             if self.external_plant and "plant_sim" in t.subscribers:
                 n += 1
             if self.capture is not None and t in CAPTURE_TOPICS:
                 n += 1
+            unseen: set[str] = set()
             if node is not None:
-                n = max(n, node.count_subscribers(t.name))
-            out[t.name] = n
+                count, seen = discovered_subscribers(node, t.name)
+                n, unseen = max(n, count), names - seen
+            out[t.name] = (n, unseen)
         return out
 
     def unready(self) -> list[str]:
@@ -646,7 +647,10 @@ class Run:
                           "publishers short of subscribers: " + ", ".join(
                               f"{t} ({n})" for t, n in pubs.items()))
                 problems.append(f"{name}: not ready ({detail})")
-        for t, want in self.expected_links().items():
+        for t, (want, unseen) in self.expected_links().items():
+            if unseen:
+                problems.append(f"{t}: no subscription of {', '.join(sorted(unseen))} "
+                                "discovered yet")
             pub = topics.TOPICS_BY_NAME[t].publisher
             rep = self.reports.get(pub)
             if rep is None or "pubs" not in rep:

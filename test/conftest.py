@@ -18,6 +18,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -210,13 +211,14 @@ def inject_main() -> None:
 
     argv: JSON list of [topic, kind] with kind in length, nan, layout, stale, index;
     then the config (for the identifier's weight shapes).
-    Waits until each publisher matched the topic's non-recorder subscribers.
+    Waits until each publisher matched every subscription discovery shows on its
+    topic, the contract's non-recorder subscribers among them.
     """
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
     from neuro_mrac import topics
-    from neuro_mrac.nodes.common import expected_subscribers, qos_profile
+    from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
     from neuro_mrac.wire import Codec
 
     plan = json.loads(sys.argv[1])
@@ -224,10 +226,13 @@ def inject_main() -> None:
     node = rclpy.create_node("injector")
     qos = qos_profile(topics.LOOP_QOS)
     pubs = {t: node.create_publisher(Float64MultiArray, t, qos) for t in {p[0] for p in plan}}
+    def matched(t: str, p: Any) -> bool:
+        count, seen = discovered_subscribers(node, t)
+        graph = {s for s in topics.TOPICS_BY_NAME[t].subscribers if s != "recorder"}
+        return graph <= seen and p.get_subscription_count() >= count
+
     deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and any(
-            p.get_subscription_count() < expected_subscribers(topics.TOPICS_BY_NAME[t])
-            for t, p in pubs.items()):
+    while time.monotonic() < deadline and not all(matched(t, p) for t, p in pubs.items()):
         rclpy.spin_once(node, timeout_sec=0.05)
     time.sleep(0.3)
     from neuro_mrac.core.config import load_config

@@ -95,6 +95,18 @@ def expected_subscribers(topic: Topic, graph: Sequence[str] | None = None) -> in
     return sum(1 for s in topic.subscribers if s in graph)
 
 
+def discovered_subscribers(node: Any, topic: str) -> tuple[int, set[str]]:
+    """Subscriptions discovery shows on ``topic`` (relative to ``node``): count, node names.
+
+    A publisher has reached every reader only when its matched count covers all of
+    them: a count compared with the contract alone can be made up by a foreign
+    subscriber (a probe, a capture, ``ros2 topic echo``) while a graph node is not
+    matched yet from the publisher's side, and that node never gets what is sent now.
+    """
+    infos = node.get_subscriptions_info_by_topic(topic)
+    return len(infos), {i.node_name for i in infos}
+
+
 # --------------------------------------------------------------------------- codecs
 
 class LayoutCodec:
