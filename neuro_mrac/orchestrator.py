@@ -30,11 +30,12 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 
@@ -50,6 +51,7 @@ DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own
 LOCK_DIR = Path("/tmp/neuro_mrac-domains")  # fixed: every run on the host must see the same
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
 NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
+ROS_SHUTDOWN_S = 5.0            # the orchestrator's own node and context
 DEFAULT_RT_PRIORITY = 10
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 # Topics the orchestrator subscribes to itself when it captures the trajectory.
@@ -144,8 +146,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "permitted, 0 = normal scheduling")
 
 
-def main(args: argparse.Namespace) -> int:
-    """Run one experiment as a node graph; return the exit code."""
+def main(args: argparse.Namespace) -> NoReturn:
+    """Run one experiment as a node graph, then end the process with the run's exit code.
+
+    Raises UsageError (before anything starts) for bad arguments.
+    """
     from neuro_mrac.core.config import load_config
 
     overrides = {k: v for k, v in (("seed", args.seed), ("duration", args.duration),
@@ -157,7 +162,14 @@ def main(args: argparse.Namespace) -> int:
     for p in args.param:
         if ":=" not in p:
             raise UsageError(f"--param {p!r}: expected NAME:=VALUE")
-    return Run(config, args, overrides).execute()
+    code = Run(config, args, overrides).execute()
+    # The run is over and reported: children stopped, files written, lock released.
+    # Leave without the interpreter's teardown: a finished orchestrator was seen to hang
+    # there or in the middleware's shutdown (every node had exited), and nothing is left
+    # for it to do.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 # --------------------------------------------------------------------------- environment
@@ -774,14 +786,23 @@ class Run:
                                   self._ctx.handle)
 
     def _shutdown_ros(self) -> None:
-        node = getattr(self, "node", None)
-        if node is not None:
-            with contextlib.suppress(Exception):
-                node.destroy_node()
-        ctx = getattr(self, "_ctx", None)
-        if ctx is not None:
-            with contextlib.suppress(Exception):
-                ctx.try_shutdown()
+        """Destroy the node and the context, waiting for it at most ROS_SHUTDOWN_S."""
+        def shutdown() -> None:
+            node = getattr(self, "node", None)
+            if node is not None:
+                with contextlib.suppress(Exception):
+                    node.destroy_node()
+            ctx = getattr(self, "_ctx", None)
+            if ctx is not None:
+                with contextlib.suppress(Exception):
+                    ctx.try_shutdown()
+
+        worker = threading.Thread(target=shutdown, name="ros-shutdown", daemon=True)
+        worker.start()
+        worker.join(ROS_SHUTDOWN_S)
+        if worker.is_alive():
+            print(f"neuro-mrac run: the middleware did not shut down within {ROS_SHUTDOWN_S:g} "
+                  "s; going on without it", file=sys.stderr, flush=True)
 
     def spin_for(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for messages and take everything ready."""
