@@ -40,15 +40,29 @@ def test_bad_config_is_one_line_error_naming_the_key(mutate, match):
     assert "\n" not in str(info.value)
 
 
-def test_shared_values_reach_every_node_and_sections_win():
-    """/** sets a shared value everywhere it is declared; a node section overrides it."""
+def test_shared_values_reach_every_node():
+    """/** sets a shared value everywhere it is declared; a section may repeat it."""
     d = base()
     d["/**"]["ros__parameters"]["sample_time"] = 0.01
-    d["controller"] = {"ros__parameters": {"sample_time": 0.02}}
+    d["controller"] = {"ros__parameters": {"sample_time": 0.01}}
     cfg = from_dict(d)
     assert cfg.params("plant_sim")["sample_time"] == 0.01
-    assert cfg.params("controller")["sample_time"] == 0.02
+    assert cfg.params("controller")["sample_time"] == 0.01
     assert cfg.params("identifier")["seed"] == 1
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("controller", "sample_time", 0.02),
+    ("orchestrator", "pipelined", True),    # once ran the in-process loop pipelined only
+    ("plant_sim", "seed", 3),
+])
+def test_a_shared_value_set_differently_in_one_section_is_refused(section, key, value):
+    """a node reads /** and its own section: one section's shared value would reach it alone."""
+    d = base()
+    d[section] = {"ros__parameters": {key: value}}
+    with pytest.raises(ConfigError, match=f"{section}: '{key}' = .* differs from the "
+                                          "experiment's .*set it in /\\*\\*"):
+        from_dict(d)
 
 
 def test_overrides_win(tmp_path):

@@ -391,6 +391,16 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
                 shared[key] = check_value(f"{where_file}: /**", key, SHARED[key], value)
         else:
             sections[section.lstrip("/")] = dict(values)
+    for node, values in sections.items():
+        for key in set(values) & set(SHARED):
+            # Each node reads /** and its own section only (`ros2 run --params-file`):
+            # a shared value set in one section would reach that node alone.
+            value = check_value(f"{where_file}: {node}", key, SHARED[key], values[key])
+            common = shared.get(key, SHARED[key].default)
+            if value != common:
+                raise ConfigError(f"{where_file}: {node}: '{key}' = {value!r} differs from "
+                                  f"the experiment's {common!r}: a shared parameter has one "
+                                  "value for every node; set it in /**")
     for key, value in (overrides or {}).items():
         shared[key] = check_value("command line", key, SHARED[key], value)
     resolved = {}

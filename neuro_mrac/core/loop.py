@@ -134,7 +134,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     b = Blocks.from_config(config)
     exp = config.experiment
     n = config.samples
-    pipelined = bool(exp["pipelined"])
+    pipelined = bool(config.params("controller")["pipelined"])   # the block that uses it
     ident, ctrl, sens, aug, ref, plant = (b.identifier, b.controller, b.sensitivity,
                                           b.augmented, b.reference, b.plant)
     shapes = ident.weights_shapes
