@@ -41,7 +41,12 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import GRAPH_START, STATS_PREFIX, discovered_subscribers
+from neuro_mrac.nodes.common import (
+    GRAPH_START,
+    PLUMBING_PARAMS,
+    STATS_PREFIX,
+    discovered_subscribers,
+)
 
 PACKAGE = "neuro_mrac"
 LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
@@ -119,12 +124,8 @@ class InterruptedRunError(Exception):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``neuro-mrac run``."""
     parser.add_argument("config", metavar="CONFIG", help="experiment config (ROS 2 params file)")
-    parser.add_argument("--seed", type=int, help="override the config's seed")
-    parser.add_argument("--duration", type=float, help="override the run length (seconds)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override the mode")
-    parser.add_argument("--pipelined", action="store_true", default=None,
-                        help="the controller learns with J(k-2): never waits for the "
-                             "sensitivity")
+    from neuro_mrac.simulate import add_run_overrides
+    add_run_overrides(parser)
     parser.add_argument("--json", metavar="FILE",
                         help="write the full summary as JSON to FILE ('-': to stdout instead "
                              "of the short text summary)")
@@ -135,8 +136,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trajectory", metavar="FILE.npz",
                         help="capture every loop signal live and save it (one array per "
                              "topic, row k = sample k)")
-    parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME:=VALUE",
-                        help="extra ROS parameter handed to every node (e.g. stall_timeout:=5)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--rt-priority", type=int, metavar="P",
                         help="SCHED_FIFO priority for the processes a sample waits for "
@@ -152,16 +151,12 @@ def main(args: argparse.Namespace) -> NoReturn:
     Raises UsageError (before anything starts) for bad arguments.
     """
     from neuro_mrac.core.config import load_config
+    from neuro_mrac.simulate import overrides_from
 
-    overrides = {k: v for k, v in (("seed", args.seed), ("duration", args.duration),
-                                   ("mode", args.mode), ("pipelined", args.pipelined))
-                 if v is not None}
+    overrides = overrides_from(args)
     config = load_config(args.config, overrides)
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
-    for p in args.param:
-        if ":=" not in p:
-            raise UsageError(f"--param {p!r}: expected NAME:=VALUE")
     code = Run(config, args, overrides).execute()
     # The run is over and reported: children stopped, files written, lock released.
     # Leave without the interpreter's teardown: a finished orchestrator was seen to hang
@@ -286,6 +281,17 @@ def niceness_of(name: str, pipelined: bool) -> int:
     critical = {"plant_sim", "controller"} | (set() if pipelined else
                                                {"identifier", "sensitivity"})
     return 0 if name in critical else int(env)
+
+
+def _ros_value(value: Any) -> str:
+    """A ``-p name:=value`` value that rcl's YAML parser reads back as ``value``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return _yaml_str(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_ros_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else str(value)
 
 
 def _yaml_str(text: str) -> str:
@@ -582,11 +588,15 @@ class Run:
             cmd += ["-p", f"seed:={int(self.exp['seed'])}"]
             return cmd
         cmd += ["--params-file", str(Path(self.config.path).resolve())]
+        # Each override as the loaded config resolved it for this node, so the node runs
+        # with exactly the values the orchestrator counts with.
+        section = self.config.params(exe)
         for key, value in self.overrides.items():
-            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
-            cmd += ["-p", f"{key}:={text}"]
-        for p in self.args.param:
-            cmd += ["-p", p]
+            if key in section:
+                value = section[key]
+            elif key not in PLUMBING_PARAMS:
+                continue    # not a parameter of this node (it would refuse it)
+            cmd += ["-p", f"{key}:={_ros_value(value)}"]
         return cmd
 
     def child_env(self, domain: int) -> dict[str, str]:

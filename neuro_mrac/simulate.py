@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from neuro_mrac.core.config import load_config
+from neuro_mrac.core.config import load_config, parse_param
 from neuro_mrac.core.loop import Trajectory, run_loop
 
 SUMMARY_ORDER = ("samples", "rmse", "rmse_last_third", "max_abs_error_last_third",
@@ -25,16 +25,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
-def add_run_overrides(parser: argparse.ArgumentParser) -> None:
-    """``--seed`` and ``--duration``, shared by every command that runs the loop."""
-    parser.add_argument("--seed", type=int, help="override the experiment seed")
+def add_run_overrides(parser: argparse.ArgumentParser, seed: bool = True) -> None:
+    """The experiment overrides of every command that runs the loop (sim, run, sweep).
+
+    Each is resolved into the loaded ``Config`` (``overrides_from``), so whatever reads
+    the experiment (the loop, the orchestrator's sample count, every node) sees one value.
+    """
+    if seed:
+        parser.add_argument("--seed", type=int, help="override the experiment seed")
     parser.add_argument("--duration", type=float, help="override the duration (s)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override the mode")
+    parser.add_argument("--pipelined", action="store_true", default=None,
+                        help="the controller learns with J(k-2): never waits for the "
+                             "sensitivity")
+    parser.add_argument("--param", "-p", action="append", default=[], metavar="NAME:=VALUE",
+                        help="set a parameter in every section that declares it (e.g. "
+                             "sample_time:=0.004, rate_a0:=0.5, stall_timeout:=5); "
+                             "repeatable")
 
 
 def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
-    """Shared-parameter overrides named on the command line."""
-    return {k: getattr(args, k) for k in ("seed", "duration", "mode", "pipelined")
-            if getattr(args, k, None) is not None}
+    """Every override named on the command line; a named option wins over ``-p``."""
+    out: dict[str, Any] = dict(parse_param(p) for p in getattr(args, "param", None) or ())
+    out.update({k: getattr(args, k) for k in ("seed", "duration", "mode", "pipelined")
+                if getattr(args, k, None) is not None})
+    return out
 
 
 def format_summary(summary: dict[str, Any]) -> str:

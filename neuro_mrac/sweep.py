@@ -20,6 +20,7 @@ from typing import Any
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.errors import UsageError
+from neuro_mrac.simulate import add_run_overrides, overrides_from
 
 # A run tracks when it did not diverge and its last-third RMSE is at most this
 # fraction of the desired output's peak-to-peak range.
@@ -61,10 +62,10 @@ def parse_seeds(text: str) -> list[int]:
     return sorted(seeds)
 
 
-def run_seed(job: tuple[str, int, float | None]) -> dict[str, Any]:
+def run_seed(job: tuple[str, int, float | None, dict[str, Any]]) -> dict[str, Any]:
     """Run one seed of one config in this process; its summary with ``seed`` and ``tracks``."""
-    path, seed, duration = job
-    overrides: dict[str, Any] = {"seed": seed}
+    path, seed, duration, extra = job
+    overrides: dict[str, Any] = {**extra, "seed": seed}
     if duration is not None:
         overrides["duration"] = duration
     summary = run_loop(load_config(path, overrides), record_weights=False).summary()
@@ -72,10 +73,11 @@ def run_seed(job: tuple[str, int, float | None]) -> dict[str, Any]:
 
 
 def sweep(path: str | Path, seeds: list[int], duration: float | None = None,
-          jobs: int | None = None) -> dict[str, Any]:
+          jobs: int | None = None, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every seed of ``path``: ``{"runs": [...], "median": {...}}``, runs in seed order."""
-    load_config(path)   # a bad config fails here, once, not in every worker
-    work = [(str(path), s, duration) for s in seeds]
+    overrides = dict(overrides or {})
+    load_config(path, overrides)   # a bad config fails here, once, not in every worker
+    work = [(str(path), s, duration, overrides) for s in seeds]
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
     if jobs == 1:
         runs = [run_seed(w) for w in work]
@@ -113,7 +115,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", help="experiment params file (e.g. config/example1.yaml)")
     parser.add_argument("--seeds", default="0-9", help="seeds: 0-9, 3 or 0,2,5-7 "
                         "(default 0-9)")
-    parser.add_argument("--duration", type=float, help="override the duration (s)")
+    add_run_overrides(parser, seed=False)
     parser.add_argument("--json", metavar="FILE", help="write every run and the median as "
                         "JSON")
     parser.add_argument("--jobs", type=int, help="worker processes (default: every core)")
@@ -126,7 +128,9 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
-    result = sweep(args.config, seeds, args.duration, args.jobs)
+    overrides = overrides_from(args)
+    overrides.pop("seed", None)     # --seeds names them
+    result = sweep(args.config, seeds, args.duration, args.jobs, overrides)
     print(f"neuro-mrac sweep {args.config} (seeds {args.seeds}; tracks = not diverged and "
           f"rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak)")
     print(format_table(result))

@@ -13,6 +13,7 @@ rejects unknown keys and out-of-range values with one line naming the key.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -321,11 +322,37 @@ def resolve(node: str, given: dict[str, Any], where: str | None = None) -> dict[
            for k, p in schema.items()}
     for key, value in given.items():
         if key not in schema:
-            raise ConfigError(f"{where}: unknown parameter '{key}' (known: "
-                              f"{', '.join(sorted(schema))})")
+            raise ConfigError(f"{where}: unknown parameter '{key}'{did_you_mean(key, schema)}")
         out[key] = check_value(where, key, schema[key], value)
     _check_cross(where, out)
     return out
+
+
+def did_you_mean(name: str, known: Any) -> str:
+    """`` (did you mean 'x'?)`` for the nearest of ``known`` (all equally near), else all."""
+    score = {k: difflib.SequenceMatcher(None, name, k).ratio() for k in known}
+    best = max(score.values(), default=0.0)
+    if best >= 0.6:
+        close = sorted(k for k, v in score.items() if v == best)
+        return " (did you mean " + " or ".join(f"'{k}'" for k in close) + "?)"
+    return f" (known: {', '.join(sorted(known))})"
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """``NAME:=VALUE`` as ``ros2 run ... -p`` reads it: the value parsed as YAML.
+
+    Raises
+    ------
+    ConfigError
+        No ``:=``, an empty name, or a value that is not YAML.
+    """
+    name, sep, value = text.partition(":=")
+    if not sep or not name.strip():
+        raise ConfigError(f"-p {text!r}: expected NAME:=VALUE")
+    try:
+        return name.strip(), yaml.safe_load(value)
+    except yaml.YAMLError:
+        raise ConfigError(f"-p {text!r}: the value is not valid YAML") from None
 
 
 def _check_cross(where: str, p: dict[str, Any]) -> None:
@@ -375,8 +402,8 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
     sections: dict[str, dict[str, Any]] = {}
     for section, body in raw.items():
         if section != "/**" and section.lstrip("/") not in SCHEMA:
-            raise ConfigError(f"{where_file}: unknown section '{section}' (known: /**, "
-                              f"{', '.join(SCHEMA)})")
+            raise ConfigError(f"{where_file}: unknown section '{section}'"
+                              f"{did_you_mean(section.lstrip('/'), ('/**', *SCHEMA))}")
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
                 body["ros__parameters"], dict):
             raise ConfigError(f"{where_file}: section '{section}' must hold exactly "
@@ -385,9 +412,11 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
         if section == "/**":
             for key, value in values.items():
                 if key not in SHARED:
-                    raise ConfigError(f"{where_file}: /**: '{key}' is not a shared parameter "
-                                      f"(shared: {', '.join(SHARED)}); put it in its node's "
-                                      "section")
+                    owners = [n for n, sch in SCHEMA.items() if key in sch]
+                    hint = (f"put it in the {' or '.join(owners)} section" if owners else
+                            f"unknown{did_you_mean(key, SHARED)}")
+                    raise ConfigError(f"{where_file}: /**: '{key}' is not a shared parameter; "
+                                      f"{hint}")
                 shared[key] = check_value(f"{where_file}: /**", key, SHARED[key], value)
         else:
             sections[section.lstrip("/")] = dict(values)
@@ -401,13 +430,18 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
                 raise ConfigError(f"{where_file}: {node}: '{key}' = {value!r} differs from "
                                   f"the experiment's {common!r}: a shared parameter has one "
                                   "value for every node; set it in /**")
-    for key, value in (overrides or {}).items():
-        shared[key] = check_value("command line", key, SHARED[key], value)
+    overrides = dict(overrides or {})
+    for key, value in overrides.items():
+        if key in SHARED:
+            shared[key] = check_value("command line", key, SHARED[key], value)
+        elif not any(key in schema for schema in SCHEMA.values()):
+            raise ConfigError(f"command line: unknown parameter '{key}'"
+                              f"{did_you_mean(key, {k for sch in SCHEMA.values() for k in sch})}")
     resolved = {}
     for node, schema in SCHEMA.items():
         given = {k: v for k, v in shared.items() if k in schema}
         given.update(sections.get(node, {}))
-        for key, value in (overrides or {}).items():
+        for key, value in overrides.items():
             if key in schema:
                 given[key] = value  # the command line wins over a node section too
         resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
@@ -422,7 +456,8 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Co
     path : str or Path
         The params file.
     overrides : dict, optional
-        Shared values that win over the file (``seed``, ``duration``, ``mode``, ...).
+        Values that win over the file: a shared one (``seed``, ``duration``, ``mode``,
+        ...) everywhere, any other in every section that declares it.
 
     Raises
     ------
