@@ -1,5 +1,7 @@
 """Lockstep node graph == in-process loop, signal by signal; two graphs side by side."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import Orchestrator, find_config, run_orchestrator
@@ -37,22 +39,49 @@ def check_run(config, domain, tmp_path, duration, extra=(), overrides=None):
     assert summary["dropped_messages"] == {}
     err_max = compare(traj, config, {"duration": duration, **(overrides or {})})
     assert err_max <= TOL, err_max
+    print(f"{Path(config).name} {duration} s: max |graph - loop| = {err_max:.3g}")
     return summary
 
 
-@pytest.mark.parametrize("stem", ["example1", "example5"])
-def test_lockstep_equals_in_process_loop(stem, domain, tmp_path):
+# Past switch-in (the first sample NNC learns at: k = 335 for Example 1 and 525 for
+# Example 5, seed 0) by at least 2 s, so the controller's learning path, with J(k-1) or
+# pipelined J(k-2), is compared across processes; Example 5 adds the Gauss-Newton step
+# and the increment identifier.
+PAST_SWITCH_IN_S = 2.0
+SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
+                "identifier_rmse_last_third", "u_total_variation_per_s_last_third")
+
+
+@pytest.mark.parametrize("pipelined", [False, True], ids=["lockstep", "pipelined"])
+@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.6)])
+def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, domain,
+                                                      tmp_path):
+    """graph == loop, every signal and the summary figures, 2 s into learning."""
     config = find_config(stem)
     if config is None:
         pytest.skip(f"no config/**/{stem}.yaml in this tree")
-    s = check_run(config, domain, tmp_path, 0.4)
-    assert s["samples"] == round(0.4 / load_config(config).experiment["sample_time"])
+    if pipelined:
+        # set in the file, as a user would: each node reads it from /**
+        text = config.read_text()
+        config = tmp_path / f"{stem}.yaml"
+        config.write_text(text.replace("    mode: lockstep",
+                                       "    mode: lockstep\n    pipelined: true"))
+    cfg = load_config(config, {"duration": duration})
+    assert cfg.params("controller")["pipelined"] is pipelined
+    if stem == "example5":
+        assert cfg.params("controller")["step_rule"] == "gauss_newton"
+        assert cfg.params("identifier")["predict_increment"]
+    ref = run_loop(cfg, record_weights=False)
+    learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
+    assert learning.size and (cfg.samples - learning[0]) * cfg.experiment["sample_time"] \
+        >= PAST_SWITCH_IN_S, learning[:1]
+    s = check_run(config, domain, tmp_path, duration)
+    assert s["pipelined"] is pipelined
+    assert s["samples"] == cfg.samples
     assert s["topics"]["plant/command"]["published"] == s["samples"]
-
-
-def test_pipelined_equals_in_process_loop(domain, tmp_path):
-    check_run(find_config("example1"), domain, tmp_path, 0.3, ["--pipelined"],
-              {"pipelined": True})
+    want = ref.summary()
+    for key in SUMMARY_KEYS:
+        assert abs(s[key] - want[key]) <= TOL, (key, s[key], want[key])
 
 
 def test_two_graphs_on_two_domains_do_not_cross(domain, domain2, tmp_path):
