@@ -97,7 +97,7 @@ def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> No
     rec = start_recorder(bag, domain)
     rate = 3.0
     t0 = time.monotonic()
-    res = _replay(domain, str(SAMPLE_BAG), "--rate", str(rate))
+    res = _replay(domain, str(SAMPLE_BAG), "--rate", str(rate), "--wait-for-subscribers")
     elapsed = time.monotonic() - t0
     code, out, err = stop(rec, signal.SIGINT)
     assert res.returncode == 0, res.stderr
@@ -117,3 +117,29 @@ def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> No
     replayed = (new.end_ns - new.start_ns) / 1e9
     assert replayed == pytest.approx(span / rate, abs=0.15)
     assert elapsed > span / rate
+
+
+def test_timed_replay_starts_at_once_with_nobody_listening(tmp_path: Path) -> None:
+    """like ros2 bag play: no subscriber, no wait; every message published, exit 0."""
+    rate = 4.0
+    orig = read_bag(SAMPLE_BAG)
+    span = (orig.end_ns - orig.start_ns) / 1e9
+    t0 = time.monotonic()
+    res = _replay(ros_domain(9), str(SAMPLE_BAG), "--rate", str(rate), "--match-timeout", "20")
+    elapsed = time.monotonic() - t0
+    assert res.returncode == 0, res.stderr
+    assert stats_of(res.stdout)["published"] == orig.counts
+    # the replay itself plus interpreter and middleware start-up, far below the 20 s a
+    # wait for subscribers would have taken before giving up
+    assert span / rate < elapsed < span / rate + 10, (elapsed, span / rate)
+
+
+def test_wait_for_subscribers_with_none_fails_in_one_line(tmp_path: Path) -> None:
+    """--wait-for-subscribers and nobody listening: exit 1 after --match-timeout, one line."""
+    res = _replay(ros_domain(10), str(SAMPLE_BAG), "--wait-for-subscribers",
+                  "--match-timeout", "1")
+    assert res.returncode == 1, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("replay: error: no match within 1 s for: "), \
+        res.stderr
+    assert "plant/output" in lines[0]

@@ -5,7 +5,10 @@
 (the same as ``neuro-mrac replay``).
 
 Timed mode publishes each message at its recorded receive time, scaled by
-``--rate``. Lockstep mode drives a node under test sample by sample: it waits
+``--rate``, starting at once whether or not anything subscribes (as ``ros2 bag
+play`` does; a subscriber that matches late misses what went before);
+``--wait-for-subscribers`` first waits until every topic has one. Lockstep mode
+drives a node under test sample by sample: it waits
 until every publisher has matched a subscriber (and the awaited topic a
 publisher), publishes the messages of sample k, and waits for the awaited topic
 to carry index k (or later) before sample k+1; a response that does not come
@@ -56,6 +59,9 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--await-ready", nargs="+", default=(), metavar="NODE",
                         help="also wait for these nodes to announce themselves on "
                              "graph/ready before the first sample")
+    parser.add_argument("--wait-for-subscribers", action="store_true",
+                        help="timed replay: wait until every topic has a subscriber before "
+                             "the first message (always so in --lockstep)")
     parser.add_argument("--match-timeout", type=float, default=30.0, metavar="S",
                         help="seconds to wait for subscribers before giving up (default 30)")
     parser.add_argument("--record", default=None, metavar="DIR",
@@ -354,7 +360,8 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
         node = rclpy.create_node(NODE_NAME)
         rep = Replayer(node, plan, opts)
         try:
-            rep.wait_matched()
+            if opts.lockstep or opts.wait_for_subscribers:
+                rep.wait_matched()
             if opts.lockstep:
                 rep.run_lockstep()
             else:
