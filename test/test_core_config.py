@@ -88,3 +88,45 @@ def test_every_parameter_is_described():
     for node, params in SCHEMA.items():
         for name, spec in params.items():
             assert spec.description, f"{node}.{name}"
+
+
+def with_section(section: str, **values) -> dict:
+    d = base()
+    d.setdefault(section, {"ros__parameters": {}})["ros__parameters"].update(values)
+    return d
+
+
+@pytest.mark.parametrize("section, values, match", [
+    ("controller", {"rate_ao": 0.2, "y_taps": 2},
+     "controller: unknown parameter 'rate_ao' \\(did you mean 'rate_a0' or 'rate_a1'\\?\\)"),
+    ("controller", {"rat_a0": 0.2}, "unknown parameter 'rat_a0' \\(did you mean 'rate_a0'\\?\\)"),
+    ("identifier", {"learning_rte": 0.2}, "did you mean 'learning_rate'\\?"),
+    ("controler", {}, "unknown section 'controler' \\(did you mean 'controller'\\?\\)"),
+    ("sensitivity", {"gate_timeout": 1.0},
+     "sensitivity 'gate_timeout' = 1 must equal controller 'warmup_max' = 2"),
+    ("plant_sim", {"model": "lti", "lti_num": [1.0, 2.0], "lti_den": [1.0, 3.0]},
+     "plant_sim: G\\(s\\) = .* is not strictly proper: y\\(k\\) would depend on u\\(k\\)"),
+    ("plant_sim", {"model": "lti", "lti_num": [0.0, 0.0], "lti_den": [1.0, 3.0]},
+     "plant_sim: 'lti_num' is zero"),
+    ("plant_sim", {"model": "lti", "lti_den": [3.0]}, "'lti_den' must have degree >= 1"),
+    ("plant_sim", {"model": "lti", "y0": 1.5},
+     "plant_sim: 'y0' = 1.5: an lti plant starts at rest"),
+    ("reference_model", {"signal": "steps", "levels": []}, "'steps' needs at least one entry"),
+    ("augmented_output", {"A": [1.5], "B": [0.5]}, "root outside the unit"),
+    ("augmented_output", {"A": [0.1], "B": [0.1, 0.2]}, "'B' must hold n\\*n numbers"),
+])
+def test_a_config_that_cannot_run_is_refused_at_load(section, values, match):
+    """every constraint between parameters is checked when the file is loaded, one line."""
+    with pytest.raises(ConfigError, match=match) as info:
+        from_dict(with_section(section, **values), Path("x.yaml"))
+    assert "\n" not in str(info.value) and str(info.value).startswith("x.yaml: ")
+
+
+@pytest.mark.parametrize("section, values", [
+    ("sensitivity", {"gate_timeout": 1.0, "gate_error_ratio": 0.0}),   # gate off: no bound
+    ("plant_sim", {"model": "lti", "lti_num": [2.0], "lti_den": [1.0, 1.0]}),
+    ("plant_sim", {"model": "example1", "y0": 1.5}),
+])
+def test_configs_that_can_run_still_load(section, values):
+    """the checks refuse only what cannot run."""
+    from_dict(with_section(section, **values))

@@ -175,8 +175,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                "(RMS over gate_window); latched open once passed (0: off)",
                                0.0, 1e3),
         "gate_window": _p(100, "samples of the RMS the gate compares", 1, 10**7),
-        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (keep equal "
-                           "to the controller's warmup_max; 0: never)", 0.0, 1e6),
+        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (must equal "
+                           "the controller's warmup_max, checked at load; 0: never)",
+                           0.0, 1e6),
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "controller": {
@@ -356,11 +357,38 @@ def parse_param(text: str) -> tuple[str, Any]:
 
 
 def _check_cross(where: str, p: dict[str, Any]) -> None:
+    """The constraints between one node's own parameters (a node checks them too)."""
     if "u_min" in p and p["u_min"] >= p["u_max"]:
         raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
     if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
         raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
                           f"[u_min, u_max]")
+    if "lti_num" in p and p["model"] == "lti":
+        from neuro_mrac.core.plants import check_lti  # plants imports this module
+        try:
+            check_lti(p)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    if p.get("signal") == "steps" and not p["levels"]:
+        raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
+
+
+def _check_experiment(where: str, sections: dict[str, dict[str, Any]]) -> None:
+    """The constraints between sections, and each block's own, before anything runs."""
+    sens, ctrl = sections["sensitivity"], sections["controller"]
+    if sens["gate_error_ratio"] > 0.0 and sens["gate_timeout"] != ctrl["warmup_max"]:
+        # Until the gate opens J = 0, and the controller's warm-up waits for a non-zero J
+        # as long as warmup_max: the two bound the same wait, seen from both ends.
+        raise ConfigError(f"{where}: sensitivity 'gate_timeout' = {sens['gate_timeout']:g} "
+                          f"must equal controller 'warmup_max' = {ctrl['warmup_max']:g} "
+                          "(or turn the gate off: gate_error_ratio 0)")
+    from neuro_mrac.core.augmented import AugmentedOutput  # both import this module
+    from neuro_mrac.core.reference import ReferenceModel
+    try:
+        ReferenceModel(sections["reference_model"])
+        AugmentedOutput(sections["augmented_output"])
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 @dataclass
@@ -445,6 +473,7 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
             if key in schema:
                 given[key] = value  # the command line wins over a node section too
         resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
+    _check_experiment(where_file, resolved)
     return Config(path, resolved, text)
 
 

@@ -163,18 +163,44 @@ def zoh_discretize(num: list[float], den: list[float], sample_time: float
     return E[:n, :n], E[:n, n:], C, float(D)
 
 
+def check_lti(params: dict[str, Any]) -> None:
+    """Refuse an ``lti`` plant the loop cannot run.
+
+    Raises
+    ------
+    ConfigError
+        ``lti_den`` of degree 0, ``lti_num`` zero or of a degree not below
+        ``lti_den``'s (biproper: y(k) = C x(k) + D u(k) would need u(k) before y(k) is
+        published, while the plant contract gives u(k) only after y(k)), or ``y0`` not 0
+        (the plant starts at rest, where y(0) = 0).
+    """
+    den = np.trim_zeros(np.asarray(params["lti_den"], dtype=float), "f")
+    num = np.trim_zeros(np.asarray(params["lti_num"], dtype=float), "f")
+    if len(den) < 2:
+        raise ConfigError("'lti_den' must have degree >= 1")
+    if len(num) == 0:
+        raise ConfigError("'lti_num' is zero: the output would never move")
+    if len(num) >= len(den):
+        raise ConfigError(f"G(s) = {list(params['lti_num'])}/{list(params['lti_den'])} is not "
+                          "strictly proper: y(k) would depend on u(k), which a plant only "
+                          "receives after publishing y(k); lti_num needs a lower degree than "
+                          "lti_den")
+    if float(params.get("y0", 0.0)) != 0.0:
+        raise ConfigError(f"'y0' = {params['y0']:g}: an lti plant starts at rest, y(0) = 0")
+
+
 class LTI:
-    """A continuous SISO transfer function ``lti_num/lti_den``, zero-order hold at Ts.
+    """A continuous, strictly proper SISO transfer function ``lti_num/lti_den``, ZOH at Ts.
 
     Example 4 of the paper is ``G(s) = 2s / (s^2 - 1)``: unstable (pole at +1).
     """
 
     def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
+        check_lti(params)
         self.Ad, self.Bd, self.C, self.D = zoh_discretize(
             params["lti_num"], params["lti_den"], float(params["sample_time"]))
         self.Bd = self.Bd[:, 0]
         self.C = self.C[0]
-        self.y0 = float(params.get("y0", 0.0))
         self.reset()
 
     def reset(self) -> float:

@@ -386,8 +386,8 @@ class LoopNode:
         known |= set(core_config.SHARED)
         unknown = sorted(set(node._parameter_overrides) - known)
         if unknown:
-            raise UsageError(f"{self.NAME}: unknown parameter {unknown[0]!r} "
-                             f"(known: {', '.join(sorted(declared))})")
+            raise UsageError(f"{self.NAME}: unknown parameter {unknown[0]!r}"
+                             f"{core_config.did_you_mean(unknown[0], declared)}")
         values = {}
         for pname in declared:
             value = node.get_parameter(pname).value
