@@ -16,13 +16,18 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Also needed at run time, with no rosdep key: the pip package mcap (the bag writer
+       and reader); setup.py's install_requires names it with the others, so
+       `pip install .` brings it. -->
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- The tests' independent bag readers, with no rosdep key: the pip packages
+       mcap-ros2-support and rosbags (pip install '.[test]'). -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -36,6 +36,36 @@ def test_package_xml_format3_and_dependencies():
     assert (ROOT / "resource" / "neuro_mrac").exists()
 
 
+# Import name -> its rosdep key; None: no key exists, package.xml names the pip package.
+ROSDEP_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml",
+               "matplotlib": "python3-matplotlib", "rclpy": "rclpy", "std_msgs": "std_msgs",
+               "rcl_interfaces": "rcl_interfaces", "ament_index_python": "ament_index_python",
+               "mcap": None}
+
+
+def test_package_xml_names_every_runtime_import():
+    """each third-party module the package imports is a dependency in package.xml."""
+    import ast
+
+    imported: set[str] = set()
+    for path in (ROOT / "neuro_mrac").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - {"neuro_mrac", "__future__"}
+    assert third_party <= set(ROSDEP_KEYS), third_party - set(ROSDEP_KEYS)
+    text = (ROOT / "package.xml").read_text()
+    root = ET.parse(ROOT / "package.xml").getroot()
+    exec_deps = {e.text for e in root if e.tag in ("exec_depend", "depend")}
+    for module in third_party:
+        key = ROSDEP_KEYS[module]
+        assert (key in exec_deps) if key else (f"pip package {module}" in text), module
+    test_deps = {e.text for e in root if e.tag == "test_depend"}
+    assert not {"ament_copyright", "ament_flake8", "ament_pep257"} & test_deps  # none used
+
+
 def test_version_is_one_truth():
     """the package version in package.xml, setup.py and the module agree."""
     import neuro_mrac
