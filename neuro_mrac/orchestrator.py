@@ -154,7 +154,11 @@ def main(args: argparse.Namespace) -> NoReturn:
     from neuro_mrac.simulate import overrides_from
 
     overrides = overrides_from(args)
-    config = load_config(args.config, overrides)
+    # A node plumbing parameter (stall_timeout: how long a node waits before it logs the
+    # missing inputs) is the nodes' own, not the experiment's: the orchestrator's
+    # parameter of the same name stays as its section says.
+    config = load_config(args.config, {k: v for k, v in overrides.items()
+                                       if k not in PLUMBING_PARAMS})
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
     code = Run(config, args, overrides).execute()
@@ -592,9 +596,11 @@ class Run:
         # with exactly the values the orchestrator counts with.
         section = self.config.params(exe)
         for key, value in self.overrides.items():
-            if key in section:
+            if key in PLUMBING_PARAMS:
+                pass
+            elif key in section:
                 value = section[key]
-            elif key not in PLUMBING_PARAMS:
+            else:
                 continue    # not a parameter of this node (it would refuse it)
             cmd += ["-p", f"{key}:={_ros_value(value)}"]
         return cmd
