@@ -89,7 +89,11 @@ setup(
                       'matplotlib>=3.7', 'setuptools'],
     extras_require={
         'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
-        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros'],
+        # `neuro-mrac sweep --scheduler`: runs on an existing dask.distributed cluster.
+        'cluster': ['dask>=2024.1', 'distributed>=2024.1'],
+        # The tests also run a sweep on a two-worker LocalCluster, hence dask here too.
+        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros',
+                 'dask>=2024.1', 'distributed>=2024.1'],
     },
     zip_safe=False,
     maintainer='neuro_mrac maintainers',

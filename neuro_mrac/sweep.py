@@ -1,8 +1,16 @@
-"""``neuro-mrac sweep``: the in-process loop over several seeds, on all cores.
+"""``neuro-mrac sweep``: the in-process loop over several seeds (and configs), on all cores.
 
-One row per seed (tracks?, rmse over the last third, max error, identifier
-RMSE, the command's total variation) and the median of each column. ``tracks``
-is defined once, here, and the tests import it.
+One config: one row per seed (tracks?, rmse over the last third, max error,
+identifier RMSE, the command's total variation) and the median of each column.
+Several configs: one row per config (seeds tracked, median and worst
+rmse_last_third, the largest u total variation). ``tracks`` is defined once,
+here, and the tests import it.
+
+Runs go to local worker processes, or with ``scheduler`` to an existing
+dask.distributed cluster (the ``cluster`` extra). Each job carries the config's
+text, not its path, so a worker on another host needs the package (and any
+user plant module) but not the file; a run is deterministic given its config
+and seed, so where it ran does not change a number.
 """
 
 from __future__ import annotations
@@ -17,7 +25,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from neuro_mrac.core.config import load_config
+import yaml
+
+from neuro_mrac.core.config import from_dict, load_config
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.errors import UsageError
 
@@ -28,6 +38,8 @@ TRACKING_FRACTION = 0.05
 COLUMNS = ("rmse_last_third", "max_abs_error_last_third", "identifier_rmse_last_third",
            "u_total_variation_per_s_last_third")
 HEADERS = ("rmse_last3", "max_err_last3", "ident_rmse", "u_tv_per_s")
+# Seconds to wait for a dask scheduler to answer before --scheduler is reported unreachable.
+CONNECT_TIMEOUT_S = 10
 
 
 def tracks(summary: dict[str, Any]) -> bool:
@@ -61,28 +73,77 @@ def parse_seeds(text: str) -> list[int]:
     return sorted(seeds)
 
 
-def run_seed(job: tuple[str, int, float | None]) -> dict[str, Any]:
+# One run: (config path, the file's text, seed, duration override or None).
+Job = tuple[str, str, int, float | None]
+
+
+def run_seed(job: Job) -> dict[str, Any]:
     """Run one seed of one config in this process; its summary with ``seed`` and ``tracks``."""
-    path, seed, duration = job
+    path, text, seed, duration = job
     overrides: dict[str, Any] = {"seed": seed}
     if duration is not None:
         overrides["duration"] = duration
-    summary = run_loop(load_config(path, overrides), record_weights=False).summary()
+    config = from_dict(yaml.safe_load(text) or {}, Path(path), text, overrides)
+    summary = run_loop(config, record_weights=False).summary()
     return {"seed": seed, "tracks": tracks(summary), **summary}
 
 
-def sweep(path: str | Path, seeds: list[int], duration: float | None = None,
-          jobs: int | None = None) -> dict[str, Any]:
-    """Every seed of ``path``: ``{"runs": [...], "median": {...}}``, runs in seed order."""
-    load_config(path)   # a bad config fails here, once, not in every worker
-    work = [(str(path), s, duration) for s in seeds]
+def run_jobs(work: list[Job], jobs: int | None = None,
+             scheduler: str | None = None) -> list[dict[str, Any]]:
+    """Every job's result, in the order given: local processes, or a dask cluster."""
+    if scheduler:
+        return _run_on_cluster(work, scheduler)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
     if jobs == 1:
-        runs = [run_seed(w) for w in work]
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            runs = list(pool.map(run_seed, work))
+        return [run_seed(w) for w in work]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(run_seed, work))
+
+
+def _run_on_cluster(work: list[Job], scheduler: str) -> list[dict[str, Any]]:
+    """Submit every job to the dask.distributed scheduler at ``scheduler``, gather them."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask.distributed: pip install "
+                         "'neuro_mrac[cluster]'") from None
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+    with client:
+        # pure=False: two equal jobs are still two runs (dask would otherwise merge them).
+        futures = client.map(run_seed, work, pure=False)
+        return client.gather(futures)
+
+
+def _jobs_of(path: str | Path, seeds: list[int], duration: float | None) -> list[Job]:
+    """The jobs of one config; a bad config fails here, once, not in every worker."""
+    config = load_config(path)
+    return [(str(path), config.text, s, duration) for s in seeds]
+
+
+def sweep(path: str | Path, seeds: list[int], duration: float | None = None,
+          jobs: int | None = None, scheduler: str | None = None) -> dict[str, Any]:
+    """Every seed of ``path``: ``{"config", "runs": [...], "median": {...}}``, in seed order."""
+    runs = run_jobs(_jobs_of(path, seeds, duration), jobs, scheduler)
     return {"config": str(path), "runs": runs, "median": median_of(runs)}
+
+
+def sweep_many(paths: list[str | Path], seeds: list[int], duration: float | None = None,
+               jobs: int | None = None, scheduler: str | None = None) -> dict[str, Any]:
+    """Every seed of every config: ``{"configs": [sweep(path) for each path]}``.
+
+    All runs share one pool (or cluster), so a short config does not wait for a long one.
+    """
+    per_config = [_jobs_of(p, seeds, duration) for p in paths]
+    runs = run_jobs([j for js in per_config for j in js], jobs, scheduler)
+    out, i = [], 0
+    for path, js in zip(paths, per_config, strict=True):
+        chunk = runs[i:i + len(js)]
+        i += len(js)
+        out.append({"config": str(path), "runs": chunk, "median": median_of(chunk)})
+    return {"configs": out}
 
 
 def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -108,15 +169,44 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Worst rmse_last_third (None if a run diverged) and largest u total variation."""
+    diverged = any(r["diverged"] for r in runs)
+    rmse = [float(r["rmse_last_third"]) for r in runs if r["rmse_last_third"] is not None]
+    tv = [float(r["u_total_variation_per_s_last_third"]) for r in runs
+          if r["u_total_variation_per_s_last_third"] is not None]
+    return {"rmse_last_third": None if diverged or not rmse else max(rmse),
+            "u_total_variation_per_s_last_third": max(tv) if tv else float("nan")}
+
+
+def format_configs_table(result: dict[str, Any]) -> str:
+    """One row per config: seeds tracked, median and worst rmse_last_third, largest u TV."""
+    rows = result["configs"]
+    width = max([len("config")] + [len(c["config"]) for c in rows])
+    lines = [f"{'config':<{width}} {'tracks':>7} {'median_rmse3':>13} {'worst_rmse3':>13} "
+             f"{'max_u_tv_per_s':>15}"]
+    for c in rows:
+        m, w = c["median"], worst_of(c["runs"])
+        worst = "diverged" if w["rmse_last_third"] is None else f"{w['rmse_last_third']:.5g}"
+        lines.append(f"{c['config']:<{width}} {str(m['tracks']) + '/' + str(m['seeds']):>7} "
+                     f"{float(m['rmse_last_third']):>13.5g} {worst:>13} "
+                     f"{float(w['u_total_variation_per_s_last_third']):>15.5g}")
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``sweep``."""
-    parser.add_argument("config", help="experiment params file (e.g. config/example1.yaml)")
+    parser.add_argument("config", nargs="+", help="experiment params file(s) (e.g. "
+                        "config/example1.yaml); several: one table row per config")
     parser.add_argument("--seeds", default="0-9", help="seeds: 0-9, 3 or 0,2,5-7 "
                         "(default 0-9)")
     parser.add_argument("--duration", type=float, help="override the duration (s)")
     parser.add_argument("--json", metavar="FILE", help="write every run and the median as "
                         "JSON")
     parser.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="send the runs to the "
+                        "dask.distributed scheduler at ADDRESS (e.g. tcp://10.0.0.5:8786; "
+                        "needs the cluster extra) instead of local processes")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -126,14 +216,23 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
-    result = sweep(args.config, seeds, args.duration, args.jobs)
-    print(f"neuro-mrac sweep {args.config} (seeds {args.seeds}; tracks = not diverged and "
-          f"rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak)")
-    print(format_table(result))
+    paths = args.config
+    where = f", on {args.scheduler}" if args.scheduler else ""
+    print(f"neuro-mrac sweep {' '.join(paths)} (seeds {args.seeds}{where}; tracks = not "
+          f"diverged and rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak)")
+    if len(paths) == 1:
+        result = sweep(paths[0], seeds, args.duration, args.jobs, args.scheduler)
+        print(format_table(result))
+        per_config = [result]
+    else:
+        result = sweep_many(paths, seeds, args.duration, args.jobs, args.scheduler)
+        print(format_configs_table(result))
+        per_config = result["configs"]
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-    if result["median"]["tracks"] < len(seeds):
-        print(f"neuro-mrac sweep: {len(seeds) - result['median']['tracks']} of {len(seeds)} "
-              "seeds did not track", file=sys.stderr)
+    failed = sum(len(seeds) - c["median"]["tracks"] for c in per_config)
+    if failed:
+        print(f"neuro-mrac sweep: {failed} of {len(seeds) * len(per_config)} runs did not "
+              "track", file=sys.stderr)
         return 1
     return 0

@@ -1,0 +1,98 @@
+"""``neuro-mrac sweep``: several configs in one sweep, and the same runs on a dask cluster."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from neuro_mrac.sweep import sweep, sweep_many
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "config"
+TWO = [CONFIGS / "example1.yaml", CONFIGS / "example2.yaml"]
+# What differs between two runs of the same job: how long it took, not what it computed.
+TIMING = {"wall_s", "samples_per_s"}
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "neuro_mrac.cli", *map(str, args)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def numbers(result: dict) -> list[dict]:
+    """Every run's summary without its timings, NaN as a string so it compares equal."""
+    configs = result["configs"] if "configs" in result else [result]
+    return [{"config": c["config"], "seed": r["seed"],
+             **{k: ("nan" if isinstance(v, float) and math.isnan(v) else v)
+                for k, v in r.items() if k not in TIMING}}
+            for c in configs for r in c["runs"]]
+
+
+def test_several_configs_give_one_json_entry_and_one_row_each(tmp_path):
+    """two configs: {"configs": [{config, runs, median}, ...]} in the order given, one text
+    row per config with its tracked count, median and worst rmse and largest u TV."""
+    js = tmp_path / "s.json"
+    out = cli("sweep", *TWO, "--seeds", "0-1", "--duration", "1", "--jobs", "2", "--json", js)
+    result = json.loads(js.read_text())
+    assert [c["config"] for c in result["configs"]] == [str(p) for p in TWO]
+    for c in result["configs"]:
+        assert set(c) == {"config", "runs", "median"}
+        assert [r["seed"] for r in c["runs"]] == [0, 1]
+        assert c["median"]["seeds"] == 2
+    tracked = sum(c["median"]["tracks"] for c in result["configs"])
+    assert out.returncode == (0 if tracked == 4 else 1), out.stderr
+    rows = out.stdout.strip().splitlines()[2:]
+    assert len(rows) == 2
+    for row, c in zip(rows, result["configs"], strict=True):
+        runs = c["runs"]
+        fields = row.split()
+        assert fields[0] == c["config"]
+        assert fields[1] == f"{c['median']['tracks']}/2"
+        assert float(fields[2]) == pytest.approx(c["median"]["rmse_last_third"], rel=1e-4)
+        assert float(fields[3]) == pytest.approx(max(r["rmse_last_third"] for r in runs),
+                                                 rel=1e-4)
+        assert float(fields[4]) == pytest.approx(
+            max(r["u_total_variation_per_s_last_third"] for r in runs), rel=1e-4)
+
+
+def test_one_config_keeps_the_single_config_json(tmp_path):
+    """one config: the JSON is {config, runs, median} as before, with the per-seed table."""
+    js = tmp_path / "s.json"
+    out = cli("sweep", TWO[0], "--seeds", "3", "--duration", "0.5", "--json", js)
+    result = json.loads(js.read_text())
+    assert set(result) == {"config", "runs", "median"}
+    assert [r["seed"] for r in result["runs"]] == [3]
+    assert "median" in out.stdout
+
+
+def test_an_unreachable_scheduler_is_one_line_exit_2():
+    """--scheduler with an address nothing serves: one error line, exit 2, no traceback."""
+    out = cli("sweep", TWO[0], "--seeds", "0", "--duration", "0.1",
+              "--scheduler", "nonsense://127.0.0.1:1")
+    assert out.returncode == 2
+    assert "--scheduler nonsense://127.0.0.1:1: cannot connect" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_a_two_worker_local_cluster_gives_the_local_numbers_bit_for_bit():
+    """runs sent to a LocalCluster of two worker processes on loopback equal local runs
+    exactly (every summary number but the timings), and both workers ran some."""
+    distributed = pytest.importorskip("distributed")
+    seeds, duration = [0, 1], 1.0
+    local = sweep_many(TWO, seeds, duration, jobs=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client, \
+            distributed.get_task_stream(client) as stream:
+        remote = sweep_many(TWO, seeds, duration, scheduler=cluster.scheduler_address)
+        single = sweep(TWO[0], seeds, duration, scheduler=cluster.scheduler_address)
+    assert numbers(remote) == numbers(local)
+    assert numbers(single) == numbers({"configs": local["configs"][:1]})
+    assert remote["configs"][0]["median"] == local["configs"][0]["median"]
+    workers = {t["worker"] for t in stream.data if str(t["key"]).startswith("run_seed")}
+    assert len(workers) == 2
