@@ -48,8 +48,9 @@ REFERENCE = Topic(
 )
 AUGMENTED_OUTPUT = Topic(
     "augmented_output", "augmented_output", ("controller", "recorder"),
-    ("ym_next",),
-    "ym(k+1) = yd(k+1) - A e(k) - B e(k-1) (eq 4)",
+    ("ym_next", "A_e", "B_e_prev"),
+    "ym(k+1) = yd(k+1) - A e(k) - B e(k-1) (eq 4), and its two terms A e(k), B e(k-1) "
+    "(the controller evaluates eq 15 with them)",
 )
 IDENTIFIER_PREDICTION = Topic(
     "identifier/prediction", "identifier", ("recorder",),
@@ -69,8 +70,10 @@ SENSITIVITY = Topic(
 )
 CONTROLLER_STATUS = Topic(
     "controller/status", "controller", ("recorder",),
-    ("learning_rate", "lyapunov_dv", "safe"),
-    "the controller's rate a_c(k), V(k)-V(k-1) of eq 13, and 1.0 while in its safe output",
+    ("learning_rate", "lyapunov_dv", "safe", "eq15_margin", "switched_in"),
+    "the controller's rate a_c(k), V(k)-V(k-1) of eq 13, 1.0 while in its safe output, "
+    "eq 15's left minus right side for the step e(k-1) -> e(k) (> 0: it held; 0 before "
+    "ym(k) exists), and 1.0 once NNC drives the plant (Remark 1)",
 )
 
 DATA_TOPICS: tuple[Topic, ...] = (

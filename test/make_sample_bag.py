@@ -164,9 +164,10 @@ class SyntheticGraph:
         yd_next = 0.2 * yd + 0.2 * yd_prev + r
         out.append((topics.REFERENCE.name, CODECS["reference"].encode(k, [r, yd, yd_next])))
         e = yd - y
-        ym_next = yd_next - 0.01 * e - 0.001 * self.e_prev
+        a_e, b_e = 0.01 * e, 0.001 * self.e_prev
+        ym_next = yd_next - a_e - b_e
         out.append((topics.AUGMENTED_OUTPUT.name,
-                    CODECS["augmented_output"].encode(k, [ym_next])))
+                    CODECS["augmented_output"].encode(k, [ym_next, a_e, b_e])))
         # A controller that learns: exact inverse of example 1, faded in, plus dither.
         blend = 1 - math.exp(-k / 40)
         target = ym_next - y / (1 + y * y)
@@ -183,7 +184,8 @@ class SyntheticGraph:
         out.append((topics.SENSITIVITY.name, CODECS["sensitivity"].encode(k, [d])))
         lr = 3e-4 * math.exp(0.3 * abs(e))
         out.append((topics.CONTROLLER_STATUS.name,
-                    CODECS["controller/status"].encode(k, [lr, -abs(e) * 1e-3, 0.0])))
+                    CODECS["controller/status"].encode(
+                        k, [lr, -abs(e) * 1e-3, 0.0, abs(e) * 1e-3, float(k >= 20)])))
         # Plant of example 1 (eq 17): y(k+1) = y/(1+y^2) + u^3.
         self.y = y / (1 + y * y) + u ** 3
         self.yd = [yd_next, yd]

@@ -1,4 +1,4 @@
-"""The augmented output ym that shapes the tracking error (eq 4, eq 12)."""
+"""The augmented output ym that shapes the tracking error (eq 4, eq 12), and eq 15."""
 
 from __future__ import annotations
 
@@ -27,6 +27,45 @@ def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
     array([0.94])
     """
     return yd_next - A @ e - B @ e_prev
+
+
+def eq15_margin(eps_next: float | np.ndarray, e: float | np.ndarray,
+                A_e: float | np.ndarray, B_e_prev: float | np.ndarray) -> float:
+    """Left minus right side of eq 15 for the step e(k) -> e(k+1): > 0 when it holds.
+
+    Parameters
+    ----------
+    eps_next : float or array
+        eps(k+1) = ym(k+1) - y(k+1), the modified error.
+    e : float or array
+        e(k) = yd(k) - y(k).
+    A_e, B_e_prev : float or array
+        The two terms of eq 4, A e(k) and B e(k-1).
+
+    Notes
+    -----
+    With ``V = e^T e`` (eq 13) and ``e(k+1) = eps(k+1) + A e(k) + B e(k-1)`` (eq 12),
+    eq 14 expands ``Delta V = e^T(k+1) e(k+1) - e^T(k) e(k)`` as
+    ``e^T Q e + 2 eps^T A e + 2 eps^T B e(k-1) + 2 e^T A^T B e(k-1)
+    + e^T(k-1) B^T B e(k-1) + eps^T eps``, ``Q = A^T A - I`` (the paper's A^2 - I).
+    Eq 15 is ``-e^T Q e > 2 eps^T A e + 2 eps^T B e(k-1) + 2 e^T A^T B e(k-1)
+    + e^T(k-1) B^T B e(k-1) + eps^T eps``, under which Delta V < 0. This returns
+    the left side minus the right side, term by term as printed; where eq 12 holds
+    it equals ``-Delta V`` (up to rounding), so eq 15 holds exactly when |e| shrank.
+
+    Examples
+    --------
+    A = 0.5, B = 0.2, e(k) = 1, e(k-1) = 0.5, eps(k+1) = 0.1: the left side is
+    1 - 0.25 = 0.75, the right side 0.1 + 0.02 + 0.1 + 0.01 + 0.01 = 0.24.
+
+    >>> round(eq15_margin(0.1, 1.0, 0.5 * 1.0, 0.2 * 0.5), 12)
+    0.51
+    """
+    eps, e = np.atleast_1d(eps_next), np.atleast_1d(e)
+    a, b = np.atleast_1d(A_e), np.atleast_1d(B_e_prev)
+    lhs = float(e @ e - a @ a)                     # -e^T Q e, Q = A^T A - I
+    rhs = float(2.0 * (eps @ a) + 2.0 * (eps @ b) + 2.0 * (a @ b) + b @ b + eps @ eps)
+    return lhs - rhs
 
 
 def square_matrix(where: str, values: list[float]) -> np.ndarray:
@@ -60,6 +99,8 @@ class AugmentedOutput:
         self.e_prev = np.zeros(self.n)
         self.a, self.b = float(self.A[0, 0]), float(self.B[0, 0])
         self.e_prev_scalar = 0.0
+        # A e(k) and B e(k-1) of the last update: the terms eq 15 is written in.
+        self.terms: tuple[float, float] = (0.0, 0.0)
 
     def update(self, y: float | np.ndarray, yd: float | np.ndarray,
                yd_next: float | np.ndarray) -> float | np.ndarray:
@@ -67,11 +108,14 @@ class AugmentedOutput:
         if self.n == 1 and isinstance(y, float | int):
             # SISO: the same eq 4 in scalars, ~20x cheaper than 1x1 matrix products.
             e = float(yd) - float(y)
-            ym = float(yd_next) - self.a * e - self.b * self.e_prev_scalar
+            a_e, b_e = self.a * e, self.b * self.e_prev_scalar
+            ym = float(yd_next) - a_e - b_e
+            self.terms = (a_e, b_e)
             self.e_prev_scalar = e
             return ym
         e = np.atleast_1d(np.asarray(yd, dtype=float) - np.asarray(y, dtype=float))
         ym = augmented_output(np.atleast_1d(np.asarray(yd_next, dtype=float)), e, self.e_prev,
                               self.A, self.B)
+        self.terms = (float((self.A @ e)[0]), float((self.B @ self.e_prev)[0]))
         self.e_prev = e
         return float(ym[0]) if self.n == 1 and np.ndim(y) == 0 else ym

@@ -230,12 +230,20 @@ SCHEMA: dict[str, dict[str, Param]] = {
                         choices=("gradient", "gauss_newton")),
         "jacobian_min": _p(0.0, "gauss_newton: floor on |J| (output units per command unit)",
                            0.0, 1e9),
+        "updates_per_sample": _p(1, "controller steps per plant sample (a controller "
+                                 "sampled this many times faster than y, Example 1: 10): "
+                                 "y, r, ym and J hold over the sample, so each step is one "
+                                 "learning step on eps(k) with J(k-1) at x_c(k-1), redone "
+                                 "at the updated weights; the plant gets the command of the "
+                                 "last one, u(k)", 1, 1000),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
-        "stability_check": _p(True, "eq 13-15: when Delta V = e(k)^2 - e(k-1)^2 > 0 (eq 14 "
-                              "fails) with |e(k)| above stability_dead_zone, the rate is "
-                              "multiplied by stability_shrink; it recovers by "
-                              "stability_recover per passing sample"),
+        "stability_check": _p(True, "a heuristic, not in the paper (eq 13-15 prescribe no "
+                              "rate rule): when |e| grew (e(k)^2 > e(k-1)^2) with |e(k)| "
+                              "above stability_dead_zone, the rate is multiplied by "
+                              "stability_shrink; it recovers by stability_recover per sample "
+                              "|e| did not grow (eq 15 itself is reported in "
+                              "controller/status)"),
         "stability_dead_zone": _p(0.01, "|e| (in y_scale units) below which Delta V > 0 is "
                                   "not counted", 0.0, 1e9),
         "stability_shrink": _p(0.8, "rate factor applied when the check fails", 0.0, 1.0),

@@ -1,5 +1,12 @@
 """NNC: the neural controller learned online through the identifier (section 2.4-2.6).
 
+``updates_per_sample`` (Example 1's 0.1 ms controller at 1 ms sampling: 10): y,
+r, ym and J are sampled once per plant sample, so between two samples nothing the
+controller sees changes; its n updates per sample are n learning steps on eps(k)
+with J(k-1) at x_c(k-1) (each after a forward pass at the weights the previous step
+left), then one command u(k), the one the plant applies over [k, k+1). Its u taps
+hold the commands the plant applied.
+
 ``u(k) = NNC(x_c(k))``, ``x_c(k) = [y(k) .., u(k-1) .., r(k) ..]`` normalised
 (Remark 2), de-normalised as ``u = u_offset + u_scale out`` and saturated to the
 actuator limits. Trained on ``F_c = eps(k+1)^2`` (eq 7) with the gradient
@@ -21,9 +28,11 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
   with ``jacobian_floor_window`` the floor's magnitude and the sign follow running
   means of |J| and J over that window instead (a J that drifts low for a while,
   weakly excited, cannot drag the eq 11 step's eps/J up with it).
-- ``stability_check`` (eq 13-15): Delta V = e(k)^2 - e(k-1)^2, which by eq 12
-  equals the right-hand side of eq 14; when it is positive (eq 15 fails) outside
-  a dead zone the rate shrinks, and recovers while it holds.
+- ``stability_check``: a heuristic of this package, not the paper's: the rate
+  shrinks when |e| grew (Delta V = e(k)^2 - e(k-1)^2 > 0) outside a dead zone, and
+  recovers while it did not. Eq 13-15 prescribe no rate rule; eq 15 itself is
+  evaluated every sample (``eq15_margin``, ``core.augmented.eq15_margin``) and
+  reported, not acted on.
 - ``anti_windup``: no step that would push NNC's output further past a limit
   its last command was clipped at (the plant never saw the unclipped command).
 - ``weight_limit``: non-finite or runaway weights, a non-finite Jacobian or
@@ -45,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
+from neuro_mrac.core.augmented import eq15_margin
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY, actuator_normalisation
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
@@ -114,6 +124,7 @@ class Controller:
         self.recover = float(g("stability_recover", 1.0))
         self.min_factor = float(g("stability_min_factor", 0.0))
         self.anti_windup = bool(g("anti_windup", False))
+        self.updates = int(g("updates_per_sample", 1))
         self.gauss_newton = g("step_rule", "gradient") == "gauss_newton"
         self.j_min = float(g("jacobian_min", 0.0))
         self._clipped = 0.0     # +1 / -1: NNC's output at k-1 was above u_max / below u_min
@@ -136,6 +147,8 @@ class Controller:
         self._v_prev = 0.0
         self.stability_factor = 1.0
         self.stability_failures = 0
+        self.eq15_margin = 0.0
+        self._e_prev: float | None = None      # e(k-1), for eq 15
         self.j_mean = self.j_abs_mean = 0.0
         self.switch_k: int | None = None       # the first sample NNC drives the plant
         self.j_sign, self.j_floor = 1.0, 0.0
@@ -143,9 +156,14 @@ class Controller:
         self.failure: str | None = None
 
     @property
-    def status(self) -> tuple[float, float, float]:
-        """(alpha_c(k), V(k) - V(k-1) of eq 13, 1.0 while in the safe output)."""
-        return self.learning_rate, self.lyapunov_dv, 1.0 if self.safe else 0.0
+    def status(self) -> tuple[float, float, float, float, float]:
+        """The ``controller/status`` payload of the last sample (``topics.CONTROLLER_STATUS``).
+
+        (alpha_c(k), V(k) - V(k-1) of eq 13, 1.0 while in the safe output, eq 15's
+        margin for e(k-1) -> e(k), 1.0 once NNC drives the plant).
+        """
+        return (self.learning_rate, self.lyapunov_dv, 1.0 if self.safe else 0.0,
+                self.eq15_margin, 0.0 if self.switch_k is None else 1.0)
 
     def _regressor(self, y: float, r: float) -> None:
         x, ny, nu = self.x, self.ny, self.nu
@@ -202,7 +220,7 @@ class Controller:
         return self.j_sign * max(self.j_sign * jacobian, self.j_floor)
 
     def _check_stability(self, v: float) -> None:
-        """Eq 13-15 online: shrink the rate while Delta V > 0 outside the dead zone."""
+        """The rate heuristic (not eq 15): shrink the rate when |e| grew outside the dead zone."""
         if self.lyapunov_dv > 0.0 and v > self.dead_zone2:
             self.stability_failures += 1
             self.stability_factor = max(self.min_factor, self.stability_factor * self.shrink)
@@ -258,13 +276,20 @@ class Controller:
         return not norm2 <= self.weight_limit * self.weight_limit   # NaN included
 
     def step(self, k: int, y: float, r: float, yd: float, ym: float | None,
-             jacobian: float | None) -> float:
-        """Learn from sample k's error, then return u(k) within [u_min, u_max]."""
+             jacobian: float | None, ym_terms: tuple[float, float] | None = None) -> float:
+        """Learn from sample k's error, then return u(k) within [u_min, u_max].
+
+        ``ym_terms`` = (A e(k-1), B e(k-2)), the terms of ym(k) (eq 4), for eq 15.
+        """
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         e = yd - y
         v = e * e
         self.lyapunov_dv, self._v_prev = v - self._v_prev, v
+        self.eq15_margin = 0.0
+        if ym is not None and ym_terms is not None and self._e_prev is not None:
+            self.eq15_margin = eq15_margin(ym - y, self._e_prev, *ym_terms)
+        self._e_prev = e
         if not self.safe and not (math.isfinite(v) and math.isfinite(r)):
             self._fail(f"non-finite input at sample {k}")
         if jacobian is not None and not self.safe:
@@ -282,7 +307,11 @@ class Controller:
                 self._check_stability(v)
             eps = ym - y
             if math.isfinite(eps):
-                self.learn(e, eps, self._sane_jacobian(jacobian))
+                j = self._sane_jacobian(jacobian)
+                for i in range(self.updates):
+                    if i:
+                        self.net.forward1(self.x)    # x_c(k-1) at the weights just updated
+                    self.learn(e, eps, j)
         self._regressor(y, r)
         out = self.u_offset + self.u_scale * self.net.forward1(self.x)
         if self.safe:

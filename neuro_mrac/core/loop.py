@@ -5,8 +5,10 @@ state, so the order only has to respect data dependencies):
 
 1. ``r(k), yd(k), yd(k+1) = reference.sample(k)``
 2. ``identifier.observe(y(k), u(k-1))`` learns from y(k); weights W(k) and x(k)
-3. ``ym(k+1) = augmented.update(y(k), yd(k), yd(k+1))`` (eq 4)
-4. ``u(k) = controller.step(k, y(k), r(k), yd(k), ym(k), J(k-1))`` (J(k-2) pipelined)
+3. ``ym(k+1) = augmented.update(y(k), yd(k), yd(k+1))`` (eq 4), and its terms
+   A e(k), B e(k-1)
+4. ``u(k) = controller.step(k, y(k), r(k), yd(k), ym(k), J(k-1))`` (J(k-2) pipelined),
+   eq 15 from ym(k)'s terms
 5. ``J(k) = sensitivity.jacobian(W(k), x(k), u(k))`` = dy_hat(k+1)/du(k)
 6. ``y(k+1) = plant.step(u(k))``
 
@@ -29,7 +31,7 @@ from neuro_mrac.core.augmented import AugmentedOutput
 from neuro_mrac.core.config import Config
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.identifier import Identifier
-from neuro_mrac.core.metrics import summarize
+from neuro_mrac.core.metrics import eq15_summary, summarize
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
@@ -111,6 +113,9 @@ class Trajectory:
         """The metrics of ``core.metrics.summarize`` plus run facts."""
         s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time)
         s["diverged"] = bool(s["diverged"] or self.failure is not None)
+        if "controller/status" in self.signals:
+            s.update(eq15_summary(self.field("controller/status", "eq15_margin"),
+                                  self.field("controller/status", "switched_in")))
         s.update(wall_s=self.wall_s,
                  samples_per_s=self.samples / self.wall_s if self.wall_s > 0 else float("inf"),
                  failure=self.failure)
@@ -146,7 +151,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     failure = None
     y = float(plant.reset())
     u_prev = 0.0
-    ym_k = None
+    ym_k = terms_k = None
     j_prev = j_prev2 = None
     start = time.perf_counter()
     for k in range(n):
@@ -160,8 +165,9 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         if record_weights:
             weights.append(w.copy())
         ym_next = aug.update(y, yd, yd_next)
-        augm.append((ym_next,))
-        u = ctrl.step(k, y, r, yd, ym_k, j_prev2 if pipelined else j_prev)
+        terms = aug.terms
+        augm.append((ym_next, *terms))
+        u = ctrl.step(k, y, r, yd, ym_k, j_prev2 if pipelined else j_prev, terms_k)
         cmd.append((u,))
         status.append(ctrl.status)
         j = sens.jacobian(w, u, shapes)
@@ -176,7 +182,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
             failure = failure or f"plant output ran away at sample {k + 1} (y = {y!r})"
             out_y.append((y, u))
             break
-        u_prev, ym_k, j_prev2, j_prev = u, ym_next, j_prev, j
+        u_prev, ym_k, terms_k, j_prev2, j_prev = u, ym_next, terms, j_prev, j
     wall = time.perf_counter() - start
     width = {t.name: len(t.fields) for t in topics.DATA_TOPICS}
     width["identifier/weights"] = sum(int(np.prod(s)) for s in shapes)

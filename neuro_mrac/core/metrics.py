@@ -67,5 +67,32 @@ def summarize(
     return out
 
 
+def eq15_summary(margin: np.ndarray, switched_in: np.ndarray) -> dict[str, float | int]:
+    """How often eq 15 held once NNC drove the plant (the ``controller/status`` fields).
+
+    Sample k counts when NNC produced u(k-1), the command behind e(k) (``switched_in``
+    at k-1); eq 15 held when its ``margin`` > 0. NaN rows (not produced) are left out.
+
+    Returns
+    -------
+    dict with ``eq15_samples`` (samples counted), ``eq15_held_fraction`` (of them,
+    NaN if none) and ``eq15_held_fraction_last_third`` (of those in the run's last third).
+    """
+    margin = np.asarray(margin, dtype=float)
+    switched = np.asarray(switched_in, dtype=float)
+    counted = np.zeros(len(margin), dtype=bool)
+    counted[1:] = (switched[:-1] == 1.0) & np.isfinite(margin[1:])
+    held = margin > 0.0
+    n = len(margin)
+    tail = np.arange(n) >= n - n // 3 if n >= 3 else np.ones(n, dtype=bool)
+    return {"eq15_samples": int(counted.sum()),
+            "eq15_held_fraction": _fraction(held, counted),
+            "eq15_held_fraction_last_third": _fraction(held, counted & tail)}
+
+
+def _fraction(held: np.ndarray, counted: np.ndarray) -> float:
+    return float(np.mean(held[counted])) if counted.any() else float("nan")
+
+
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")

@@ -24,10 +24,11 @@ class AugmentedOutputNode(LoopNode):
         self.add_output(topics.AUGMENTED_OUTPUT)
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
-        """Publish ym(k+1) as sample k."""
+        """Publish ym(k+1) and its terms A e(k), B e(k-1) as sample k."""
         _, yd, yd_next = (float(v) for v in inputs[R])
         ym_next = self.aug.update(float(inputs[OUT][0]), yd, yd_next)
-        self.publish(topics.AUGMENTED_OUTPUT.name, k, np.ravel(ym_next)[:1])
+        self.publish(topics.AUGMENTED_OUTPUT.name, k,
+                     (float(np.ravel(ym_next)[0]), *self.aug.terms))
 
 
 def main(args: list[str] | None = None) -> None:

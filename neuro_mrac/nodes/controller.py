@@ -1,5 +1,8 @@
 """controller: the NNC block; publishes u(k) from y(k), r(k), ym(k) and J(k-1).
 
+Its ``updates_per_sample`` learning steps per plant sample run inside the core's
+``Controller.step``; eq 15's margin goes out in ``controller/status``.
+
 The Jacobian J(k-1) = dy_hat(k)/du(k-1) arrives from the sensitivity node, off
 the critical path; ``pipelined`` uses J(k-2) so sample k never waits for it.
 """
@@ -41,9 +44,11 @@ class ControllerNode(LoopNode):
         """Learn from eps(k), publish u(k) and the controller status."""
         y = float(inputs[OUT][0])
         r, yd, _ = (float(v) for v in inputs[R])
-        ym = None if inputs[A] is None else float(inputs[A][0])
+        aug = inputs[A]           # ym(k) and its terms A e(k-1), B e(k-2)
+        ym, terms = (None, None) if aug is None else (float(aug[0]),
+                                                      (float(aug[1]), float(aug[2])))
         jac = None if inputs[S] is None else float(inputs[S][0])
-        u = self.ctrl.step(k, y, r, yd, ym, jac)
+        u = self.ctrl.step(k, y, r, yd, ym, jac, terms)
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
         u = min(self.u_max, max(self.u_min, u))
