@@ -151,7 +151,9 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {"tracks": sum(bool(r["tracks"]) for r in runs),
                            "seeds": len(runs)}
     for key in COLUMNS:
-        vals = [float(r[key]) for r in runs if r[key] is not None]
+        # A diverged run's NaN ranks as the worst value (NaN would break the sort).
+        vals = [float(r[key]) if math.isfinite(float(r[key])) else math.inf
+                for r in runs if r[key] is not None]
         out[key] = statistics.median(vals) if vals else float("nan")
     return out
 
@@ -170,11 +172,11 @@ def format_table(result: dict[str, Any]) -> str:
 
 
 def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Worst rmse_last_third (None if a run diverged) and largest u total variation."""
+    """Worst rmse_last_third (None if a run diverged), largest u TV of the runs that did not."""
     diverged = any(r["diverged"] for r in runs)
     rmse = [float(r["rmse_last_third"]) for r in runs if r["rmse_last_third"] is not None]
     tv = [float(r["u_total_variation_per_s_last_third"]) for r in runs
-          if r["u_total_variation_per_s_last_third"] is not None]
+          if not r["diverged"] and r["u_total_variation_per_s_last_third"] is not None]
     return {"rmse_last_third": None if diverged or not rmse else max(rmse),
             "u_total_variation_per_s_last_third": max(tv) if tv else float("nan")}
 

@@ -1,4 +1,5 @@
-"""The shipped examples: each tracking config meets its target on seed 0; paper configs run.
+"""The shipped examples: each tracking config meets its target on seed 0; the paper's values
+score as measured.
 
 Targets: Examples 1-3 rmse_last_third <= 0.03; Example 5 (noise-free) <= 5 % of the
 commanded volume range; Example 4 bounded, within 5 % of yd's range, with a smooth u.
@@ -61,9 +62,30 @@ def test_example4_is_stabilised_and_tracks():
     assert tracks(s)
 
 
-@pytest.mark.parametrize("path", sorted((CONFIGS / "paper").glob("*.yaml")),
-                         ids=lambda p: p.stem)
-def test_paper_configs_run(path):
-    """the paper's values as printed load and run (a short run; no tracking claim)."""
-    s = summary(path, duration=1.0)
-    assert s["samples"] > 0
+# The paper's values (config/paper/), full durations, as measured for the README's
+# "paper values" column (`neuro-mrac sweep config/paper/exampleN.yaml --seeds 0-9`):
+# (seed, tracks, diverged, rmse_last_third or None when it ran away). The tests run these
+# seeds only (seed 0 of each, and a seed of Example 1 that does track); the 0-9 counts
+# are the sweep's. Tolerance 5 % on rmse_last_third: the runs are deterministic, the
+# margin covers rounding differences between machines, not a change of behaviour.
+PAPER_MEASURED = [
+    ("example1", 0, False, False, 22.44),
+    ("example1", 2, True, False, 0.01493),
+    ("example2", 0, False, False, 8.141),
+    ("example3", 0, False, True, None),
+    ("example4", 0, False, True, None),
+    ("example5", 0, False, False, 976.4),
+    ("example5_noisy", 0, False, False, 975.7),
+]
+
+
+@pytest.mark.parametrize("name, seed, tracked, diverged, rmse", PAPER_MEASURED,
+                         ids=[f"{n}-seed{s}" for n, s, *_ in PAPER_MEASURED])
+def test_paper_values_score_as_measured(name, seed, tracked, diverged, rmse):
+    """config/paper/ (Remark 2 on, printed rates and sizes, Example 1's controller at
+    0.1 ms): each run tracks, diverges and scores as the README reports, within 5 %."""
+    s = summary(CONFIGS / "paper" / f"{name}.yaml", seed=seed)
+    assert tracks(s) == tracked, s
+    assert s["diverged"] == diverged, s
+    if rmse is not None:
+        assert s["rmse_last_third"] == pytest.approx(rmse, rel=0.05), s

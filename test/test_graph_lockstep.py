@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import Orchestrator, find_config, run_orchestrator
+from conftest import CONFIGS, Orchestrator, find_config, run_orchestrator
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
@@ -48,6 +48,15 @@ def test_lockstep_equals_in_process_loop(stem, domain, tmp_path):
     s = check_run(config, domain, tmp_path, 0.4)
     assert s["samples"] == round(0.4 / load_config(config).experiment["sample_time"])
     assert s["topics"]["plant/command"]["published"] == s["samples"]
+
+
+def test_paper_example1_ten_controller_steps_per_sample_equal_the_loop(domain, tmp_path):
+    """config/paper/example1.yaml (Remark 2 on, controller at 0.1 ms: 10 learning steps per
+    plant sample, eq 15 in the status): the graph reproduces the loop sample by sample."""
+    config = CONFIGS / "paper" / "example1.yaml"
+    assert load_config(config).params("controller")["updates_per_sample"] == 10
+    s = check_run(config, domain, tmp_path, 0.4)
+    assert s["eq15_samples"] > 0
 
 
 def test_pipelined_equals_in_process_loop(domain, tmp_path):

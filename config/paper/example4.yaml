@@ -34,8 +34,14 @@ identifier:
     u_taps: 2
     learning_rate: 0.002   # not printed: Example 1's
     momentum: 0.01
-    # The robustness options, off: the scheme exactly as printed.
-    u_normalisation: manual
+    # Remark 2: every network input normalised as (x - offset) / scale. The paper
+    # prints no scales; they come from the actuator range and the output's range.
+    y_offset: 0.0
+    y_scale: 5.0      # yd = 5 sin r (eq 32): |yd| <= 5
+    u_offset: 0.0
+    u_scale: 50.0      # centre and half-width of the actuator range +-50
+    # The robustness options of this package, off: the scheme as printed.
+    u_normalisation: manual   # the u_offset, u_scale above
     rate_normalisation: false
     init_output_scale: 1.0
     weight_limit: 0.0
@@ -54,15 +60,23 @@ controller:
     warmup: 0.2
     excitation: uniform
     excitation_amplitude: 1.0
-    # The robustness options, off: the scheme exactly as printed.
-    u_normalisation: manual
+    # Remark 2: every network input normalised as (x - offset) / scale. The paper
+    # prints no scales; they come from the actuator range and the output's range.
+    y_offset: 0.0
+    y_scale: 5.0      # yd = 5 sin r (eq 32): |yd| <= 5
+    u_offset: 0.0
+    u_scale: 50.0      # centre and half-width of the actuator range +-50
+    r_offset: 0.0
+    r_scale: 1.5      # r = 0.5 sin t + cos 0.2t (eq 31): |r| <= 1.5
+    # The robustness options of this package, off: the scheme as printed.
+    u_normalisation: manual   # the u_offset, u_scale above
     rate_normalisation: false
     init_output_scale: 1.0
     weight_limit: 0.0
     excitation_range_fraction: 0.0
     warmup_max: 0.0
     jacobian_floor: 0.0
-    stability_check: false
+    stability_check: false   # the rate heuristic (not eq 15)
     anti_windup: false
 orchestrator:
   ros__parameters:
