@@ -1038,7 +1038,8 @@ def format_run_summary(summary: dict[str, Any]) -> str:
     head = {"ok": summary.get("ok"), "samples": summary.get("samples"),
             "samples_per_s": summary.get("samples_per_s")}
     for key in ("rmse", "rmse_last_third", "max_abs_error_last_third",
-                "identifier_rmse_last_third", "u_total_variation_per_s_last_third"):
+                "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
+                "eq15_held_fraction"):
         if key in summary:
             head[key] = summary[key]
     head.update(deadline_misses=summary.get("deadline_misses"), dropped_messages=dropped,

@@ -19,12 +19,14 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.bag.reader import Bag, TopicData, read_bag
-from neuro_mrac.core.metrics import summarize
+from neuro_mrac.core.metrics import eq15_summary, summarize
 from neuro_mrac.errors import UsageError
-from neuro_mrac.topics import IDENTIFIER_PREDICTION, PLANT_COMMAND, PLANT_OUTPUT, REFERENCE
+from neuro_mrac.topics import (CONTROLLER_STATUS, IDENTIFIER_PREDICTION, PLANT_COMMAND,
+                               PLANT_OUTPUT, REFERENCE)
 
 DEFAULT_SAMPLE_TIME = 1e-3
-_TOPICS = (PLANT_OUTPUT.name, REFERENCE.name, PLANT_COMMAND.name, IDENTIFIER_PREDICTION.name)
+_TOPICS = (PLANT_OUTPUT.name, REFERENCE.name, PLANT_COMMAND.name, IDENTIFIER_PREDICTION.name,
+           CONTROLLER_STATUS.name)
 
 
 def _by_k(data: TopicData, field: str) -> tuple[np.ndarray, np.ndarray]:
@@ -96,6 +98,17 @@ def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str,
     arr = trajectories(bag, ts)
     out: dict[str, Any] = dict(summarize(arr["y"], arr["yd"], arr["u"], arr["y_hat"], ts))
     k = arr["k"]
+    status = bag.topic(CONTROLLER_STATUS.name) if bag.has_topic(CONTROLLER_STATUS.name) \
+        else None
+    if status is not None and {"eq15_margin", "switched_in"} <= set(status.fields):
+        # eq 15 as the run summary counts it, on the samples the metrics cover
+        ks, margin = _by_k(status, "eq15_margin")
+        _, switched = _by_k(status, "switched_in")
+        rows = np.full((len(k), 2), np.nan)
+        pos = np.searchsorted(ks, k)
+        hit = (pos < len(ks)) & (ks[np.minimum(pos, len(ks) - 1)] == k)
+        rows[hit, 0], rows[hit, 1] = margin[pos[hit]], switched[pos[hit]]
+        out.update(eq15_summary(rows[:, 0], rows[:, 1]))
     out.update({
         "bag": str(bag.path),
         "sample_time": ts,
@@ -168,8 +181,9 @@ def main(args: argparse.Namespace) -> int:
           f"({res['sample_time_from']})")
     for key in ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
-                "yd_peak_to_peak", "diverged"):
-        print(f"  {key:<36} {_fmt(res[key])}")
+                "yd_peak_to_peak", "diverged", "eq15_held_fraction"):
+        if key in res:
+            print(f"  {key:<36} {_fmt(res[key])}")
     if args.json:
         try:
             # NaN is not JSON: an undefined metric is written as null.
