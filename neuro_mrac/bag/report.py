@@ -21,8 +21,13 @@ import numpy as np
 from neuro_mrac.bag.reader import Bag, TopicData, read_bag
 from neuro_mrac.core.metrics import eq15_summary, summarize
 from neuro_mrac.errors import UsageError
-from neuro_mrac.topics import (CONTROLLER_STATUS, IDENTIFIER_PREDICTION, PLANT_COMMAND,
-                               PLANT_OUTPUT, REFERENCE)
+from neuro_mrac.topics import (
+    CONTROLLER_STATUS,
+    IDENTIFIER_PREDICTION,
+    PLANT_COMMAND,
+    PLANT_OUTPUT,
+    REFERENCE,
+)
 
 DEFAULT_SAMPLE_TIME = 1e-3
 _TOPICS = (PLANT_OUTPUT.name, REFERENCE.name, PLANT_COMMAND.name, IDENTIFIER_PREDICTION.name,
