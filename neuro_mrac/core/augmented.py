@@ -61,6 +61,11 @@ def eq15_margin(eps_next: float | np.ndarray, e: float | np.ndarray,
     >>> round(eq15_margin(0.1, 1.0, 0.5 * 1.0, 0.2 * 0.5), 12)
     0.51
     """
+    if isinstance(e, float):
+        # SISO, every sample of the loop: the same sums in scalars (no numpy call overhead).
+        eps, a, b = float(eps_next), float(A_e), float(B_e_prev)
+        return (e * e - a * a) - (2.0 * eps * a + 2.0 * eps * b + 2.0 * a * b + b * b
+                                  + eps * eps)
     eps, e = np.atleast_1d(eps_next), np.atleast_1d(e)
     a, b = np.atleast_1d(A_e), np.atleast_1d(B_e_prev)
     lhs = float(e @ e - a @ a)                     # -e^T Q e, Q = A^T A - I
