@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Orchestrator, find_config, run_orchestrator
+from conftest import CONFIGS, Orchestrator, find_config, run_orchestrator
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
@@ -82,6 +82,15 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
     want = ref.summary()
     for key in SUMMARY_KEYS:
         assert abs(s[key] - want[key]) <= TOL, (key, s[key], want[key])
+
+
+def test_paper_example1_ten_controller_steps_per_sample_equal_the_loop(domain, tmp_path):
+    """config/paper/example1.yaml (Remark 2 on, controller at 0.1 ms: 10 learning steps per
+    plant sample, eq 15 in the status): the graph reproduces the loop sample by sample."""
+    config = CONFIGS / "paper" / "example1.yaml"
+    assert load_config(config).params("controller")["updates_per_sample"] == 10
+    s = check_run(config, domain, tmp_path, 0.4)
+    assert s["eq15_samples"] > 0
 
 
 def test_two_graphs_on_two_domains_do_not_cross(domain, domain2, tmp_path):
