@@ -740,6 +740,8 @@ class Run:
                 signal.signal(sig, handler)
         if self.failure or summary.get("failure"):
             print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
+        elif not summary["ok"]:
+            print("neuro-mrac run: not ok: " + "; ".join(summary["reasons"]), file=sys.stderr)
         if interrupted is not None:
             print("neuro-mrac run: interrupted; every process stopped", file=sys.stderr)
             return EXIT_INTERRUPTED if interrupted.signum == signal.SIGINT else EXIT_TERMINATED
@@ -1007,7 +1009,9 @@ class Run:
         if signals is not None:
             traj = Trajectory(float(self.exp["sample_time"]), signals, samples, plant_wall,
                               out["failure"])
-            metrics = traj.summary()
+            # nodes never publish NaN: a NaN row is a sample that is not there
+            metrics = traj.summary(missing="skip")
+            out["gaps"] = signal_gaps(signals, samples)
             for key in ("wall_s", "samples_per_s", "failure", "samples"):
                 metrics.pop(key, None)
             if self.args.trajectory:
@@ -1019,11 +1023,87 @@ class Run:
         for key, value in (metrics or {}).items():
             out.setdefault(key, value)
         out["diverged"] = bool(node_failure or (metrics or {}).get("diverged"))
-        out["ok"] = bool(self.failure is None and interrupted is None and not lost
-                         and node_failure is None
-                         and not st.get("failure") and samples == self.samples
-                         and metrics is not None and not metrics.get("diverged"))
+        out["resyncs"] = {n: s_["resynced"] for n, s_ in stats.items()
+                          if s_ and (s_.get("resynced") or {}).get("count")}
+        out["watchdog"] = watchdog_summary((stats.get("plant_sim") or {}).get("watchdog"))
+        out["deadline_miss_budget"] = float(self.exp["deadline_miss_budget"])
+        out["reasons"] = self.reasons(out, st, node_failure, interrupted, lost, metrics)
+        out["ok"] = not out["reasons"]
         return out
+
+    def reasons(self, out: dict[str, Any], st: dict[str, Any], node_failure: str | None,
+                interrupted: InterruptedRunError | None, lost: list[str],
+                metrics: dict[str, Any] | None) -> list[str]:
+        """Why the run is not ok, one sentence each (empty: it is)."""
+        why: list[str] = []
+        if self.failure:
+            why.append(self.failure.split("\n", 1)[0])
+        if st.get("failure"):
+            why.append(f"plant_sim: {st['failure']}")
+        if node_failure:
+            why.append(f"diverged: {node_failure}")
+        if interrupted is not None:
+            why.append(f"interrupted ({interrupted})")
+        if out["samples"] != self.samples:
+            why.append(f"{out['samples']} of {self.samples} samples produced")
+        for t in lost:
+            c = out["topics"][t]
+            why.append(f"data lost: {t} recorded {c['recorded'] or 0} of {c['published']} "
+                       "published")
+        misses, budget = out["deadline_misses"], out["deadline_miss_budget"]
+        if self.exp["mode"] == "realtime" and misses > budget * max(out["samples"], 1):
+            why.append(f"deadline misses: {misses} of {out['samples']} samples "
+                       f"({100.0 * misses / max(out['samples'], 1):.2f} %), over the budget "
+                       f"of {100.0 * budget:g} %")
+        for node, r in out["resyncs"].items():
+            largest = max((g["skipped"] for g in r.get("gaps", [])), default=0)
+            why.append(f"{node} resynchronised {r['count']} time(s), skipping {r['skipped']} "
+                       f"samples (largest gap {largest})")
+        wd = out["watchdog"]
+        if wd and wd["engagements"]:
+            why.append(f"watchdog engaged {wd['engagements']} time(s), safe_command applied "
+                       f"for {wd['engaged_s']:.2f} s"
+                       + (", still engaged at the end" if wd["engaged_at_end"] else ""))
+        if metrics is None and not why:
+            why.append("no metrics: " + ("; ".join(out.get("metrics_errors", []))
+                                         or "no trajectory"))
+        elif metrics is not None and metrics.get("diverged") and not node_failure:
+            why.append("diverged: the plant output ran away")
+        return why
+
+
+def signal_gaps(signals: dict[str, np.ndarray], n: int, keep: int = 10
+                ) -> dict[str, dict[str, Any]]:
+    """Per topic, the samples with no message: how many, and the first ranges [from, to)."""
+    out = {}
+    for name, rows in signals.items():
+        have = np.isfinite(rows).all(axis=1) if rows.ndim == 2 else np.isfinite(rows)
+        if name == topics.IDENTIFIER_PREDICTION.name and len(have):
+            have = have.copy()
+            have[-1] = True     # the last sample's prediction is never made
+        missing = np.flatnonzero(~have[:n])
+        if not len(missing):
+            continue
+        breaks = np.flatnonzero(np.diff(missing) > 1)
+        starts = np.concatenate(([missing[0]], missing[breaks + 1]))
+        ends = np.concatenate((missing[breaks], [missing[-1]])) + 1
+        out[name] = {"missing": int(len(missing)), "ranges": [
+            [int(a), int(b)] for a, b in list(zip(starts, ends, strict=True))[:keep]]}
+    return out
+
+
+def watchdog_summary(wd: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The plant's watchdog: engagements, releases, seconds engaged, engaged at the end."""
+    if not wd:
+        return None
+    events = wd.get("events") or []
+    end_t = time.monotonic()   # an engagement still on counts until now (the run is over)
+    engaged_s = sum((e["released_t"] if e.get("released_t") is not None else end_t)
+                    - e["engaged_t"] for e in events if e.get("engaged_t") is not None)
+    return {"engagements": int(wd.get("engagements", 0)),
+            "released": sum(1 for e in events if e.get("released_t") is not None),
+            "engaged_s": float(engaged_s),
+            "engaged_at_end": bool(wd.get("engaged")), "events": events}
 
 
 def format_run_summary(summary: dict[str, Any]) -> str:
@@ -1045,6 +1125,14 @@ def format_run_summary(summary: dict[str, Any]) -> str:
                 messages_recorded=f"{recorded} of {published}" if summary.get("bag") else
                 "not recorded", data_lost=", ".join(summary.get("data_lost") or []) or "none",
                 failure=summary.get("failure"), bag=summary.get("bag"))
+    gaps = summary.get("gaps") or {}
+    if gaps:
+        head["samples_missing"] = ", ".join(f"{t} {g['missing']}" for t, g in gaps.items())
+    if summary.get("resyncs"):
+        head["resyncs"] = ", ".join(f"{n} {r['count']} ({r['skipped']} samples skipped)"
+                                    for n, r in summary["resyncs"].items())
+    if not summary.get("ok"):
+        head["reasons"] = "; ".join(summary.get("reasons") or []) or "unknown"
     return (f"neuro-mrac run {summary.get('config')} (seed {summary.get('seed')}, "
             f"{summary.get('mode')}{', pipelined' if summary.get('pipelined') else ''})\n"
             + format_summary(head))

@@ -8,9 +8,12 @@ pytestmark = pytest.mark.ros
 
 def test_realtime_4ms_runs_and_reports_misses_and_jitter(domain, tmp_path):
     cfg = tmp_path / "rt.yaml"
+    # the budget this test allows a loaded 2-core machine (below), stated to the run
     cfg.write_text(find_config("example1").read_text()
-                   .replace("sample_time: 0.001", "sample_time: 0.004"))
+                   .replace("sample_time: 0.001", "sample_time: 0.004")
+                   .replace("    plant: sim", "    plant: sim\n    deadline_miss_budget: 0.05"))
     assert "sample_time: 0.004" in cfg.read_text()
+    assert "deadline_miss_budget: 0.05" in cfg.read_text()
     rc, s, err = run_orchestrator([cfg, "--duration", 2.0, "--mode", "realtime", "--no-bag"],
                                   domain, tmp_path)
     assert rc == 0, err
@@ -26,3 +29,4 @@ def test_realtime_4ms_runs_and_reports_misses_and_jitter(domain, tmp_path):
     # a loaded 2-core machine misses a few (startup, scheduling hiccups), never most
     assert misses <= 0.05 * 500, misses
     assert s["metrics"] and not s["metrics"]["diverged"]
+    assert s["ok"] and s["reasons"] == [] and s["deadline_miss_budget"] == 0.05

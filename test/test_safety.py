@@ -64,10 +64,14 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
         time.sleep(1.0)
         os.killpg(o.proc.pid, signal.SIGINT)
     rc = o.wait(60)
-    assert rc == (130 if mode == "lockstep" else 0), o.stderr
+    # realtime: the run went on, but a watchdog engagement makes it not ok, and says so
+    assert rc == (130 if mode == "lockstep" else 1), o.stderr
     s = o.summary()
     plant = s["node_stats"]["plant_sim"]
     wd = plant["watchdog"]
+    if mode == "realtime":
+        assert any(r.startswith("watchdog engaged") for r in s["reasons"]), s["reasons"]
+        assert s["watchdog"]["released"] >= 1 and not s["watchdog"]["engaged_at_end"]
     assert wd["engagements"] >= 1, wd
     first = wd["latency_s"][0]
     print(f"{mode}: last command -> watchdog engaged (plant clock): {first:.3f} s")

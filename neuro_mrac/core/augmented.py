@@ -60,6 +60,11 @@ class AugmentedOutput:
         self.e_prev = np.zeros(self.n)
         self.a, self.b = float(self.A[0, 0]), float(self.B[0, 0])
         self.e_prev_scalar = 0.0
+        self._fresh = False
+
+    def resync(self) -> None:
+        """Samples were skipped: the next update takes e(k-1) = e(k) (the gap is unseen)."""
+        self._fresh = True
 
     def update(self, y: float | np.ndarray, yd: float | np.ndarray,
                yd_next: float | np.ndarray) -> float | np.ndarray:
@@ -67,10 +72,16 @@ class AugmentedOutput:
         if self.n == 1 and isinstance(y, float | int):
             # SISO: the same eq 4 in scalars, ~20x cheaper than 1x1 matrix products.
             e = float(yd) - float(y)
+            if self._fresh:
+                self._fresh = False
+                self.e_prev_scalar = e
             ym = float(yd_next) - self.a * e - self.b * self.e_prev_scalar
             self.e_prev_scalar = e
             return ym
         e = np.atleast_1d(np.asarray(yd, dtype=float) - np.asarray(y, dtype=float))
+        if self._fresh:
+            self._fresh = False
+            self.e_prev = e
         ym = augmented_output(np.atleast_1d(np.asarray(yd_next, dtype=float)), e, self.e_prev,
                               self.A, self.B)
         self.e_prev = e

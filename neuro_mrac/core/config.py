@@ -254,6 +254,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "ready_timeout": _p(20.0, "seconds to wait for every link of the graph to match",
                             0.1, 1e4),
         "stall_timeout": _p(5.0, "seconds a lockstep run may make no progress", 0.1, 1e4),
+        "deadline_miss_budget": _p(0.01, "realtime: a run with more deadline misses than "
+                                   "this fraction of its samples is not ok", 0.0, 1.0),
         "discovery": _p("localhost", "DDS discovery of every node it starts: localhost (this "
                          "host only, so nothing elsewhere on the network can command "
                          "the plant) or subnet (e.g. a plant on another host)",

@@ -141,6 +141,26 @@ class Controller:
         self.j_sign, self.j_floor = 1.0, 0.0
         self.safe = False
         self.failure: str | None = None
+        self._fresh = False       # the next step starts the regressor afresh (a resync)
+        self.learn_from = 0       # no learning step before this sample
+
+    def resync(self, k: int, u_applied: float, learn_from: int) -> None:
+        """Continue at sample ``k`` after a gap the controller did not see.
+
+        The weights are kept. The regressor x_c(k) is rebuilt from sample k alone
+        (taps held at y(k), r(k) and the command the plant held, as at k = 0), and
+        no learning step is taken before ``learn_from``: a step at sample k uses
+        eps(k) with the gradient back-propagated at x_c(k-1) through J(k-1) (eq 11),
+        and across a gap neither belongs to a command this controller computed. The
+        first error learned from is eps(k+1) (eps(k+2) with J(k-2), pipelined):
+        the error of u(k), the first command computed after the gap, through the
+        Jacobian the sensitivity computed for that very command.
+        """
+        self.k = k
+        self.u_prev = u_applied
+        self._fresh = True
+        self._clipped = 0.0
+        self.learn_from = learn_from
 
     @property
     def status(self) -> tuple[float, float, float]:
@@ -149,7 +169,8 @@ class Controller:
 
     def _regressor(self, y: float, r: float) -> None:
         x, ny, nu = self.x, self.ny, self.nu
-        if self.k == 0:
+        if self.k == 0 or self._fresh:
+            self._fresh = False
             x[:ny] = (y - self.y_offset) / self.y_scale
             x[ny + nu:] = (r - self.r_offset) / self.r_scale
             x[ny:ny + nu] = (self.u_prev - self.u_offset) / self.u_scale
@@ -264,6 +285,8 @@ class Controller:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         e = yd - y
         v = e * e
+        if self._fresh:
+            self._v_prev = v    # Delta V of eq 13 spans no gap
         self.lyapunov_dv, self._v_prev = v - self._v_prev, v
         if not self.safe and not (math.isfinite(v) and math.isfinite(r)):
             self._fail(f"non-finite input at sample {k}")
@@ -276,7 +299,7 @@ class Controller:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k)
+                    and switched and k > self.switch_k and k >= self.learn_from)
         if learning:
             if self.stability:
                 self._check_stability(v)

@@ -89,6 +89,7 @@ class Identifier:
         # Normalised regressor x(k), built in the network's input buffer (no copy).
         self.x = self.net.x
         self.k = 0
+        self._fresh = False      # the next observe starts the regressor afresh (a resync)
         self.last_error = float("nan")
         n = self.net
         nx = self.ny + self.nu
@@ -141,6 +142,14 @@ class Identifier:
             self._healthy[:] = p
         return True
 
+    def resync(self) -> None:
+        """Samples were skipped: the next ``observe`` neither scores nor learns.
+
+        Its prediction was made for a sample long gone; the regressor is rebuilt
+        from that sample alone (y taps at y(k), u taps at the command the plant held).
+        """
+        self._fresh = True
+
     def observe(self, y: float, u_applied: float) -> float | None:
         """Take y(k) and u(k-1); learn; return the prediction of y(k) made at k-1.
 
@@ -151,6 +160,11 @@ class Identifier:
         y_hat = None
         if self.k == 0:
             x[:self.ny] = yn        # the past is taken to have rested at y(0)
+        elif self._fresh:
+            self._fresh = False
+            x[:self.ny] = yn
+            x[self.ny + 1:] = (u_applied - self.u_offset) / self.u_scale
+            self.last_error = float("nan")
         else:
             x[self.ny] = (u_applied - self.u_offset) / self.u_scale   # completes x(k-1)
             y_hat = self.predict(x)

@@ -107,9 +107,9 @@ class Trajectory:
         out[1:] = self.field("identifier/prediction", "y_hat_next")[:-1]
         return out
 
-    def summary(self) -> dict[str, Any]:
-        """The metrics of ``core.metrics.summarize`` plus run facts."""
-        s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time)
+    def summary(self, missing: str = "nan") -> dict[str, Any]:
+        """The metrics of ``core.metrics.summarize`` plus run facts (``missing``: see there)."""
+        s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time, missing)
         s["diverged"] = bool(s["diverged"] or self.failure is not None)
         s.update(wall_s=self.wall_s,
                  samples_per_s=self.samples / self.wall_s if self.wall_s > 0 else float("inf"),

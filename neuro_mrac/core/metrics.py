@@ -20,6 +20,7 @@ def summarize(
     u: np.ndarray,
     y_hat: np.ndarray | None = None,
     sample_time: float = 1e-3,
+    missing: str = "nan",
 ) -> dict[str, float | int | bool]:
     """Tracking metrics of one run.
 
@@ -31,6 +32,13 @@ def summarize(
         The identifier's prediction of y(k) (NaN where none was made).
     sample_time : float
         Ts in seconds, for the control's total variation per second.
+    missing : {"nan", "skip"}
+        What a NaN sample means. ``"nan"`` (one process: it was computed): a
+        non-finite value, the run diverged. ``"skip"`` (a graph run read back:
+        nodes never publish non-finite values, so NaN is a sample that was not
+        recorded, e.g. lost or skipped by a resync): the metrics are computed
+        over the samples that exist, the last third still by sample index, and
+        ``samples_missing`` counts the samples without y and yd.
 
     Returns
     -------
@@ -41,6 +49,8 @@ def summarize(
     y = np.asarray(y, dtype=float)
     yd = np.asarray(yd, dtype=float)
     u = np.asarray(u, dtype=float)
+    if missing == "skip":
+        return _summarize_present(y, yd, u, y_hat, sample_time)
     e = yd - y
     finite = bool(np.isfinite(y).all() and np.isfinite(u).all())
     yd_range = float(np.ptp(yd)) if len(yd) else 0.0
@@ -69,3 +79,42 @@ def summarize(
 
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
+
+
+def _summarize_present(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
+                       y_hat: np.ndarray | None, sample_time: float
+                       ) -> dict[str, float | int | bool]:
+    """:func:`summarize` over the samples that exist (NaN = not recorded)."""
+    n = len(y)
+    e = yd - y
+    has_e = np.isfinite(e)
+    has_u = np.isfinite(u)
+    third = np.arange(n) >= (n - n // 3 if n >= 3 else 0)
+    present_y, present_yd = y[np.isfinite(y)], yd[np.isfinite(yd)]
+    finite = not (np.isinf(y).any() or np.isinf(u).any())
+    yd_range = float(np.ptp(present_yd)) if len(present_yd) else 0.0
+    bound = (RUNAWAY_FACTOR * (np.max(np.abs(present_yd)) + yd_range + 1.0)
+             if len(present_yd) else np.inf)
+    runaway = bool(finite and len(present_y) and np.max(np.abs(present_y)) > bound)
+    e3 = e[third & has_e]
+    u3 = u[third]
+    du = np.abs(np.diff(u3))
+    du = du[np.isfinite(du)]
+    n_u3 = int(np.count_nonzero(np.isfinite(u3)))
+    out: dict[str, float | int | bool] = {
+        "samples": int(n),
+        "samples_missing": int(n - np.count_nonzero(has_e)),
+        "commands_missing": int(n - np.count_nonzero(has_u)),
+        "rmse": _rms(e[has_e]),
+        "rmse_last_third": _rms(e3),
+        "max_abs_error_last_third": float(np.max(np.abs(e3))) if len(e3) else float("nan"),
+        "identifier_rmse_last_third": float("nan"),
+        "u_total_variation_per_s_last_third": (
+            float(np.sum(du) / (n_u3 * sample_time)) if n_u3 > 1 else 0.0),
+        "yd_peak_to_peak": yd_range,
+        "diverged": (not finite) or runaway,
+    }
+    if y_hat is not None:
+        ei = (y - np.asarray(y_hat, dtype=float))[third]
+        out["identifier_rmse_last_third"] = _rms(ei[np.isfinite(ei)])
+    return out

@@ -23,6 +23,11 @@ class AugmentedOutputNode(LoopNode):
         self.add_input(topics.REFERENCE)
         self.add_output(topics.AUGMENTED_OUTPUT)
 
+    def on_resync(self, k: int, gap: int) -> None:
+        """Realtime gap: e(k-1) is not known; eq 4 restarts from e(k)."""
+        super().on_resync(k, gap)
+        self.aug.resync()
+
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Publish ym(k+1) as sample k."""
         _, yd, yd_next = (float(v) for v in inputs[R])

@@ -178,26 +178,60 @@ class StaleError(Exception):
         self.cause = cause
 
 
+class LostError(Exception):
+    """Lockstep: an input the next samples need can never arrive (a later one came first)."""
+
+
+# Realtime: a node this many seconds of samples behind the newest sample it could serve
+# jumps to it instead of working through the backlog (catch-up costs CPU and every
+# command it produces is already too late for the plant).
+RESYNC_BACKLOG_S = 0.05
+MAX_GAPS_KEPT = 100
+
+
 @dataclass
 class Aligner:
     """Groups per-topic messages into samples.
 
-    ``add`` returns the samples that became complete, in order, each as
-    ``(k, {topic: payload or None})`` (None: an input the sample does not need,
-    or in realtime one that never came).
+    ``add`` stores a message and returns the samples that became ready, in
+    order, each as ``(k, {topic: payload or None}, gap)`` (None: an input the
+    sample does not need, or in realtime one that did not come in time; ``gap``:
+    samples skipped just before ``k``, 0 normally).
+
+    Every topic has one publisher and reliable delivery keeps its order, so once
+    message ``j`` of a topic is in, no message before ``j`` that is missing will
+    come. Lockstep: a needed input lost that way raises :class:`LostError` (the
+    run cannot be exact any more). Realtime (resynchronisation): a sample with an
+    unlagged input lost that way is skipped; a node more than ``backlog`` samples
+    behind the newest sample whose unlagged inputs are in jumps to it; either way
+    the skipped samples are counted as one gap (``resyncs``, ``gaps``). A lagged
+    input (J(k-1), ym(k)) is waited for only while its producer keeps up (it
+    delivered the index before) and until a newer sample's clock message is in;
+    the sample then runs without it.
     """
 
     inputs: Sequence[Input]
     realtime: bool = False
     window: int = 1000
+    backlog: int = 50
     next_k: int = 0
     buffers: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
     incomplete: int = 0  # realtime samples run with a missing lagged input
+    resyncs: int = 0
+    skipped: int = 0
+    gaps: list[dict[str, Any]] = field(default_factory=list)
     last_progress: float = field(default_factory=time.monotonic)
 
     def __post_init__(self) -> None:
         self.by_name = {i.name: i for i in self.inputs}
         self.buffers = {i.name: {} for i in self.inputs}
+        self.latest = {i.name: -1 for i in self.inputs}   # highest index accepted per topic
+        self.clock = next((i for i in self.inputs if i.clock), None)
+        self._unlagged = [i for i in self.inputs if i.lag == 0]
+        self._lagged = [i for i in self.inputs if i.lag > 0]
+        self._far: int | None = None   # realtime: last clock index seen beyond the window
+        self._skipped_ranges: list[tuple[int, int]] = []
+        self._gap = 0
 
     def needed(self, k: int) -> list[Input]:
         """The inputs sample ``k`` waits for."""
@@ -210,9 +244,16 @@ class Aligner:
                 if (k - i.lag) not in self.buffers[i.name]]
 
     def missing_names(self) -> list[str]:
-        """Topics the next sample still waits for (cheap: called before every wait)."""
+        """Topics the next sample still waits for (cheap: called before every wait).
+
+        Realtime, when the next sample can never complete, every input: the
+        next message of any of them may let the node move on.
+        """
         k, bufs = self.next_k, self.buffers
-        return [i.name for i in self.inputs if k - i.lag >= 0 and (k - i.lag) not in bufs[i.name]]
+        names = [i.name for i in self.inputs if k - i.lag >= 0 and (k - i.lag) not in bufs[i.name]]
+        if self.realtime and names and self._gone(k):
+            return [i.name for i in self.inputs]
+        return names
 
     def partial(self) -> bool:
         """True when the next sample has begun (an unlagged input is in) but is incomplete.
@@ -226,39 +267,131 @@ class Aligner:
         begun = any(h for i, h in zip(need, have, strict=True) if i.lag == 0)
         return begun and not all(have)
 
-    def add(self, name: str, j: int, payload: np.ndarray
-            ) -> list[tuple[int, dict[str, np.ndarray | None]]]:
-        """Store message ``j`` of ``name``; return the samples now ready."""
+    def was_skipped(self, k: int) -> bool:
+        """Whether sample ``k`` was skipped by a resynchronisation (recent gaps only)."""
+        return any(a <= k < b for a, b in self._skipped_ranges)
+
+    # ------------------------------------------------------------ storing
+    def add(self, name: str, j: int, payload: np.ndarray, resolve: bool = True
+            ) -> list[tuple[int, dict[str, np.ndarray | None], int]]:
+        """Store message ``j`` of ``name``; return the samples now ready.
+
+        ``resolve=False`` (realtime) only stores: :meth:`resolve` runs once after
+        everything queued was taken, so the node serves the newest sample.
+        """
         inp = self.by_name[name]
         k = j + inp.lag
         if k < self.next_k:
+            if self.realtime and self.was_skipped(k):
+                raise StaleError("resynced", f"sample index {j} belongs to a gap skipped by "
+                                             "a resynchronisation")
             raise StaleError("stale", f"sample index {j} already handled "
                                  f"(next sample {self.next_k})")
         buf = self.buffers[name]
         if j in buf:
             raise StaleError("duplicate", f"second message for sample index {j}")
         if k > self.next_k + self.window:
-            raise StaleError("future", f"sample index {j} is more than {self.window} ahead "
-                                  f"of sample {self.next_k}")
+            # Realtime: after a long stall every message is far ahead. Two consecutive
+            # clock indices beyond the window are the stream itself, not a stray value.
+            if not (self.realtime and inp.clock and self._far is not None
+                    and j == self._far + 1):
+                if self.realtime and inp.clock:
+                    self._far = j
+                raise StaleError("future", f"sample index {j} is more than {self.window} "
+                                           f"ahead of sample {self.next_k}")
+            self._skip_to(k)
+        if not self.realtime and j > self.latest[name] + 1:
+            first = max(self.latest[name] + 1, self.next_k - inp.lag, 0)
+            if first < j:
+                raise LostError(f"{name}[{first}] lost: {name}[{j}] arrived first "
+                                f"(sample {first + inp.lag} can never run)")
         buf[j] = payload
-        fired: list[tuple[int, dict[str, np.ndarray | None]]] = []
-        if self.realtime and inp.clock and k > self.next_k:
-            # A newer sample is here: older ones run with what they have. Only a lagged
-            # input may be missing; an unlagged one always comes (its producer never
-            # skips a sample), so a sample without one waits for it.
-            while self.next_k < k:
-                kk = self.next_k
-                need = self.needed(kk)
-                if not all((kk - i.lag) in self.buffers[i.name] for i in need if i.lag == 0):
+        if j > self.latest[name]:
+            self.latest[name] = j
+        if self.realtime and not resolve:
+            return []
+        return self.resolve()
+
+    # ------------------------------------------------------------ resolving
+    def _has(self, i: Input, k: int) -> bool:
+        return (k - i.lag) in self.buffers[i.name] or k - i.lag < 0
+
+    def _unlagged_in(self, k: int) -> bool:
+        return all((k in self.buffers[i.name]) for i in self._unlagged)
+
+    def _gone(self, k: int) -> bool:
+        """An unlagged input of sample ``k`` is missing and can no longer come."""
+        return any(k not in self.buffers[i.name] and self.latest[i.name] > k
+                   for i in self._unlagged)
+
+    def _awaited(self, k: int) -> bool:
+        """A missing lagged input of ``k`` still worth waiting for (realtime)."""
+        if self.clock is not None and self.latest[self.clock.name] + self.clock.lag > k:
+            return False   # a newer sample is in: this one runs with what it has
+        for i in self._lagged:
+            j = k - i.lag
+            if j >= 0 and j not in self.buffers[i.name] and self.latest[i.name] == j - 1:
+                return True
+        return False
+
+    def _newest_runnable(self) -> int | None:
+        """The newest sample from ``next_k`` on whose unlagged inputs are all in."""
+        ref = self.clock or (self._unlagged[0] if self._unlagged else self.inputs[0])
+        for j in sorted(self.buffers[ref.name], reverse=True):
+            k = j + ref.lag
+            if k >= self.next_k and self._unlagged_in(k):
+                return k
+        return None
+
+    def _skip_to(self, k: int) -> None:
+        """Resynchronise: samples next_k .. k-1 are skipped (one gap)."""
+        gap = k - self.next_k
+        if gap <= 0:
+            return
+        self.resyncs += 1
+        self.skipped += gap
+        if len(self.gaps) < MAX_GAPS_KEPT:
+            self.gaps.append({"from": self.next_k, "to": k, "skipped": gap,
+                              "t": time.monotonic()})
+        self._skipped_ranges = (self._skipped_ranges + [(self.next_k, k)])[-8:]
+        for i in self.inputs:
+            buf = self.buffers[i.name]
+            for old in [x for x in buf if x < k - i.lag]:
+                del buf[old]
+        self.next_k = k
+        self._gap += gap
+
+    def resolve(self) -> list[tuple[int, dict[str, np.ndarray | None], int]]:
+        """The samples that can run now, in order (see the class docstring)."""
+        fired: list[tuple[int, dict[str, np.ndarray | None], int]] = []
+        if self.realtime:
+            while True:
+                k = self.next_k
+                if self._unlagged_in(k):
+                    newest = self._newest_runnable()
+                    if newest is not None and newest - k > self.backlog:
+                        self._skip_to(newest)
+                        continue
+                    if self._awaited(k):
+                        break
+                    if not all(self._has(i, k) for i in self._lagged):
+                        self.incomplete += 1
+                elif self._gone(k):
+                    newest = self._newest_runnable()
+                    if newest is None:
+                        break
+                    self._skip_to(newest)
+                    continue
+                else:
                     break
-                if not all((kk - i.lag) in self.buffers[i.name] for i in need):
-                    self.incomplete += 1
-                fired.append((kk, self._take(kk)))
+                fired.append((k, self._take(k), self._gap))
+                self._gap = 0
                 self.next_k += 1
-        while all((self.next_k - i.lag) in self.buffers[i.name]
-                  for i in self.needed(self.next_k)):
-            fired.append((self.next_k, self._take(self.next_k)))
-            self.next_k += 1
+        else:
+            while all((self.next_k - i.lag) in self.buffers[i.name]
+                      for i in self.needed(self.next_k)):
+                fired.append((self.next_k, self._take(self.next_k), 0))
+                self.next_k += 1
         if fired:
             self.last_progress = time.monotonic()
         return fired
@@ -274,6 +407,10 @@ class Aligner:
                 for old in [x for x in buf if x < j]:
                     del buf[old]
         return out
+
+    def resync_stats(self) -> dict[str, Any]:
+        """Resynchronisations: how many, samples skipped, the first gaps (monotonic t)."""
+        return {"count": self.resyncs, "skipped": self.skipped, "gaps": self.gaps}
 
 
 # --------------------------------------------------------------------------- parameters
@@ -353,6 +490,7 @@ class LoopNode:
         self.wake_period = 0.0
         self._ready_sent: str | None = None
         self._stall_logged_k = -1
+        self._batched = False   # realtime in the wait-set loop: resolve once per wake-up
         self.params = self._declare_parameters()
         self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
         self.mode = str(self.params.get("mode", "lockstep"))
@@ -360,9 +498,25 @@ class LoopNode:
         self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY, self.ready_qos)
         self.setup()
         if self.inputs:
-            self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime")
+            self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime",
+                                   backlog=self.resync_backlog())
         self._ready_poll = self.every(_READY_POLL_S, self._poll_ready)
         self.every(0.5, self._check_stall)
+
+    def sample_time(self) -> float:
+        """Ts: this node's parameter, else the shared value handed to every node."""
+        from neuro_mrac.core import config as core_config
+        if "sample_time" in self.params:
+            return float(self.params["sample_time"])
+        given = self.node._parameter_overrides.get("sample_time")
+        value = getattr(given, "value", None)
+        if isinstance(value, int | float) and value > 0:
+            return float(value)
+        return float(core_config.SHARED["sample_time"].default)
+
+    def resync_backlog(self) -> int:
+        """Realtime: samples behind the newest servable one before this node jumps."""
+        return max(2, int(round(RESYNC_BACKLOG_S / self.sample_time())))
 
     # ------------------------------------------------------------ parameters
     def _declare_parameters(self) -> dict[str, Any]:
@@ -475,18 +629,43 @@ class LoopNode:
         if self.aligner is None or name not in self.aligner.by_name:
             return
         try:
-            ready = self.aligner.add(name, k, payload)
+            # realtime in the wait-set loop: store now, serve once everything queued is in
+            ready = self.aligner.add(name, k, payload, resolve=not self._batched)
         except StaleError as exc:
             self.drop(name, exc.cause, str(exc))
             return
-        for kk, values in ready:
+        except LostError as exc:
+            self.fail(f"lockstep input lost: {exc}")
+            return
+        self._serve(ready)
+
+    def _serve(self, ready: list[tuple[int, dict[str, np.ndarray | None], int]]) -> None:
+        for kk, values, gap in ready:
+            if gap:
+                self.on_resync(kk, gap)
             self.on_sample(kk, values)
             if self._stop:
                 return
 
+    def resolve_pending(self) -> None:
+        """Realtime: serve what the messages taken in this wake-up made ready."""
+        if self.aligner is not None and self._batched and not self._stop:
+            self._serve(self.aligner.resolve())
+
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Act on sample ``k`` (subclasses)."""
         raise NotImplementedError
+
+    def on_resync(self, k: int, gap: int) -> None:
+        """Realtime: samples ``k - gap .. k - 1`` were skipped; ``k`` is served next.
+
+        Subclasses drop whatever state spans the gap (taps, pending predictions).
+        """
+        if self.aligner is not None and self.aligner.resyncs <= 3:
+            self.log.warning(f"resynchronised: skipped samples {k - gap}..{k - 1} "
+                             f"({gap}), serving sample {k}"
+                             + (" (further resyncs are only counted)"
+                                if self.aligner.resyncs == 3 else ""))
 
     def _check_stall(self) -> None:
         al = self.aligner
@@ -568,6 +747,7 @@ class LoopNode:
             out["next_sample"] = self.aligner.next_k
             if self.aligner.realtime:
                 out["incomplete_samples"] = self.aligner.incomplete
+                out["resynced"] = self.aligner.resync_stats()
         return out
 
     def _run_due(self) -> float:
@@ -628,6 +808,7 @@ class LoopNode:
 
         self.every(_SERVICE_POLL_S, serve)
         al = self.aligner
+        self._batched = self.mode == "realtime"
         while not self._stop and ctx.ok():
             timeout = self._run_due()
             if self._stop:
@@ -657,6 +838,7 @@ class LoopNode:
                         if got is None:
                             break
                         handler(name, got[0])
+                self.resolve_pending()
                 for h, cb in control:
                     if h.pointer in ready:
                         got = h.take_message(string, False)
@@ -687,6 +869,49 @@ def spin_with(node: Any, spin_waitset: Callable[[Any], None],
         executor.shutdown(timeout_sec=0.1)
 
 
+# Writers announce what they hold every 0.1 s instead of Fast DDS's 3 s. A reader that
+# fell behind (its process stopped, its shared-memory queue overflowed) gets nothing
+# newer until the samples it missed are repaired or declared gone, and that starts only
+# at the writer's next heartbeat: with 3 s a stalled node stayed deaf for up to 3 s
+# after it continued.
+HEARTBEAT_PERIOD_NS = 100_000_000
+FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <data_writer profile_name="neuro_mrac_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period><sec>0</sec><nanosec>{HEARTBEAT_PERIOD_NS}</nanosec></heartbeat_period>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def use_middleware_profile(env: Any = None) -> None:
+    """Point Fast DDS at :data:`FASTDDS_PROFILE` in ``env`` (default ``os.environ``).
+
+    A profiles file the user chose is left alone. Call before the middleware starts.
+    """
+    import tempfile
+    env = os.environ if env is None else env
+    if any(env.get(v) for v in PROFILE_VARS):
+        return
+    path = os.path.join(tempfile.gettempdir(), f"neuro_mrac-fastdds-{os.getuid()}.xml")
+    try:
+        with open(path) as f:
+            current = f.read()
+    except OSError:
+        current = None
+    if current != FASTDDS_PROFILE:
+        tmp = f"{path}.{os.getpid()}"
+        with open(tmp, "w") as f:
+            f.write(FASTDDS_PROFILE)
+        os.replace(tmp, path)
+    env[PROFILE_VARS[0]] = path
+
+
 def install_stop_handlers(node_ref: list[LoopNode | None]) -> None:
     """SIGINT/SIGTERM stop the spin loop (no traceback, stats still printed)."""
     def handler(signum: int, frame: Any) -> None:
@@ -709,6 +934,7 @@ def run_node(cls: type[LoopNode], args: list[str] | None = None) -> int:
     node: LoopNode | None = None
     code = 0
     try:
+        use_middleware_profile()
         rclpy.init(args=args if args is not None else sys.argv,
                    signal_handler_options=SignalHandlerOptions.NO)
         try:

@@ -2,6 +2,11 @@
 
 The Jacobian J(k-1) = dy_hat(k)/du(k-1) arrives from the sensitivity node, off
 the critical path; ``pipelined`` uses J(k-2) so sample k never waits for it.
+
+Realtime, after a gap (this process stalled, or its inputs were lost) it serves
+the newest sample with its current weights and learns again from eps(k+1), the
+error of the first command it computed after the gap
+(``core.controller.Controller.resync``).
 """
 
 from __future__ import annotations
@@ -32,14 +37,24 @@ class ControllerNode(LoopNode):
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_input(topics.REFERENCE)
         self.add_input(topics.AUGMENTED_OUTPUT, lag=1)           # ym(k), sent at k-1
-        self.add_input(topics.SENSITIVITY, lag=2 if p["pipelined"] else 1)
+        self.jacobian_lag = 2 if p["pipelined"] else 1
+        self.add_input(topics.SENSITIVITY, lag=self.jacobian_lag)
         self.add_output(topics.PLANT_COMMAND)
         self.add_output(topics.CONTROLLER_STATUS)
         self._reported_failure = False
+        self._resynced = False
+
+    def on_resync(self, k: int, gap: int) -> None:
+        """The next sample continues after a gap: see the module docstring."""
+        super().on_resync(k, gap)
+        self._resynced = True
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Learn from eps(k), publish u(k) and the controller status."""
         y = float(inputs[OUT][0])
+        if self._resynced:
+            self._resynced = False
+            self.ctrl.resync(k, float(inputs[OUT][1]), k + self.jacobian_lag)
         r, yd, _ = (float(v) for v in inputs[R])
         ym = None if inputs[A] is None else float(inputs[A][0])
         jac = None if inputs[S] is None else float(inputs[S][0])

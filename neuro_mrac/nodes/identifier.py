@@ -27,6 +27,11 @@ class IdentifierNode(LoopNode):
         self.add_output(topics.IDENTIFIER_PREDICTION)
         self._reported_failure = False
 
+    def on_resync(self, k: int, gap: int) -> None:
+        """Realtime gap: the next sample neither scores nor learns (``Identifier.resync``)."""
+        super().on_resync(k, gap)
+        self.ident.resync()
+
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
         y, u_applied = (float(v) for v in inputs[OUT])
@@ -38,7 +43,6 @@ class IdentifierNode(LoopNode):
         self.publish(topics.IDENTIFIER_WEIGHTS.name, k, self.ident.weights_payload())
         if y_hat is not None:  # the prediction of y(k), made at k-1, travels as sample k-1
             self.publish(topics.IDENTIFIER_PREDICTION.name, k - 1, (y_hat,))
-
 
     def stats(self) -> dict:
         """Counters plus the identifier's divergence-guard failure, if any."""

@@ -4,7 +4,12 @@ lockstep: on ``graph/start`` (or at once with ``autostart``) publish y(0); then
 y(k+1) as soon as u(k) arrives, until the run's N samples are out.
 realtime: sample on a wall-clock schedule k*Ts; a u(k) not there by sample
 k+1 is not waited for (the last command is held and a deadline miss counted),
-and the publishing jitter against the schedule is recorded.
+and the publishing jitter against the schedule is recorded. After an overrun
+of this process the overdue samples are taken back to back; more than
+``RESYNC_BACKLOG_S`` of them are stepped without being published (one gap,
+counted as a resync) and the newest is published on time.
+lockstep: a command for a later sample than the one waited for means that
+one was lost; the run fails at once naming it.
 Both modes: no valid command for ``watchdog_timeout`` s engages the watchdog
 (safe_command becomes the applied command, reported once in the log, on
 ``graph/status`` and in the stats) until commands return; the end of the run
@@ -23,7 +28,13 @@ from neuro_mrac import topics
 from neuro_mrac.core import seeds
 from neuro_mrac.core.loop import RUNAWAY_LIMIT
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
+from neuro_mrac.nodes.common import (
+    GRAPH_START,
+    MAX_GAPS_KEPT,
+    LoopNode,
+    main_for,
+    samples_of,
+)
 
 STATUS_PERIOD_S = 0.2
 WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
@@ -74,6 +85,12 @@ class PlantSimNode(LoopNode):
         self.watchdog_engaged = False
         self.watchdog_engagements = 0
         self.watchdog_latency_s: list[float] = []   # last command -> engagement, per event
+        self.watchdog_events: list[dict[str, Any]] = []  # engaged/released k, monotonic t
+        self.backlog = self.resync_backlog()
+        self.gaps: list[dict[str, Any]] = []     # realtime overruns stepped unpublished
+        self.skipped = 0
+        self.resyncs = 0
+        self.window = 1000   # lockstep: a command further ahead is a stray, not a loss
         self.safe_stop: dict[str, Any] | None = None
         if self.watchdog > 0:
             self.every(min(WATCHDOG_POLL_S, self.watchdog / 4), self._check_watchdog)
@@ -149,6 +166,11 @@ class PlantSimNode(LoopNode):
                 self.pending[k] = self._command_value(float(payload[0]))
                 self._command_arrived()
             return
+        if self.k < k <= self.k + self.window:
+            # one publisher, in-order delivery: u(self.k) can no longer come
+            self.fail(f"lockstep input lost: {name}[{self.k}] lost: {name}[{k}] arrived "
+                      "first")
+            return
         if k != self.k:
             self.drop(name, "stale" if k < self.k else "future",
                       f"command for sample {k}, plant waits for {self.k}")
@@ -165,6 +187,11 @@ class PlantSimNode(LoopNode):
     def _tick(self) -> None:
         """Realtime: take every sample that is due (catching up after an overrun)."""
         now = time.monotonic()
+        due = int((now - self.t_start) / self.ts)    # the newest sample due by now
+        # Far behind (this process stalled): step the overdue samples without publishing
+        # them and publish the newest on time, instead of a burst of stale outputs.
+        silent_below = due if due - self.k > self.backlog else 0
+        gap_from = self.k + 1
         while not self.done and self.t_start + (self.k + 1) * self.ts <= now:
             k = self.k
             u = self.pending.pop(k, None)
@@ -179,7 +206,17 @@ class PlantSimNode(LoopNode):
                 self._finish()
                 return
             y = float(self.plant.step(u))
+            if k + 1 < silent_below and math.isfinite(y) and abs(y) <= RUNAWAY_LIMIT:
+                self.k = k + 1
+                continue
             self._emit(k + 1, y, u, self.t_start + (k + 1) * self.ts)
+        if silent_below and self.k + 1 > gap_from:
+            gap = self.k - gap_from
+            self.resyncs += 1
+            self.skipped += gap
+            if len(self.gaps) < MAX_GAPS_KEPT:
+                self.gaps.append({"from": gap_from, "to": self.k, "skipped": gap,
+                                  "t": time.monotonic()})
 
     # ------------------------------------------------------------ watchdog / safe stop
     def _check_watchdog(self) -> None:
@@ -192,6 +229,9 @@ class PlantSimNode(LoopNode):
         self.watchdog_engaged = True
         self.watchdog_engagements += 1
         self.watchdog_latency_s.append(silent)
+        if len(self.watchdog_events) < MAX_GAPS_KEPT:
+            self.watchdog_events.append({"engaged_k": self.k, "engaged_t": time.monotonic(),
+                                         "released_k": None, "released_t": None})
         # realtime: the next samples step with it; lockstep: held as the applied command
         # (a lockstep plant steps only on a command, but a driver's output stays on).
         self.u_held = self.safe_command
@@ -207,6 +247,9 @@ class PlantSimNode(LoopNode):
         self.last_command_t = time.monotonic()
         if self.watchdog_engaged:
             self.watchdog_engaged = False
+            ev = self.watchdog_events[-1] if self.watchdog_events else None
+            if ev is not None and ev["released_k"] is None:
+                ev.update(released_k=self.k, released_t=self.last_command_t)
             if self.watchdog_engagements == 1:
                 self.log.info(f"watchdog: commands resumed at sample {self.k}")
             self._status()
@@ -271,7 +314,10 @@ class PlantSimNode(LoopNode):
                    clipped_commands=self.clipped,
                    watchdog={"timeout_s": self.watchdog, "engagements": self.watchdog_engagements,
                              "latency_s": self.watchdog_latency_s[:100],
-                             "engaged": self.watchdog_engaged},
+                             "engaged": self.watchdog_engaged,
+                             "events": self.watchdog_events},
+                   resynced={"count": self.resyncs, "skipped": self.skipped,
+                             "gaps": self.gaps},
                    safe_stop=self.safe_stop)
         return out
 

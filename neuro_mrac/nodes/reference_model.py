@@ -48,6 +48,13 @@ class ReferenceModelNode(LoopNode):
             self.publish(topics.REFERENCE.name, self.next_k, self.ref.sample(self.next_k))
             self.next_k += 1
 
+    def on_resync(self, k: int, gap: int) -> None:
+        """Realtime gap: step the model through the skipped samples without publishing them."""
+        super().on_resync(k, gap)
+        while self.next_k < min(k, self.n):
+            self.ref.sample(self.next_k)
+            self.next_k += 1
+
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Keep at least LOOKAHEAD samples published ahead of k (BURST more at a time)."""
         if self.next_k <= k + LOOKAHEAD + self.burst // 2:

@@ -1,0 +1,175 @@
+"""Sample alignment after gaps: lockstep fails on a lost input, realtime resynchronises."""
+
+import numpy as np
+import pytest
+
+from neuro_mrac import topics
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.identifier import Identifier
+from neuro_mrac.nodes.common import Aligner, Input, LostError, StaleError
+from neuro_mrac.wire import Codec
+
+OUT, R, A, S = (topics.PLANT_OUTPUT, topics.REFERENCE, topics.AUGMENTED_OUTPUT,
+                topics.SENSITIVITY)
+
+
+def controller_aligner(realtime: bool, backlog: int = 50) -> Aligner:
+    """The controller's inputs: y(k) (clock), r(k), ym(k) sent at k-1, J(k-1)."""
+    inputs = [Input(OUT, Codec.of(OUT.fields), 0, True), Input(R, Codec.of(R.fields)),
+              Input(A, Codec.of(A.fields), 1), Input(S, Codec.of(S.fields), 1)]
+    return Aligner(inputs, realtime=realtime, backlog=backlog)
+
+
+def feed(al: Aligner, k: int, lagged: bool = True, resolve: bool = True) -> list:
+    """Every input of sample k as the graph sends them: r ahead, then ym and J, y last."""
+    v = np.zeros(1)
+    fired = al.add(R.name, k, v, resolve)
+    if lagged and k >= 1:
+        fired += al.add(A.name, k - 1, v, resolve)
+        fired += al.add(S.name, k - 1, v, resolve)
+    return fired + al.add(OUT.name, k, v, resolve)
+
+
+def test_lockstep_lost_input_fails_naming_topic_and_index():
+    """a later index first means the missing one can never come: LostError names it."""
+    al = controller_aligner(realtime=False)
+    for k in range(3):
+        assert [f[0] for f in feed(al, k)] == [k]
+    al.add(R.name, 3, np.zeros(1))
+    al.add(A.name, 2, np.zeros(1))
+    al.add(S.name, 2, np.zeros(1))
+    with pytest.raises(LostError, match=r"plant/output\[3\] lost: plant/output\[4\]"):
+        al.add(OUT.name, 4, np.zeros(1))
+
+
+def test_lockstep_out_of_window_index_is_a_drop_not_a_loss():
+    """a stray far-future index is dropped as 'future' (the run goes on)."""
+    al = controller_aligner(realtime=False)
+    with pytest.raises(StaleError) as exc:
+        al.add(OUT.name, 5000, np.zeros(1))
+    assert exc.value.cause == "future"
+    assert [f[0] for f in feed(al, 0)] == [0]
+
+
+def test_realtime_lost_clock_message_skips_that_sample():
+    """y(5) lost: sample 5 is skipped as a gap of 1 once y(6) is in, then 6 runs."""
+    al = controller_aligner(realtime=True)
+    for k in range(5):
+        feed(al, k)
+    v = np.zeros(1)
+    al.add(R.name, 5, v)
+    al.add(A.name, 4, v)
+    al.add(S.name, 4, v)
+    fired = feed(al, 6)
+    assert [(k, gap) for k, _, gap in fired] == [(6, 1)]
+    assert al.resyncs == 1 and al.skipped == 1
+    assert al.gaps[0]["from"] == 5 and al.gaps[0]["to"] == 6
+    # a message of the skipped sample arriving late is counted as such, not as stale
+    with pytest.raises(StaleError) as exc:
+        al.add(A.name, 4, v)            # ym(5) travels as index 4: sample 5 was skipped
+    assert exc.value.cause == "resynced"
+    with pytest.raises(StaleError) as exc:
+        al.add(A.name, 1, v)
+    assert exc.value.cause == "stale"
+
+
+def test_realtime_backlog_jumps_to_the_newest_sample():
+    """a node far behind (it was stopped) serves the newest sample, not the backlog."""
+    al = controller_aligner(realtime=True, backlog=5)
+    for k in range(3):
+        feed(al, k)
+    # stopped: what it finds queued when it continues is samples 40..60 (older ones gone)
+    for k in range(40, 61):
+        feed(al, k, resolve=False)
+    fired = al.resolve()
+    assert [(k, gap) for k, _, gap in fired] == [(60, 57)]
+    assert al.next_k == 61 and al.skipped == 57 and al.resyncs == 1
+    assert [f[0] for f in feed(al, 61)] == [61]
+
+
+def test_realtime_short_backlog_catches_up_in_order():
+    """two samples queued (a late wake-up): both run, no resync."""
+    al = controller_aligner(realtime=True, backlog=5)
+    feed(al, 0)
+    feed(al, 1, resolve=False)
+    feed(al, 2, resolve=False)
+    assert [(k, gap) for k, _, gap in al.resolve()] == [(1, 0), (2, 0)]
+    assert al.resyncs == 0
+
+
+def test_realtime_lagged_input_of_a_stalled_producer_is_not_waited_for():
+    """J stopped coming (the sensitivity stalled): each sample runs as soon as y and r are in."""
+    al = controller_aligner(realtime=True)
+    for k in range(3):
+        feed(al, k)
+    v = np.zeros(1)
+    al.add(A.name, 2, v)
+    al.add(R.name, 3, v)
+    # J(2) not in, but its producer delivered J(1): worth waiting for
+    assert al.add(OUT.name, 3, v) == []
+    al.add(R.name, 4, v)
+    al.add(A.name, 3, v)
+    # a newer clock message: sample 3 runs without J(2); J is now two behind, so
+    # sample 4 does not wait for J(3) either
+    fired = al.add(OUT.name, 4, v)
+    assert [k for k, _, _ in fired] == [3, 4]
+    assert fired[0][1][S.name] is None and fired[1][1][S.name] is None
+    assert al.incomplete == 2 and al.resyncs == 0
+
+
+def test_realtime_resyncs_beyond_the_window_after_a_long_stall():
+    """after a stall longer than the window, two consecutive clock indices resync the node."""
+    al = controller_aligner(realtime=True)
+    feed(al, 0)
+    v = np.zeros(1)
+    far = 5000
+    with pytest.raises(StaleError):
+        al.add(OUT.name, far, v)       # one far index alone may be a stray: dropped
+    al.add(OUT.name, far + 1, v)
+    assert al.next_k == far + 1 and al.resyncs == 1
+    assert [(k, g) for k, _, g in al.add(R.name, far + 1, v)] == [(far + 1, far)]
+
+
+def test_realtime_single_stray_far_index_does_not_move_the_node():
+    """a lone out-of-window index on the clock is dropped; the stream goes on."""
+    al = controller_aligner(realtime=True)
+    feed(al, 0)
+    with pytest.raises(StaleError):
+        al.add(OUT.name, 90000, np.zeros(1))
+    assert [f[0] for f in feed(al, 1)] == [1]
+    assert al.resyncs == 0
+
+
+def example1_params(section: str) -> dict:
+    return load_config("config/example1.yaml").params(section)
+
+
+def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
+    """after resync(k) the step at k does not learn; the one at k+1 does."""
+    p = example1_params("controller")
+    ctrl = Controller(p, 0)
+    switch = ctrl.warmup_max_samples + 5
+    for k in range(switch):
+        ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
+    assert ctrl.switch_k is not None
+    ctrl.resync(switch + 400, u_applied=0.0, learn_from=switch + 401)
+    before = ctrl.net.params.copy()
+    ctrl.step(switch + 400, 0.3, 0.5, 0.1, 0.9, 0.5)
+    assert np.array_equal(ctrl.net.params, before)       # no step across the gap
+    assert np.all(ctrl.x[1:ctrl.ny] == ctrl.x[0])         # y taps held at y(k)
+    ctrl.step(switch + 401, 0.3, 0.5, 0.1, 0.9, 0.5)
+    assert not np.array_equal(ctrl.net.params, before)   # eps(k+1): learning again
+
+
+def test_identifier_resync_neither_scores_nor_learns_across_the_gap():
+    """the first observe after resync returns no prediction and leaves the weights."""
+    ident = Identifier(example1_params("identifier"), 0)
+    for k in range(50):
+        ident.observe(np.sin(k / 10), np.cos(k / 10))
+    ident.resync()
+    before = ident.net.params.copy()
+    assert ident.observe(2.0, 0.5) is None
+    assert np.array_equal(ident.net.params, before)
+    assert ident.observe(2.1, 0.5) is not None
+    assert not np.array_equal(ident.net.params, before)
