@@ -195,7 +195,7 @@ def main() -> None:
         text = config.read_text()
         rt_cfg.write_text(text.replace("sample_time: 0.001", "sample_time: 0.004"))
         try:
-            s = graph_run(rt_cfg, BENCH_DOMAINS[3], *dur, "--mode", "realtime")
+            s = graph_run(rt_cfg, BENCH_DOMAINS[3], *dur, "--mode", "realtime", "--force")
         finally:
             rt_cfg.unlink()
         n = max(1, s["samples"])

@@ -14,8 +14,9 @@ def test_realtime_4ms_runs_and_reports_misses_and_jitter(domain, tmp_path):
                    .replace("    plant: sim", "    plant: sim\n    deadline_miss_budget: 0.05"))
     assert "sample_time: 0.004" in cfg.read_text()
     assert "deadline_miss_budget: 0.05" in cfg.read_text()
-    rc, s, err = run_orchestrator([cfg, "--duration", 2.0, "--mode", "realtime", "--no-bag"],
-                                  domain, tmp_path)
+    # --force: the sustainable-rate check has its own test (test_graph_sustainable.py)
+    rc, s, err = run_orchestrator([cfg, "--duration", 2.0, "--mode", "realtime", "--no-bag",
+                                   "--force"], domain, tmp_path)
     assert rc == 0, err
     assert s["mode"] == "realtime" and s["samples"] == 500
     # paced by the wall clock, not by the loop

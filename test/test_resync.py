@@ -127,8 +127,9 @@ def test_realtime_resyncs_beyond_the_window_after_a_long_stall():
     with pytest.raises(StaleError):
         al.add(OUT.name, far, v)       # one far index alone may be a stray: dropped
     al.add(OUT.name, far + 1, v)
-    assert al.next_k == far + 1 and al.resyncs == 1
+    assert al.next_k == far + 1
     assert [(k, g) for k, _, g in al.add(R.name, far + 1, v)] == [(far + 1, far)]
+    assert al.resyncs == 1 and al.skipped == far
 
 
 def test_realtime_single_stray_far_index_does_not_move_the_node():
@@ -143,6 +144,20 @@ def test_realtime_single_stray_far_index_does_not_move_the_node():
 
 def example1_params(section: str) -> dict:
     return load_config("config/example1.yaml").params(section)
+
+
+def test_realtime_samples_long_past_are_not_served():
+    """a link repaired after a stall delivers old samples: they are skipped, not served."""
+    al = controller_aligner(realtime=True, backlog=5)
+    al.sample_time = 0.004
+    feed(al, 0)
+    al._t0 -= 1.0            # as if sample 0 was due 1 s ago: sample ~250 is due now
+    fired = []
+    for k in range(1, 30):    # what the repair delivers first: samples 1 s old
+        fired += feed(al, k)
+    assert fired == [] and al.next_k == 30
+    fired = feed(al, 250)
+    assert [(k, g) for k, _, g in fired] == [(250, 249)]
 
 
 def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
@@ -160,6 +175,23 @@ def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
     assert np.all(ctrl.x[1:ctrl.ny] == ctrl.x[0])         # y taps held at y(k)
     ctrl.step(switch + 401, 0.3, 0.5, 0.1, 0.9, 0.5)
     assert not np.array_equal(ctrl.net.params, before)   # eps(k+1): learning again
+
+
+def test_controller_does_not_learn_from_a_command_the_plant_did_not_apply():
+    """u_applied differs from the u(k-1) sent (held over, watchdog): no step at k."""
+    p = example1_params("controller")
+    ctrl = Controller(p, 0)
+    switch = ctrl.warmup_max_samples + 5
+    for k in range(switch):
+        ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
+    # eps < 0 here: a step would lower u, away from the limit the output is clipped at
+    u = ctrl.step(switch, 0.2, 0.5, 0.1, -0.5, 0.5)
+    before = ctrl.net.params.copy()
+    ctrl.step(switch + 1, 0.3, 0.5, 0.1, -0.5, 0.5, u_applied=u + 0.25)
+    assert np.array_equal(ctrl.net.params, before)
+    u = ctrl.u_prev
+    ctrl.step(switch + 2, 0.3, 0.5, 0.1, -0.5, 0.5, u_applied=u)
+    assert not np.array_equal(ctrl.net.params, before)
 
 
 def test_identifier_resync_neither_scores_nor_learns_across_the_gap():

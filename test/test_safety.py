@@ -52,8 +52,8 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
     # late, and late commands rightly do not feed the watchdog)
     cfg = rig_config(tmp_path, "stall", **{"/**": {"sample_time": 0.01}}) \
         if mode == "realtime" else RIG
-    o = Orchestrator([cfg, "--duration", 4.0 if mode == "realtime" else 60, "--mode", mode],
-                     safety_domain, tmp_path)
+    o = Orchestrator([cfg, "--duration", 4.0 if mode == "realtime" else 60, "--mode", mode,
+                      "--force"], safety_domain, tmp_path)
     o.wait_started()
     time.sleep(1.0)
     ctrl = node_pid(safety_domain, "controller")

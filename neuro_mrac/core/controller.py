@@ -279,8 +279,14 @@ class Controller:
         return not norm2 <= self.weight_limit * self.weight_limit   # NaN included
 
     def step(self, k: int, y: float, r: float, yd: float, ym: float | None,
-             jacobian: float | None) -> float:
-        """Learn from sample k's error, then return u(k) within [u_min, u_max]."""
+             jacobian: float | None, u_applied: float | None = None) -> float:
+        """Learn from sample k's error, then return u(k) within [u_min, u_max].
+
+        ``u_applied``, where the plant reports it, is the command it held over
+        [k-1, k): when it is not the u(k-1) this controller sent (a late command
+        held over, the watchdog's safe command), eps(k) is not the error of that
+        command and no step is taken (eq 11 assumes u(k-1) was applied).
+        """
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         e = yd - y
@@ -299,7 +305,8 @@ class Controller:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k and k >= self.learn_from)
+                    and switched and k > self.switch_k and k >= self.learn_from
+                    and (u_applied is None or u_applied == self.u_prev))
         if learning:
             if self.stability:
                 self._check_stability(v)

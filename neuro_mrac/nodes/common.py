@@ -214,6 +214,7 @@ class Aligner:
     realtime: bool = False
     window: int = 1000
     backlog: int = 50
+    sample_time: float = 0.0   # realtime: > 0 lets the node tell how old a sample is
     next_k: int = 0
     buffers: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
     incomplete: int = 0  # realtime samples run with a missing lagged input
@@ -232,6 +233,10 @@ class Aligner:
         self._far: int | None = None   # realtime: last clock index seen beyond the window
         self._skipped_ranges: list[tuple[int, int]] = []
         self._gap = 0
+        self._gap_from = 0
+        # Realtime: the earliest (arrival - k Ts) of the clock input, i.e. when sample 0
+        # was due plus the least latency seen; from it, the sample due now.
+        self._t0 = math.inf
 
     def needed(self, k: int) -> list[Input]:
         """The inputs sample ``k`` waits for."""
@@ -308,6 +313,8 @@ class Aligner:
         buf[j] = payload
         if j > self.latest[name]:
             self.latest[name] = j
+        if self.realtime and inp.clock and self.sample_time > 0.0:
+            self._t0 = min(self._t0, time.monotonic() - k * self.sample_time)
         if self.realtime and not resolve:
             return []
         return self.resolve()
@@ -343,16 +350,19 @@ class Aligner:
                 return k
         return None
 
+    def _oldest_current(self) -> int:
+        """Realtime: samples before this are too old to be worth serving (-1: no clock yet)."""
+        if not math.isfinite(self._t0):
+            return -1
+        return int((time.monotonic() - self._t0) / self.sample_time) - self.backlog
+
     def _skip_to(self, k: int) -> None:
-        """Resynchronise: samples next_k .. k-1 are skipped (one gap)."""
+        """Resynchronise: samples next_k .. k-1 are skipped (one gap with any pending one)."""
         gap = k - self.next_k
         if gap <= 0:
             return
-        self.resyncs += 1
-        self.skipped += gap
-        if len(self.gaps) < MAX_GAPS_KEPT:
-            self.gaps.append({"from": self.next_k, "to": k, "skipped": gap,
-                              "t": time.monotonic()})
+        if not self._gap:
+            self._gap_from = self.next_k
         self._skipped_ranges = (self._skipped_ranges + [(self.next_k, k)])[-8:]
         for i in self.inputs:
             buf = self.buffers[i.name]
@@ -361,16 +371,34 @@ class Aligner:
         self.next_k = k
         self._gap += gap
 
+    def _close_gap(self, k: int) -> int:
+        """Sample ``k`` runs: the pending gap before it (if any) is counted; its size."""
+        gap = self._gap
+        if gap:
+            self.resyncs += 1
+            self.skipped += gap
+            if len(self.gaps) < MAX_GAPS_KEPT:
+                self.gaps.append({"from": self._gap_from, "to": k, "skipped": gap,
+                                  "t": time.monotonic()})
+            self._gap = 0
+        return gap
+
     def resolve(self) -> list[tuple[int, dict[str, np.ndarray | None], int]]:
         """The samples that can run now, in order (see the class docstring)."""
         fired: list[tuple[int, dict[str, np.ndarray | None], int]] = []
         if self.realtime:
+            oldest = self._oldest_current()
             while True:
                 k = self.next_k
                 if self._unlagged_in(k):
                     newest = self._newest_runnable()
                     if newest is not None and newest - k > self.backlog:
                         self._skip_to(newest)
+                        continue
+                    if k < oldest:
+                        # what a repaired link delivers after a stall is long past: skip it
+                        # and wait for a current sample
+                        self._skip_to(max(newest or k, k) + 1)
                         continue
                     if self._awaited(k):
                         break
@@ -384,8 +412,7 @@ class Aligner:
                     continue
                 else:
                     break
-                fired.append((k, self._take(k), self._gap))
-                self._gap = 0
+                fired.append((k, self._take(k), self._close_gap(k)))
                 self.next_k += 1
         else:
             while all((self.next_k - i.lag) in self.buffers[i.name]
@@ -499,7 +526,8 @@ class LoopNode:
         self.setup()
         if self.inputs:
             self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime",
-                                   backlog=self.resync_backlog())
+                                   backlog=self.resync_backlog(),
+                                   sample_time=self.sample_time())
         self._ready_poll = self.every(_READY_POLL_S, self._poll_ready)
         self.every(0.5, self._check_stall)
 

@@ -58,7 +58,7 @@ class ControllerNode(LoopNode):
         r, yd, _ = (float(v) for v in inputs[R])
         ym = None if inputs[A] is None else float(inputs[A][0])
         jac = None if inputs[S] is None else float(inputs[S][0])
-        u = self.ctrl.step(k, y, r, yd, ym, jac)
+        u = self.ctrl.step(k, y, r, yd, ym, jac, float(inputs[OUT][1]))
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
         u = min(self.u_max, max(self.u_min, u))

@@ -1,0 +1,121 @@
+"""Realtime resynchronisation: a loop node stopped (SIGSTOP) for 2 s or 10 s, then continued.
+
+Example 1 at Ts = 4 ms. The node is stopped 4 s into the run, when the controller
+has learned the first half period of the reference (switch-in at ~1-1.5 s, its
+largest learning transient at ~3 s), so what the last third shows is whether the
+loop came back, not a transient the stall postponed. The undisturbed value comes
+from one realtime run without a stall, as long as the longest case, over the same
+window (the last third of each case's length: the dynamics up to then do not depend
+on the run's length); that run must itself track (within 5x the in-process loop's
+value), or the machine is too loaded for the comparison to mean anything.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from conftest import Orchestrator, find_config, node_pid
+
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.loop import run_loop
+
+pytestmark = pytest.mark.ros
+
+TS = 0.004
+STALL_AT = 4.0            # s after the start
+RESYNC_WITHIN = 0.5       # s from the continue to the stopped node's resynchronisation
+# The last third starts 1.5 s after the continue: the plant drifted while the command was
+# held (or safe), and the loop's recovery transient measured here lasts ~1 s.
+CASES = [("controller", 2.0, 11.25), ("identifier", 2.0, 11.25), ("sensitivity", 2.0, 11.25),
+         ("controller", 10.0, 23.25)]
+_undisturbed: dict[float, float] = {}
+
+
+def config(tmp_path):
+    path = tmp_path / "example1_4ms.yaml"
+    text = find_config("example1").read_text()
+    assert "sample_time: 0.001" in text
+    path.write_text(text.replace("sample_time: 0.001", f"sample_time: {TS}"))
+    return path
+
+
+def run(tmp_path, domain, duration, node, stall):
+    """One realtime run with ``node`` stopped for ``stall`` s: (rc, summary, t_cont, stderr)."""
+    # --force: the sustainable-rate check has its own test (test_graph_sustainable.py)
+    o = Orchestrator([config(tmp_path), "--duration", duration, "--mode", "realtime",
+                      "--force"], domain, tmp_path)
+    o.wait_started()
+    time.sleep(STALL_AT)
+    pid = node_pid(domain, node)
+    assert pid is not None, o.stderr
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(stall)
+    t_cont = time.monotonic()
+    os.kill(pid, signal.SIGCONT)
+    rc = o.wait(duration + 60)
+    return rc, o.summary(), t_cont, o.stderr
+
+
+def undisturbed(tmp_path, domain, duration):
+    """rmse over the last third of ``duration`` in an undisturbed realtime run."""
+    if not _undisturbed:
+        longest = max(d for _, _, d in CASES)
+        traj = tmp_path / "undisturbed.npz"
+        o = Orchestrator([config(tmp_path), "--duration", longest, "--mode", "realtime",
+                          "--force", "--no-bag", "--trajectory", traj], domain, tmp_path)
+        o.wait(longest + 60)
+        sig = np.load(traj)
+        e = sig["reference"][:, 1] - sig["plant.output"][:, 0]
+        for d in {d for _, _, d in CASES}:
+            n = round(d / TS)
+            w = e[n - n // 3:n]
+            _undisturbed[d] = float(np.sqrt(np.nanmean(w * w)))
+            sim = run_loop(load_config(config(tmp_path), {"duration": d}),
+                           record_weights=False).summary()["rmse_last_third"]
+            print(f"undisturbed realtime, last third of {d} s: {_undisturbed[d]:.5f} "
+                  f"(in-process loop {sim:.5f}); {o.summary()['reasons']}")
+            assert _undisturbed[d] <= 5.0 * sim, "the undisturbed realtime run did not track"
+    return _undisturbed[duration]
+
+
+@pytest.mark.parametrize(("node", "stall", "duration"), CASES,
+                         ids=[f"{n}-{s:g}s" for n, s, _ in CASES])
+def test_stopped_node_resynchronises_and_tracking_returns(domain, tmp_path, node, stall,
+                                                          duration):
+    """the stopped node jumps to the newest sample, the watchdog releases, tracking returns."""
+    base = undisturbed(tmp_path, domain, duration)
+    rc, s, t_cont, err = run(tmp_path, domain, duration, node, stall)
+    print(f"{node} stopped {stall:g} s: rmse_last_third {s['rmse_last_third']} "
+          f"(undisturbed {base:.5f}), reasons {s['reasons']}")
+    n = round(duration / TS)
+    assert s["samples"] == n, err
+    # resynchronised: one jump (or a few) over the whole stall, soon after the continue
+    r = s["resyncs"].get(node)
+    assert r is not None, s["resyncs"]
+    after = [g for g in r["gaps"] if g["t"] >= t_cont - 0.05]
+    assert after, r
+    assert after[0]["t"] - t_cont <= RESYNC_WITHIN, (after[0], t_cont)
+    # ... to a current sample: the jump spans the stall
+    assert after[0]["to"] - after[0]["from"] >= 0.9 * stall / TS, after[0]
+    # every loop node served the run to its last sample
+    for name in ("controller", "identifier", "sensitivity", "augmented_output"):
+        assert s["node_stats"][name]["next_sample"] == n, (name, s["node_stats"][name])
+    # the watchdog: engaged while the controller was stopped, released once it was back
+    wd = s["watchdog"]
+    assert not wd["engaged_at_end"], wd
+    if node == "controller":
+        assert wd["engagements"] >= 1 and wd["released"] == wd["engagements"], wd
+        released = [e["released_t"] for e in wd["events"] if e["released_t"] >= t_cont]
+        assert released and released[0] - t_cont <= RESYNC_WITHIN, (wd, t_cont)
+        # the commands of the stall are missing from the bag, and reported as a gap
+        assert s["gaps"]["plant/command"]["missing"] >= 0.9 * stall / TS, s["gaps"]
+    # the summary names what happened; the metrics are over the samples that exist
+    assert rc == 1 and not s["ok"]
+    assert any(x.startswith(f"{node} resynchronised") for x in s["reasons"]), s["reasons"]
+    assert math.isfinite(s["rmse"]) and math.isfinite(s["rmse_last_third"])
+    assert s["rmse_last_third"] <= 2.0 * base, (s["rmse_last_third"], base)
