@@ -99,6 +99,8 @@ def test_stopped_node_resynchronises_and_tracking_returns(domain, tmp_path, node
     assert r is not None, s["resyncs"]
     after = [g for g in r["gaps"] if g["t"] >= t_cont - 0.05]
     assert after, r
+    print(f"  {node} resynchronised {after[0]['t'] - t_cont:.3f} s after the continue, "
+          f"samples {after[0]['from']}..{after[0]['to'] - 1} skipped")
     assert after[0]["t"] - t_cont <= RESYNC_WITHIN, (after[0], t_cont)
     # ... to a current sample: the jump spans the stall
     assert after[0]["to"] - after[0]["from"] >= 0.9 * stall / TS, after[0]
@@ -111,6 +113,7 @@ def test_stopped_node_resynchronises_and_tracking_returns(domain, tmp_path, node
     if node == "controller":
         assert wd["engagements"] >= 1 and wd["released"] == wd["engagements"], wd
         released = [e["released_t"] for e in wd["events"] if e["released_t"] >= t_cont]
+        print(f"  watchdog released {released[0] - t_cont:.3f} s after the continue")
         assert released and released[0] - t_cont <= RESYNC_WITHIN, (wd, t_cont)
         # the commands of the stall are missing from the bag, and reported as a gap
         assert s["gaps"]["plant/command"]["missing"] >= 0.9 * stall / TS, s["gaps"]

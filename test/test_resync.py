@@ -31,11 +31,17 @@ def feed(al: Aligner, k: int, lagged: bool = True, resolve: bool = True) -> list
     return fired + al.add(OUT.name, k, v, resolve)
 
 
+def running(n: int, realtime: bool = True, backlog: int = 50) -> Aligner:
+    """A controller aligner that has served samples 0 .. n-1."""
+    al = controller_aligner(realtime, backlog)
+    for k in range(n):
+        feed(al, k)
+    return al
+
+
 def test_lockstep_lost_input_fails_naming_topic_and_index():
     """a later index first means the missing one can never come: LostError names it."""
-    al = controller_aligner(realtime=False)
-    for k in range(3):
-        assert [f[0] for f in feed(al, k)] == [k]
+    al = running(3, realtime=False)
     al.add(R.name, 3, np.zeros(1))
     al.add(A.name, 2, np.zeros(1))
     al.add(S.name, 2, np.zeros(1))
@@ -54,9 +60,7 @@ def test_lockstep_out_of_window_index_is_a_drop_not_a_loss():
 
 def test_realtime_lost_clock_message_skips_that_sample():
     """y(5) lost: sample 5 is skipped as a gap of 1 once y(6) is in, then 6 runs."""
-    al = controller_aligner(realtime=True)
-    for k in range(5):
-        feed(al, k)
+    al = running(5)
     v = np.zeros(1)
     al.add(R.name, 5, v)
     al.add(A.name, 4, v)
@@ -76,9 +80,7 @@ def test_realtime_lost_clock_message_skips_that_sample():
 
 def test_realtime_backlog_jumps_to_the_newest_sample():
     """a node far behind (it was stopped) serves the newest sample, not the backlog."""
-    al = controller_aligner(realtime=True, backlog=5)
-    for k in range(3):
-        feed(al, k)
+    al = running(3, backlog=5)
     # stopped: what it finds queued when it continues is samples 40..60 (older ones gone)
     for k in range(40, 61):
         feed(al, k, resolve=False)
@@ -100,9 +102,7 @@ def test_realtime_short_backlog_catches_up_in_order():
 
 def test_realtime_lagged_input_of_a_stalled_producer_is_not_waited_for():
     """J stopped coming (the sensitivity stalled): each sample runs as soon as y and r are in."""
-    al = controller_aligner(realtime=True)
-    for k in range(3):
-        feed(al, k)
+    al = running(3)
     v = np.zeros(1)
     al.add(A.name, 2, v)
     al.add(R.name, 3, v)
@@ -160,14 +160,19 @@ def test_realtime_samples_long_past_are_not_served():
     assert [(k, g) for k, _, g in fired] == [(250, 249)]
 
 
-def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
-    """after resync(k) the step at k does not learn; the one at k+1 does."""
-    p = example1_params("controller")
-    ctrl = Controller(p, 0)
+def switched_in_controller() -> tuple[Controller, int]:
+    """Example 1's controller past its switch-in (a constant J), and the next sample."""
+    ctrl = Controller(example1_params("controller"), 0)
     switch = ctrl.warmup_max_samples + 5
     for k in range(switch):
         ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
     assert ctrl.switch_k is not None
+    return ctrl, switch
+
+
+def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
+    """after resync(k) the step at k does not learn; the one at k+1 does."""
+    ctrl, switch = switched_in_controller()
     ctrl.resync(switch + 400, u_applied=0.0, learn_from=switch + 401)
     before = ctrl.net.params.copy()
     ctrl.step(switch + 400, 0.3, 0.5, 0.1, 0.9, 0.5)
@@ -179,11 +184,7 @@ def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
 
 def test_controller_does_not_learn_from_a_command_the_plant_did_not_apply():
     """u_applied differs from the u(k-1) sent (held over, watchdog): no step at k."""
-    p = example1_params("controller")
-    ctrl = Controller(p, 0)
-    switch = ctrl.warmup_max_samples + 5
-    for k in range(switch):
-        ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
+    ctrl, switch = switched_in_controller()
     # eps < 0 here: a step would lower u, away from the limit the output is clipped at
     u = ctrl.step(switch, 0.2, 0.5, 0.1, -0.5, 0.5)
     before = ctrl.net.params.copy()

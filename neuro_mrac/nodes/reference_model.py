@@ -20,6 +20,11 @@ BURST = 32
 # Lockstep: this node wakes at most this often and refills once fewer than
 # LOOKAHEAD + BURST / 2 samples are ahead (~16 samples of margin at 1000 samples/s).
 WAKE_PERIOD_S = 0.004
+# Realtime: this far ahead (at most REALTIME_LEAD_MAX samples, half the readers' depth),
+# still one message per sample once there; a reference process starved by other load
+# for tens of ms then does not hold the controller up.
+REALTIME_LEAD_S = 0.05
+REALTIME_LEAD_MAX = 50
 
 
 class ReferenceModelNode(LoopNode):
@@ -36,11 +41,13 @@ class ReferenceModelNode(LoopNode):
         # keeps the bursts off the cores the next deadline needs
         self.burst = BURST if self.mode == "lockstep" else 0
         self.wake_period = WAKE_PERIOD_S if self.burst else 0.0
+        self.lead = LOOKAHEAD if self.burst else max(LOOKAHEAD, min(
+            REALTIME_LEAD_MAX, round(REALTIME_LEAD_S / float(self.params["sample_time"]))))
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.REFERENCE)
         # On the start signal, the first samples go out beside y(0): sample 0 is then
         # not one hop longer than the others.
-        self.add_control(GRAPH_START, lambda data: self._publish_to(LOOKAHEAD))
+        self.add_control(GRAPH_START, lambda data: self._publish_to(self.lead))
 
     def _publish_to(self, last: int) -> None:
         last = min(last, self.n - 1)
@@ -56,9 +63,9 @@ class ReferenceModelNode(LoopNode):
             self.next_k += 1
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
-        """Keep at least LOOKAHEAD samples published ahead of k (BURST more at a time)."""
-        if self.next_k <= k + LOOKAHEAD + self.burst // 2:
-            self._publish_to(k + LOOKAHEAD + self.burst)
+        """Keep at least ``lead`` samples published ahead of k (BURST more at a time)."""
+        if self.next_k <= k + self.lead + self.burst // 2:
+            self._publish_to(k + self.lead + self.burst)
 
 
 def main(args: list[str] | None = None) -> None:
