@@ -12,7 +12,12 @@ Prints, for Example 1 (full duration unless --duration):
   recorder on, samples/s, and in realtime mode at Ts = 4 ms, misses and jitter;
 * floor 3 (with realtime): a process that only wakes on the same 4 ms grid for
   as many samples, and how many of its wake-ups are more than 3.5 ms late (this
-  VM's own timer noise: each would be a miss of even a do-nothing loop).
+  VM's own timer noise: each would be a miss of even a do-nothing loop);
+* realtime at Ts = 1.5 ms and 1 ms (the paper's rate), 10 000 samples each, recorder
+  on (``--force``: the sustainable-rate check would refuse what it cannot keep up);
+* CPU per sample (every process of the lockstep run, ``cpu_s`` of its summary);
+* the targets beside the figures, and the load average the run saw (the machine
+  may be shared: a figure from a loaded machine says little about the code).
 """
 
 from __future__ import annotations
@@ -29,6 +34,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 BENCH_DOMAINS = (196, 197, 198, 199)
+REALTIME_SET = ((0.0015, 10_000), (0.001, 10_000))   # (Ts, samples)
+# (figure, target, whether the figure meets it)
+TARGETS = (
+    ("realtime_1.5ms_miss_pct", "<= 0.5 %", lambda v: v <= 0.5),
+    ("realtime_1ms_miss_pct", "<= 1 %", lambda v: v <= 1.0),
+    ("cpu_ms_per_sample", "<= 1.0 ms", lambda v: v <= 1.0),
+    ("lockstep_samples_per_s", ">= 1200", lambda v: v >= 1200),
+)
 
 
 def env_for(domain: int) -> dict[str, str]:
@@ -154,6 +167,26 @@ def graph_run(config: Path, domain: int, *extra: str) -> dict:
     return summary
 
 
+def realtime_run(config: Path, ts: float, samples: int, domain: int) -> dict:
+    """Realtime at ``ts`` for ``samples`` samples, recorder on: misses and jitter."""
+    cfg = Path(tempfile.mkstemp(suffix=".yaml", prefix=f"rt{ts * 1e3:g}ms-")[1])
+    text = config.read_text()
+    cfg.write_text(text.replace("sample_time: 0.001", f"sample_time: {ts}"))
+    try:
+        s = graph_run(cfg, domain, "--duration", repr(samples * ts), "--mode", "realtime",
+                      "--force")
+    finally:
+        cfg.unlink()
+    n = max(1, s["samples"])
+    j = s["jitter"] or {}
+    print(f"graph realtime Ts={ts * 1e3:g}ms {s['deadline_misses']:7d} misses of {n} "
+          f"({100.0 * s['deadline_misses'] / n:.2f}%), jitter p99 {j.get('p99_ms', 0):.2f} "
+          f"max {j.get('max_ms', 0):.2f} ms; resyncs "
+          f"{sum(r['count'] for r in (s.get('resyncs') or {}).values())}, "
+          f"lost {s['data_lost']}")
+    return s
+
+
 def main() -> None:
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.loop import run_loop
@@ -182,10 +215,17 @@ def main() -> None:
     res["bare_chain3_samples_per_s"] = ch["laps_per_s"]
     print(f"floor: bare 3-chain    {ch['laps_per_s']:9.0f} samples/s")
 
+    res["load_average_at_start"] = os.getloadavg()
     for label, extra in (("lockstep", []), ("pipelined", ["--pipelined"])):
         s = graph_run(config, BENCH_DOMAINS[2], *dur, *extra)
         res[f"{label}_samples_per_s"] = s["samples_per_s"]
         res[f"{label}_ok"] = s["ok"]
+        if label == "lockstep":
+            cpu = s.get("cpu_s") or {}
+            res["cpu_ms_per_sample"] = 1e3 * sum(v for v in cpu.values() if v) / max(
+                1, s["samples"])
+            res["cpu_ms_per_sample_by_process"] = {
+                n: round(1e3 * v / max(1, s["samples"]), 3) for n, v in cpu.items() if v}
         print(f"graph {label:10s}       {s['samples_per_s']:9.0f} samples/s with recorder "
               f"({s['samples']} samples, ok={s['ok']}, dropped={s['dropped_messages']}, "
               f"lost={s['data_lost']})")
@@ -213,6 +253,20 @@ def main() -> None:
               f"({100.0 * tf['late'] / tf['samples']:.2f}%), p99 {tf['p99_ms']:.2f} p99.9 "
               f"{tf['p999_ms']:.2f} max {tf['max_ms']:.2f} ms (a process doing nothing, "
               f"{'SCHED_FIFO' if tf['fifo'] else 'normal scheduling'})")
+        for (ts, samples), domain in zip(REALTIME_SET, BENCH_DOMAINS[2:], strict=True):
+            s = realtime_run(config, ts, samples, domain)
+            res[f"realtime_{ts * 1e3:g}ms_miss_pct"] = (100.0 * s["deadline_misses"]
+                                                       / max(1, s["samples"]))
+    res["load_average_at_end"] = os.getloadavg()
+    print(f"cpu per sample (lockstep) {res['cpu_ms_per_sample']:.3f} ms: "
+          + ", ".join(f"{n} {v:.3f}" for n, v in res["cpu_ms_per_sample_by_process"].items()))
+    print("targets (measured | target):")
+    for key, target, met in TARGETS:
+        if key in res:
+            print(f"  {key:28s} {res[key]:10.3f} | {target:10s} "
+                  f"{'met' if met(res[key]) else 'not met'}")
+    print(f"load average (1, 5, 15 min) at start {res['load_average_at_start']}, at end "
+          f"{res['load_average_at_end']} on {os.cpu_count()} cores")
     lock, pipe = res["lockstep_samples_per_s"], res["pipelined_samples_per_s"]
     chain = res["bare_chain3_samples_per_s"]
     print(f"ratios: lockstep/in-process {lock / res['in_process_samples_per_s']:.3f}, "

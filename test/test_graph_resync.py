@@ -15,11 +15,13 @@ from __future__ import annotations
 import math
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
-from conftest import Orchestrator, find_config, node_pid
+from conftest import ROOT, Orchestrator, find_config, node_pid, ros_env
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
@@ -122,3 +124,41 @@ def test_stopped_node_resynchronises_and_tracking_returns(domain, tmp_path, node
     assert any(x.startswith(f"{node} resynchronised") for x in s["reasons"]), s["reasons"]
     assert math.isfinite(s["rmse"]) and math.isfinite(s["rmse_last_third"])
     assert s["rmse_last_third"] <= 2.0 * base, (s["rmse_last_third"], base)
+
+
+INJECT_LATER_OUTPUT = """
+import sys
+from std_msgs.msg import Float64MultiArray
+from neuro_mrac import topics
+from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+from neuro_mrac.plant_contract import Probe
+from neuro_mrac.wire import Codec
+p = Probe(int(sys.argv[1]))
+name = topics.PLANT_OUTPUT.name
+pub = p.node.create_publisher(Float64MultiArray, name, qos_profile(topics.LOOP_QOS))
+graph = {"identifier", "controller", "augmented_output", "reference_model"}
+p.spin_until(lambda: len(p.outputs) > 20 and graph <= discovered_subscribers(p.node, name)[1]
+             and pub.get_subscription_count() >= discovered_subscribers(p.node, name)[0], 30)
+k = p.outputs[-1].k + 500     # a valid y(k) far enough ahead that the loop is not there yet
+pub.publish(Codec.of(topics.PLANT_OUTPUT.fields).encode(k, [0.0, 0.0]))
+p.spin(0.5)
+print("INJECTED", k, flush=True)
+p.close()
+"""
+
+
+def test_lockstep_input_lost_for_good_fails_the_run_at_once(domain, tmp_path):
+    """y(k+500) arriving before y(k+1): the nodes fail at once naming the topic and the k lost."""
+    o = Orchestrator([find_config("example1"), "--duration", 60, "--no-bag"], domain, tmp_path)
+    o.wait_started()
+    inj = subprocess.run([sys.executable, "-c", INJECT_LATER_OUTPUT, str(domain)], cwd=ROOT,
+                         env=ros_env(domain), capture_output=True, text=True, timeout=60)
+    t_injected = time.monotonic()
+    assert "INJECTED" in inj.stdout, inj.stderr
+    rc = o.wait(60)
+    took = time.monotonic() - t_injected
+    s = o.summary()
+    assert rc == 1 and not s["ok"], o.stderr
+    assert "lockstep input lost: plant/output[" in o.stderr, o.stderr
+    assert s["reasons"][0].startswith("node "), s["reasons"]
+    assert took < 5.0, took    # not the 5 s stall_timeout

@@ -352,7 +352,7 @@ class Aligner:
 
     def _oldest_current(self) -> int:
         """Realtime: samples before this are too old to be worth serving (-1: no clock yet)."""
-        if not math.isfinite(self._t0):
+        if not math.isfinite(self._t0) or self.sample_time <= 0.0:
             return -1
         return int((time.monotonic() - self._t0) / self.sample_time) - self.backlog
 
@@ -532,19 +532,19 @@ class LoopNode:
         self.every(0.5, self._check_stall)
 
     def sample_time(self) -> float:
-        """Ts: this node's parameter, else the shared value handed to every node."""
-        from neuro_mrac.core import config as core_config
+        """Ts: this node's parameter, else the shared value handed to every node; 0: unknown."""
         if "sample_time" in self.params:
             return float(self.params["sample_time"])
         given = self.node._parameter_overrides.get("sample_time")
         value = getattr(given, "value", None)
-        if isinstance(value, int | float) and value > 0:
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > 0:
             return float(value)
-        return float(core_config.SHARED["sample_time"].default)
+        return 0.0   # only the age test of realtime samples needs it; it is then off
 
     def resync_backlog(self) -> int:
         """Realtime: samples behind the newest servable one before this node jumps."""
-        return max(2, int(round(RESYNC_BACKLOG_S / self.sample_time())))
+        ts = self.sample_time()
+        return max(2, int(round(RESYNC_BACKLOG_S / ts))) if ts > 0 else 50
 
     # ------------------------------------------------------------ parameters
     def _declare_parameters(self) -> dict[str, Any]:
