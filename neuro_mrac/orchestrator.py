@@ -170,7 +170,9 @@ def main(args: argparse.Namespace) -> NoReturn:
     for p in args.param:
         if ":=" not in p:
             raise UsageError(f"--param {p!r}: expected NAME:=VALUE")
-    if config.experiment["mode"] == "realtime" and not args.force:
+    # an external plant is measured against its own hardware clock (check-plant), not here
+    if config.experiment["mode"] == "realtime" and not args.force \
+            and config.experiment["plant"] != "external":
         check_sustainable(config, args)
     code = Run(config, args, overrides).execute()
     # The run is over and reported: children stopped, files written, lock released.

@@ -396,9 +396,10 @@ class Aligner:
                         self._skip_to(newest)
                         continue
                     if k < oldest:
-                        # what a repaired link delivers after a stall is long past: skip it
-                        # and wait for a current sample
-                        self._skip_to(max(newest or k, k) + 1)
+                        # what a repaired link delivers after a stall is long past: skip it,
+                        # to the newest sample if that one is current, else past it all
+                        newest = k if newest is None else newest
+                        self._skip_to(newest if newest >= oldest else newest + 1)
                         continue
                     if self._awaited(k):
                         break
