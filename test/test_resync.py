@@ -206,3 +206,34 @@ def test_identifier_resync_neither_scores_nor_learns_across_the_gap():
     assert np.array_equal(ident.net.params, before)
     assert ident.observe(2.1, 0.5) is not None
     assert not np.array_equal(ident.net.params, before)
+
+
+def test_metrics_skip_missing_samples_instead_of_turning_nan():
+    """a graph run's missing samples are left out of the metrics and counted, not NaN."""
+    from neuro_mrac.core.metrics import summarize
+    n = 300
+    t = np.arange(n) * 0.01
+    yd = np.sin(t)
+    y = yd + 0.01
+    u = np.cos(t)
+    y[100:160] = np.nan         # a gap: nothing recorded for these samples
+    u[100:170] = np.nan
+    s = summarize(y, yd, u, None, 0.01, missing="skip")
+    assert s["samples_missing"] == 60 and s["commands_missing"] == 70
+    assert abs(s["rmse"] - 0.01) < 1e-12 and abs(s["rmse_last_third"] - 0.01) < 1e-12
+    assert np.isfinite(s["u_total_variation_per_s_last_third"]) and not s["diverged"]
+    assert np.isnan(summarize(y, yd, u, None, 0.01)["rmse"])   # one process: NaN is NaN
+    y[250] = np.inf                                            # a non-finite value diverged
+    assert summarize(y, yd, u, None, 0.01, missing="skip")["diverged"]
+
+
+def test_summary_gaps_name_the_missing_ranges_per_topic():
+    """signal_gaps: per topic, how many samples are missing and where."""
+    from neuro_mrac.orchestrator import signal_gaps
+    rows = np.zeros((50, 1))
+    rows[10:20] = np.nan
+    rows[30] = np.nan
+    pred = np.zeros((50, 1))
+    pred[-1] = np.nan            # the last prediction is never made: not a gap
+    gaps = signal_gaps({"plant/command": rows, "identifier/prediction": pred}, 50)
+    assert gaps == {"plant/command": {"missing": 11, "ranges": [[10, 20], [30, 31]]}}

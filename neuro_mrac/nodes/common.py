@@ -8,10 +8,12 @@ needs. The base class
 * subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`; a message
   that fails validation is dropped, counted per (topic, cause) and logged once
   per cause;
-* aligns inputs per sample: in ``lockstep`` a sample runs only when all its
-  inputs arrived, and a wait longer than ``stall_timeout`` is logged with the
-  names of the missing inputs; in ``realtime`` a newer sample on the node's
-  clock input resolves older incomplete ones (run with what arrived, or skip);
+* aligns inputs per sample (:class:`Aligner`): in ``lockstep`` a sample runs
+  only when all its inputs arrived, a wait longer than ``stall_timeout`` is
+  logged with the names of the missing inputs, and an input lost for good
+  fails the node at once; in ``realtime`` the node serves the newest sample it
+  can and resynchronises after a gap (skipped samples counted as ``resynced``;
+  :meth:`LoopNode.on_resync` lets a node drop the state that spans the gap);
 * reports readiness on ``graph/ready`` (JSON, transient_local) once every
   subscription matched a publisher and every publisher matched the subscribers
   the topic contract names, with the match counts so a supervisor can confirm
