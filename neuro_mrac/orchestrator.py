@@ -137,6 +137,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture every loop signal live and save it (one array per "
                              "topic, row k = sample k)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--force", action="store_true",
+                        help="realtime: run even at a sample time below what this machine "
+                             "was measured to sustain for this graph")
+    parser.add_argument("--recalibrate", action="store_true",
+                        help="realtime: measure the sustainable sample time again instead "
+                             "of using the figure cached for this machine and config")
+    parser.add_argument("--bag-dir", metavar="DIR",
+                        help="write the bag under DIR instead of the config's bag_dir")
     parser.add_argument("--rt-priority", type=int, metavar="P",
                         help="SCHED_FIFO priority for the processes a sample waits for "
                              "(plant, controller, augmented_output, and unless pipelined "
@@ -161,6 +169,10 @@ def main(args: argparse.Namespace) -> NoReturn:
                                        if k not in PLUMBING_PARAMS})
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
+    # an external plant is measured against its own hardware clock (check-plant), not here
+    if config.experiment["mode"] == "realtime" and not args.force \
+            and config.experiment["plant"] != "external":
+        check_sustainable(config, args)
     code = Run(config, args, overrides).execute()
     # The run is over and reported: children stopped, files written, lock released.
     # Leave without the interpreter's teardown: a finished orchestrator was seen to hang
@@ -169,6 +181,108 @@ def main(args: argparse.Namespace) -> NoReturn:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+# --------------------------------------------------------------------------- calibration
+
+# A realtime run needs this much more time per sample than the graph takes flat out in
+# lockstep: the sample must fit with room for scheduling jitter. Measured here: lockstep
+# at ~1.2 ms per sample, realtime missed 1.5 % at Ts = 1.5 ms and 0.2 % at 2 ms.
+REALTIME_MARGIN = 1.5
+CALIBRATION_SAMPLES = 1500
+# What the figure depends on besides the node sections: run length, mode and seed do not
+# change the CPU a sample costs.
+_NOT_IN_KEY = {"duration", "mode", "seed", "sample_time"}
+
+
+def calibration_cache() -> Path:
+    """Where measured sustainable rates are kept, per machine and config."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / PACKAGE / "sustainable.json"
+
+
+def calibration_key(config: Any, args: argparse.Namespace) -> str:
+    """Machine (host, cores, CPU model) and graph (node sections, recorder, pipelined)."""
+    import hashlib
+    import platform
+    cpu = ""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    sections = {n: {k: v for k, v in config.params(n).items() if k not in _NOT_IN_KEY}
+                for n in config.sections if n != "orchestrator"}
+    graph = {"sections": sections, "pipelined": bool(config.experiment["pipelined"]),
+             "record": bool(config.experiment["record"]) and not args.no_bag,
+             "params": sorted(args.param)}
+    digest = hashlib.sha256(json.dumps(graph, sort_keys=True, default=str).encode()).hexdigest()
+    return f"{platform.node()}|{os.cpu_count()}|{cpu}|{digest[:16]}"
+
+
+def calibrate(config: Any, args: argparse.Namespace) -> float:
+    """Lockstep samples/s of this graph on this machine: a short run of the same graph."""
+    ts = float(config.experiment["sample_time"])
+    with tempfile.TemporaryDirectory(prefix="neuro_mrac-calibration-") as tmp:
+        out = Path(tmp) / "summary.json"
+        cmd = [sys.executable, "-m", "neuro_mrac.cli", "run", str(config.path),
+               "--mode", "lockstep", "--duration", repr(CALIBRATION_SAMPLES * ts),
+               "--json", str(out), "--quiet", "--bag-dir", tmp]
+        if config.experiment["pipelined"]:
+            cmd.append("--pipelined")
+        if args.no_bag:
+            cmd.append("--no-bag")
+        if args.domain_id is not None:
+            cmd += ["--domain-id", str(args.domain_id)]
+        for p in args.param:
+            cmd += ["-p", p]
+        print(f"neuro-mrac run: measuring what this machine sustains for this graph "
+              f"({CALIBRATION_SAMPLES} lockstep samples; cached in {calibration_cache()})",
+              file=sys.stderr, flush=True)
+        subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       stdin=subprocess.DEVNULL, timeout=120, check=False)
+        try:
+            summary = json.loads(out.read_text())
+        except (OSError, ValueError):
+            return 0.0
+    rate = float(summary.get("samples_per_s") or 0.0)
+    return rate if summary.get("samples") == CALIBRATION_SAMPLES else 0.0
+
+
+def check_sustainable(config: Any, args: argparse.Namespace) -> None:
+    """Refuse (UsageError, exit 2) a realtime sample time below what the machine sustains."""
+    path = calibration_cache()
+    key = calibration_key(config, args)
+    try:
+        cache = json.loads(path.read_text())
+    except (OSError, ValueError):
+        cache = {}
+    entry = cache.get(key) if isinstance(cache, dict) and not args.recalibrate else None
+    if not isinstance(entry, dict) or not entry.get("lockstep_samples_per_s"):
+        rate = calibrate(config, args)
+        if rate <= 0.0:
+            print("neuro-mrac run: warning: the calibration run failed; the sample time is "
+                  "not checked", file=sys.stderr, flush=True)
+            return
+        entry = {"lockstep_samples_per_s": rate, "measured": time.strftime(
+            "%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "config": str(config.path)}
+        cache = cache if isinstance(cache, dict) else {}
+        cache[key] = entry
+        with contextlib.suppress(OSError):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}")
+            tmp.write_text(json.dumps(cache, indent=1, sort_keys=True))
+            os.replace(tmp, path)
+    rate = float(entry["lockstep_samples_per_s"])
+    ts_min = REALTIME_MARGIN / rate
+    ts = float(config.experiment["sample_time"])
+    if ts < ts_min:
+        raise UsageError(
+            f"realtime at Ts = {ts * 1e3:g} ms is more than this machine sustains for this "
+            f"graph (lockstep {rate:.0f} samples/s measured {entry.get('measured', '?')}: "
+            f"realtime needs Ts >= {ts_min * 1e3:.2f} ms); use a longer sample time "
+            f"(-p sample_time:={math.ceil(ts_min * 1e4) / 1e4:g} or in the config), "
+            "--mode lockstep, or --force to run anyway")
 
 
 # --------------------------------------------------------------------------- environment
@@ -568,7 +682,8 @@ class Run:
         if self.args.trajectory or not (self.record and BagSource.available()):
             self.capture = LiveCapture(self.samples)
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        self.bag_path = (Path(exp["bag_dir"]) / f"{self.config.name}-{stamp}").resolve() \
+        bag_dir = getattr(self.args, "bag_dir", None) or exp["bag_dir"]
+        self.bag_path = (Path(bag_dir) / f"{self.config.name}-{stamp}").resolve() \
             if self.record else None
         self.progress = not self.args.quiet and sys.stderr.isatty()
         # realtime: the processes a sample waits for may get a realtime scheduling class
@@ -756,6 +871,8 @@ class Run:
                 signal.signal(sig, handler)
         if self.failure or summary.get("failure"):
             print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
+        elif not summary["ok"]:
+            print("neuro-mrac run: not ok: " + "; ".join(summary["reasons"]), file=sys.stderr)
         if interrupted is not None:
             print("neuro-mrac run: interrupted; every process stopped", file=sys.stderr)
             return EXIT_INTERRUPTED if interrupted.signum == signal.SIGINT else EXIT_TERMINATED
@@ -1023,7 +1140,9 @@ class Run:
         if signals is not None:
             traj = Trajectory(float(self.exp["sample_time"]), signals, samples, plant_wall,
                               out["failure"])
-            metrics = traj.summary()
+            # nodes never publish NaN: a NaN row is a sample that is not there
+            metrics = traj.summary(missing="skip")
+            out["gaps"] = signal_gaps(signals, samples)
             for key in ("wall_s", "samples_per_s", "failure", "samples"):
                 metrics.pop(key, None)
             if self.args.trajectory:
@@ -1035,11 +1154,87 @@ class Run:
         for key, value in (metrics or {}).items():
             out.setdefault(key, value)
         out["diverged"] = bool(node_failure or (metrics or {}).get("diverged"))
-        out["ok"] = bool(self.failure is None and interrupted is None and not lost
-                         and node_failure is None
-                         and not st.get("failure") and samples == self.samples
-                         and metrics is not None and not metrics.get("diverged"))
+        out["resyncs"] = {n: s_["resynced"] for n, s_ in stats.items()
+                          if s_ and (s_.get("resynced") or {}).get("count")}
+        out["watchdog"] = watchdog_summary((stats.get("plant_sim") or {}).get("watchdog"))
+        out["deadline_miss_budget"] = float(self.exp["deadline_miss_budget"])
+        out["reasons"] = self.reasons(out, st, node_failure, interrupted, lost, metrics)
+        out["ok"] = not out["reasons"]
         return out
+
+    def reasons(self, out: dict[str, Any], st: dict[str, Any], node_failure: str | None,
+                interrupted: InterruptedRunError | None, lost: list[str],
+                metrics: dict[str, Any] | None) -> list[str]:
+        """Why the run is not ok, one sentence each (empty: it is)."""
+        why: list[str] = []
+        if self.failure:
+            why.append(self.failure.split("\n", 1)[0])
+        if st.get("failure"):
+            why.append(f"plant_sim: {st['failure']}")
+        if node_failure:
+            why.append(f"diverged: {node_failure}")
+        if interrupted is not None:
+            why.append(f"interrupted ({interrupted})")
+        if out["samples"] != self.samples:
+            why.append(f"{out['samples']} of {self.samples} samples produced")
+        for t in lost:
+            c = out["topics"][t]
+            why.append(f"data lost: {t} recorded {c['recorded'] or 0} of {c['published']} "
+                       "published")
+        misses, budget = out["deadline_misses"], out["deadline_miss_budget"]
+        if self.exp["mode"] == "realtime" and misses > budget * max(out["samples"], 1):
+            why.append(f"deadline misses: {misses} of {out['samples']} samples "
+                       f"({100.0 * misses / max(out['samples'], 1):.2f} %), over the budget "
+                       f"of {100.0 * budget:g} %")
+        for node, r in out["resyncs"].items():
+            largest = max((g["skipped"] for g in r.get("gaps", [])), default=0)
+            why.append(f"{node} resynchronised {r['count']} time(s), skipping {r['skipped']} "
+                       f"samples (largest gap {largest})")
+        wd = out["watchdog"]
+        if wd and wd["engagements"]:
+            why.append(f"watchdog engaged {wd['engagements']} time(s), safe_command applied "
+                       f"for {wd['engaged_s']:.2f} s"
+                       + (", still engaged at the end" if wd["engaged_at_end"] else ""))
+        if metrics is None and not why:
+            why.append("no metrics: " + ("; ".join(out.get("metrics_errors", []))
+                                         or "no trajectory"))
+        elif metrics is not None and metrics.get("diverged") and not node_failure:
+            why.append("diverged: the plant output ran away")
+        return why
+
+
+def signal_gaps(signals: dict[str, np.ndarray], n: int, keep: int = 10
+                ) -> dict[str, dict[str, Any]]:
+    """Per topic, the samples with no message: how many, and the first ranges [from, to)."""
+    out = {}
+    for name, rows in signals.items():
+        have = np.isfinite(rows).all(axis=1) if rows.ndim == 2 else np.isfinite(rows)
+        if name == topics.IDENTIFIER_PREDICTION.name and len(have):
+            have = have.copy()
+            have[-1] = True     # the last sample's prediction is never made
+        missing = np.flatnonzero(~have[:n])
+        if not len(missing):
+            continue
+        breaks = np.flatnonzero(np.diff(missing) > 1)
+        starts = np.concatenate(([missing[0]], missing[breaks + 1]))
+        ends = np.concatenate((missing[breaks], [missing[-1]])) + 1
+        out[name] = {"missing": int(len(missing)), "ranges": [
+            [int(a), int(b)] for a, b in list(zip(starts, ends, strict=True))[:keep]]}
+    return out
+
+
+def watchdog_summary(wd: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The plant's watchdog: engagements, releases, seconds engaged, engaged at the end."""
+    if not wd:
+        return None
+    events = wd.get("events") or []
+    end_t = time.monotonic()   # an engagement still on counts until now (the run is over)
+    engaged_s = sum((e["released_t"] if e.get("released_t") is not None else end_t)
+                    - e["engaged_t"] for e in events if e.get("engaged_t") is not None)
+    return {"engagements": int(wd.get("engagements", 0)),
+            "released": sum(1 for e in events if e.get("released_t") is not None),
+            "engaged_s": float(engaged_s),
+            "engaged_at_end": bool(wd.get("engaged")), "events": events}
 
 
 def format_run_summary(summary: dict[str, Any]) -> str:
@@ -1062,6 +1257,14 @@ def format_run_summary(summary: dict[str, Any]) -> str:
                 messages_recorded=f"{recorded} of {published}" if summary.get("bag") else
                 "not recorded", data_lost=", ".join(summary.get("data_lost") or []) or "none",
                 failure=summary.get("failure"), bag=summary.get("bag"))
+    gaps = summary.get("gaps") or {}
+    if gaps:
+        head["samples_missing"] = ", ".join(f"{t} {g['missing']}" for t, g in gaps.items())
+    if summary.get("resyncs"):
+        head["resyncs"] = ", ".join(f"{n} {r['count']} ({r['skipped']} samples skipped)"
+                                    for n, r in summary["resyncs"].items())
+    if not summary.get("ok"):
+        head["reasons"] = "; ".join(summary.get("reasons") or []) or "unknown"
     return (f"neuro-mrac run {summary.get('config')} (seed {summary.get('seed')}, "
             f"{summary.get('mode')}{', pipelined' if summary.get('pipelined') else ''})\n"
             + format_summary(head))

@@ -154,6 +154,26 @@ class Controller:
         self.j_sign, self.j_floor = 1.0, 0.0
         self.safe = False
         self.failure: str | None = None
+        self._fresh = False       # the next step starts the regressor afresh (a resync)
+        self.learn_from = 0       # no learning step before this sample
+
+    def resync(self, k: int, u_applied: float, learn_from: int) -> None:
+        """Continue at sample ``k`` after a gap the controller did not see.
+
+        The weights are kept. The regressor x_c(k) is rebuilt from sample k alone
+        (taps held at y(k), r(k) and the command the plant held, as at k = 0), and
+        no learning step is taken before ``learn_from``: a step at sample k uses
+        eps(k) with the gradient back-propagated at x_c(k-1) through J(k-1) (eq 11),
+        and across a gap neither belongs to a command this controller computed. The
+        first error learned from is eps(k+1) (eps(k+2) with J(k-2), pipelined):
+        the error of u(k), the first command computed after the gap, through the
+        Jacobian the sensitivity computed for that very command.
+        """
+        self.k = k
+        self.u_prev = u_applied
+        self._fresh = True
+        self._clipped = 0.0
+        self.learn_from = learn_from
 
     @property
     def status(self) -> tuple[float, float, float, float, float]:
@@ -167,7 +187,8 @@ class Controller:
 
     def _regressor(self, y: float, r: float) -> None:
         x, ny, nu = self.x, self.ny, self.nu
-        if self.k == 0:
+        if self.k == 0 or self._fresh:
+            self._fresh = False
             x[:ny] = (y - self.y_offset) / self.y_scale
             x[ny + nu:] = (r - self.r_offset) / self.r_scale
             x[ny:ny + nu] = (self.u_prev - self.u_offset) / self.u_scale
@@ -276,15 +297,22 @@ class Controller:
         return not norm2 <= self.weight_limit * self.weight_limit   # NaN included
 
     def step(self, k: int, y: float, r: float, yd: float, ym: float | None,
-             jacobian: float | None, ym_terms: tuple[float, float] | None = None) -> float:
+             jacobian: float | None, ym_terms: tuple[float, float] | None = None,
+             u_applied: float | None = None) -> float:
         """Learn from sample k's error, then return u(k) within [u_min, u_max].
 
         ``ym_terms`` = (A e(k-1), B e(k-2)), the terms of ym(k) (eq 4), for eq 15.
+        ``u_applied``, where the plant reports it, is the command it held over
+        [k-1, k): when it is not the u(k-1) this controller sent (a late command
+        held over, the watchdog's safe command), eps(k) is not the error of that
+        command and no step is taken (eq 11 assumes u(k-1) was applied).
         """
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         e = yd - y
         v = e * e
+        if self._fresh:
+            self._v_prev = v    # Delta V of eq 13 spans no gap
         self.lyapunov_dv, self._v_prev = v - self._v_prev, v
         self.eq15_margin = 0.0
         if ym is not None and ym_terms is not None and self._e_prev is not None:
@@ -301,7 +329,8 @@ class Controller:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k)
+                    and switched and k > self.switch_k and k >= self.learn_from
+                    and (u_applied is None or u_applied == self.u_prev))
         if learning:
             if self.stability:
                 self._check_stability(v)

@@ -109,9 +109,9 @@ class Trajectory:
         out[1:] = self.field("identifier/prediction", "y_hat_next")[:-1]
         return out
 
-    def summary(self) -> dict[str, Any]:
-        """The metrics of ``core.metrics.summarize`` plus run facts."""
-        s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time)
+    def summary(self, missing: str = "nan") -> dict[str, Any]:
+        """The metrics of ``core.metrics.summarize`` plus run facts (``missing``: see there)."""
+        s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time, missing)
         s["diverged"] = bool(s["diverged"] or self.failure is not None)
         if "controller/status" in self.signals:
             s.update(eq15_summary(self.field("controller/status", "eq15_margin"),
