@@ -82,7 +82,10 @@ def test_sim_and_sweep_run_the_overridden_experiment(tmp_path):
 def test_realtime_run_with_a_sample_time_override_counts_its_samples(domain, tmp_path):
     """-p sample_time:=0.004 reaches the plant and the orchestrator: 250 samples in 1 s, ok."""
     rc, s, err = run_orchestrator([find_config("example1"), "--mode", "realtime",
-                                   "--duration", 1.0, "-p", "sample_time:=0.004", "--no-bag"],
+                                   "--duration", 1.0, "-p", "sample_time:=0.004", "--no-bag",
+                                   # 250 samples: a 1 % miss budget is 2 late samples, which
+                                   # a loaded machine exceeds; this test is about the count
+                                   "-p", "deadline_miss_budget:=0.2"],
                                   domain, tmp_path)
     assert rc == 0, err
     assert s["ok"], (s["failure"], err)
