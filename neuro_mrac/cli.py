@@ -1,9 +1,10 @@
 """The ``neuro-mrac`` command.
 
 Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
-``main(args) -> int``; this file only wires them up. Exit codes: 0 success,
-1 the run failed (diverged, a node died, data lost), 2 bad input (config, bag,
-arguments), 130 interrupted.
+``main(args) -> int`` (or the function named after a colon, ``module:function``,
+where the module's ``main`` is a node's ``ros2 run`` entry point); this file
+only wires them up. Exit codes: 0 success, 1 the run failed (diverged, a node
+died, data lost), 2 bad input (config, bag, arguments), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("neuro_mrac.sweep", "run `sim` over several seeds on all cores"),
     "run": ("neuro_mrac.orchestrator", "start the ROS 2 node graph, run, record a bag, stop"),
     "bag": ("neuro_mrac.bag.cli", "inspect or recover a recorded bag"),
-    "replay": ("neuro_mrac.bag.replay", "republish a recorded bag on its topics"),
+    "replay": ("neuro_mrac.nodes.replay:run", "republish a recorded bag on its topics"),
     "report": ("neuro_mrac.bag.report", "metrics and plots from a bag alone"),
     "check-plant": ("neuro_mrac.plant_contract", "run the plant contract test against a node"),
 }
@@ -37,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Mehrabian & Menhaj, 2008) as a ROS 2 node graph.")
     parser.add_argument("--version", action="version", version=f"neuro-mrac {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, (module_name, help_text) in COMMANDS.items():
+    for name, (target, help_text) in COMMANDS.items():
+        module_name, _, main_name = target.partition(":")
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -46,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
             continue  # a subcommand not shipped in this build
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
-        p.set_defaults(_main=module.main)
+        p.set_defaults(_main=getattr(module, main_name or "main"))
     return parser
 
 

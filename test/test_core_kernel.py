@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, ROOT
 
-from neuro_mrac.core import mlp
+from neuro_mrac.core import kernel, mlp
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.mlp import MLP
@@ -67,7 +67,7 @@ def test_write_weights_is_the_wire_layout():
 def test_kernel_rejects_wrong_buffers():
     """a buffer of the wrong size or type is a ValueError naming it, not a crash."""
     with pytest.raises(ValueError, match="xa"):
-        mlp._mlp_kernel.Net(*(np.zeros(s) for s in (31, 31, 31, 3, 6, 5, 1, 5)), 4, 5)
+        kernel.compiled.Net(*(np.zeros(s) for s in (31, 31, 31, 3, 6, 5, 1, 5)), 4, 5)
     net = MLP(4, 5, 1, np.random.default_rng(0))
     with pytest.raises(ValueError, match="out must hold"):
         net.write_weights(np.zeros(3))

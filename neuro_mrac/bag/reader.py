@@ -193,7 +193,7 @@ def locate(path: str | Path) -> tuple[Path, Path]:
         raise UsageError(f"no bag at {p}")
     if p.is_dir():
         files = sorted(p.glob("*.mcap"))
-        meta = _load_metadata_yaml(p)
+        meta = load_metadata_yaml(p)
         if meta:
             listed = [p / f for f in meta.get("relative_file_paths", [])]
             files = [f for f in listed if f.is_file()] or files
@@ -215,7 +215,8 @@ def locate(path: str | Path) -> tuple[Path, Path]:
     return p, mcap_file
 
 
-def _load_metadata_yaml(bag_dir: Path) -> dict[str, Any] | None:
+def load_metadata_yaml(bag_dir: Path) -> dict[str, Any] | None:
+    """The ``rosbag2_bagfile_information`` of ``bag_dir/metadata.yaml``; None if absent."""
     path = bag_dir / "metadata.yaml"
     if not path.is_file():
         return None
@@ -389,7 +390,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
         If ``path`` is not a readable bag.
     """
     bag_path, mcap_file = locate(path)
-    meta = _load_metadata_yaml(bag_path) if bag_path.is_dir() else None
+    meta = load_metadata_yaml(bag_path) if bag_path.is_dir() else None
     raw = RawScan()
     columns: dict[int, _Columns] = {}
     strings: dict[str, list[tuple[int, str]]] = {}

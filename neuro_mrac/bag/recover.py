@@ -17,7 +17,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from neuro_mrac import __version__
-from neuro_mrac.bag.reader import RawScan, _load_metadata_yaml, channel_qos, locate, scan
+from neuro_mrac.bag.reader import RawScan, channel_qos, load_metadata_yaml, locate, scan
 from neuro_mrac.bag.writer import (
     bag_metadata,
     serialized_metadata,
@@ -107,7 +107,7 @@ def recover(
     """
     bag_path, mcap_file = locate(path)
     is_dir = bag_path.is_dir()
-    meta = _load_metadata_yaml(bag_path) if is_dir else None
+    meta = load_metadata_yaml(bag_path) if is_dir else None
     result = RecoverResult(bag_path, mcap_file, had_metadata=meta is not None)
 
     # First pass: count, to decide whether anything needs repair.

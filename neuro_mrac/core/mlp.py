@@ -10,26 +10,20 @@ momentum terms in another), so eq 8 updates every parameter with three
 in-place vector operations.
 
 Kernel: a single-output network (both of this package's) runs its per-sample
-steps in the compiled ``_mlp_kernel`` when it was built, on these same buffers:
-each step is then one call instead of 5-12 numpy calls of ~0.5 us overhead on a
-handful of numbers. The numpy methods here are the reference it is tested
-against (``NEURO_MRAC_KERNEL=numpy`` selects them); the two agree to rounding.
+steps in the compiled kernel (:mod:`neuro_mrac.core.kernel`) when it was built,
+on these same buffers: each step is then one call instead of 5-12 numpy calls
+of ~0.5 us overhead on a handful of numbers. The numpy methods here are the
+reference it is tested against (``NEURO_MRAC_KERNEL=numpy`` selects them); the
+two agree to rounding.
 """
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:
-    if os.environ.get("NEURO_MRAC_KERNEL", "") == "numpy":
-        raise ImportError("numpy reference selected")
-    from neuro_mrac.core import _mlp_kernel
-except ImportError:
-    _mlp_kernel = None
+from neuro_mrac.core import kernel
 
-KERNEL = "c" if _mlp_kernel is not None else "numpy"
+KERNEL = kernel.NAME
 
 
 def _scalar(v: np.ndarray | float) -> float:
@@ -90,9 +84,9 @@ class MLP:
         self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
         self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
         self._w2_row, self._g2_row = self.W2[0], self.G2[0]   # single-output fast path
-        self._k = (_mlp_kernel.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
-                                   self.d1, self.out, self.s1, n, h)
-                   if compiled and _mlp_kernel is not None and m == 1 else None)
+        self._k = (kernel.compiled.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
+                                       self.d1, self.out, self.s1, n, h)
+                   if compiled and kernel.compiled is not None and m == 1 else None)
 
     def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, n, m = self.hidden, self.n_in, self.n_out

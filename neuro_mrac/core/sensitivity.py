@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core.mlp import _mlp_kernel
+from neuro_mrac.core import kernel
 
 
 def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
@@ -80,7 +80,7 @@ class Sensitivity:
         meta = payload[i + n:i + n + 4]
         self._buf = payload
         self._views = (W1, b1, w2, x_src, meta.tolist(), np.empty(n), np.empty(h))
-        self._compiled = _mlp_kernel is not None and m == 1
+        self._compiled = kernel.compiled is not None and m == 1
         return self._views
 
     def jacobian(self, weights_payload: np.ndarray, u: float,
@@ -98,8 +98,8 @@ class Sensitivity:
         if self._compiled:
             # The same sums in one compiled call (see the kernel note of core/mlp.py).
             h, n = len(a1), len(x)
-            jac, pred = _mlp_kernel.payload_jacobian(weights_payload, h, n, slot,
-                                                     (u - u_offset) / u_scale, x)
+            jac, pred = kernel.compiled.payload_jacobian(weights_payload, h, n, slot,
+                                                         (u - u_offset) / u_scale, x)
             if not self.gate_open:
                 self._score(float(x_src[0]), pred)
                 if not self.gate_open:

@@ -39,7 +39,7 @@ NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
 
 
-def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by ``neuro-mrac replay`` and ``ros2 run neuro_mrac replay``."""
     parser.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
     parser.add_argument("--rate", type=float, default=1.0,
@@ -389,7 +389,7 @@ def main(args: list[str] | None = None) -> None:
 
     argv = list(sys.argv if args is None else args)
     parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
-    add_replay_arguments(parser)
+    add_arguments(parser)
     opts = parser.parse_args(remove_ros_args(argv)[1:])
     try:
         sys.exit(run(opts, argv))

@@ -1,0 +1,160 @@
+"""The package's layering, read from its source with ast (nothing imported, no ROS).
+
+core/ is plain numpy, nodes/ the rclpy adapters, bag/ storage. An edge of the
+graph is any import, at module top or inside a function: a function-local
+import is still a dependency, only a later one.
+"""
+
+import ast
+import itertools
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+
+PKG = ROOT / "neuro_mrac"
+NAME = "neuro_mrac"
+ROS = {"rclpy", "rcl_interfaces", "std_msgs", "builtin_interfaces", "rosidl_runtime_py",
+       "ament_index_python", "rosbag2_py", "launch", "launch_ros", "rosgraph_msgs"}
+MAX_LINES = 500
+
+# (importing module, imported private name) -> why it is allowed.
+PRIVATE_IMPORTS = {
+    ("neuro_mrac.core.kernel", "neuro_mrac.core._mlp_kernel"):
+        "the compiled extension, wrapped by its one public module",
+}
+
+# module -> why it is longer than MAX_LINES.
+LONG_MODULES = {
+    "neuro_mrac/orchestrator.py": "to be split: CLI, domain locks, processes, capture, summary",
+    "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
+    "neuro_mrac/plant_contract.py": "to be split: the checks apart from their runner",
+    "neuro_mrac/core/config.py": "to be split: SCHEMA apart from loading and validation",
+}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def is_module(name: str) -> bool:
+    rel = Path(*name.split("."))
+    return ((ROOT / rel).with_suffix(".py").is_file() or (ROOT / rel / "__init__.py").is_file()
+            or (ROOT / rel).with_suffix(".c").is_file())  # a compiled extension
+
+
+def imports(path: Path) -> list[tuple[str, int]]:
+    """Every module ``path`` imports (absolute, resolved to modules), with its line."""
+    mod = module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                head = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(head + ([base] if base else []))
+            for a in node.names:
+                sub = f"{base}.{a.name}"
+                # `from pkg import mod` depends on pkg.mod; `from mod import name` on mod
+                found.append((sub if base.startswith(NAME) and is_module(sub) else base,
+                              node.lineno))
+    return found
+
+
+def private_imports(path: Path) -> list[tuple[str, int]]:
+    """Names with a leading underscore that ``path`` imports from another module."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(NAME):
+            out += [(f"{node.module}.{a.name}", node.lineno) for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")]
+        elif isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names if a.name.startswith(NAME)
+                    and any(p.startswith("_") for p in a.name.split("."))]
+    return out
+
+
+def unit(module: str) -> str:
+    """The subpackage (``core``, ``nodes``, ...) or top-level module a module belongs to."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+MODULES = {module_name(p): p for p in sorted(PKG.rglob("*.py"))}
+EDGES = {m: imports(p) for m, p in MODULES.items()}
+
+
+def where(module: str, line: int) -> str:
+    return f"{MODULES[module].relative_to(ROOT)}:{line}"
+
+
+def test_the_graph_is_read():
+    """the scan sees the package: core, nodes and bag, and their known dependencies."""
+    assert {"core", "nodes", "bag"} <= {unit(m) for m in MODULES}
+    assert any(t == "neuro_mrac.core.config" for t, _ in EDGES["neuro_mrac.core.loop"])
+    assert any(t == "neuro_mrac.bag.writer" for t, _ in EDGES["neuro_mrac.nodes.recorder"])
+    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.common"])
+
+
+@pytest.mark.parametrize("layer, forbidden", [
+    ("core", {"nodes", "bag", "orchestrator", "plant_contract"}),
+    ("bag", {"nodes", "orchestrator", "plant_contract"}),
+])
+def test_lower_layers_do_not_import_upper_ones(layer, forbidden):
+    """core/ imports no ROS and no nodes/ or bag/; bag/ is storage and imports no nodes/."""
+    bad = [f"{where(m, line)} imports {t}" for m, edges in EDGES.items() if unit(m) == layer
+           for t, line in edges
+           if t.split(".")[0] in ROS or (t.startswith(NAME + ".") and unit(t) in forbidden)]
+    assert not bad, "\n".join(bad)
+
+
+def test_no_cycle_between_subpackages():
+    """the graph of subpackages and top-level modules has no cycle."""
+    graph: dict[str, dict[str, str]] = {}
+    for m, edges in EDGES.items():
+        for t, line in edges:
+            if t.startswith(NAME) and unit(t) != unit(m):
+                graph.setdefault(unit(m), {}).setdefault(unit(t), where(m, line))
+    state: dict[str, int] = {}  # 1 on the path, 2 done
+
+    def visit(u: str, stack: list[str]) -> None:
+        state[u] = 1
+        stack.append(u)
+        for v in graph.get(u, {}):
+            if state.get(v) == 1:
+                cycle = stack[stack.index(v):] + [v]
+                steps = [f"{a} -> {b} ({graph[a][b]})" for a, b in itertools.pairwise(cycle)]
+                pytest.fail("import cycle: " + "; ".join(steps))
+            if v not in state:
+                visit(v, stack)
+        stack.pop()
+        state[u] = 2
+
+    for u in sorted(graph):
+        if u not in state:
+            visit(u, [])
+
+
+def test_no_private_name_imported_across_modules():
+    """a leading-underscore name stays in its module (the listed exceptions say why)."""
+    found = {(m, name): line for m, p in MODULES.items() for name, line in private_imports(p)}
+    bad = [f"{where(m, line)} imports {name}" for (m, name), line in found.items()
+           if (m, name) not in PRIVATE_IMPORTS]
+    assert not bad, "\n".join(bad)
+    stale = set(PRIVATE_IMPORTS) - set(found)
+    assert not stale, f"no longer imported, drop from PRIVATE_IMPORTS: {sorted(stale)}"
+
+
+def test_modules_are_short():
+    """no module is over MAX_LINES lines unless LONG_MODULES says why."""
+    lengths = {str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+               for p in MODULES.values()}
+    bad = [f"{f}: {n} lines" for f, n in lengths.items()
+           if n > MAX_LINES and f not in LONG_MODULES]
+    assert not bad, "\n".join(bad) + f" (over {MAX_LINES}: split it, or say why in LONG_MODULES)"
+    short = [f for f in LONG_MODULES if lengths.get(f, 0) <= MAX_LINES]
+    assert not short, f"no longer over {MAX_LINES} lines, drop from LONG_MODULES: {short}"
