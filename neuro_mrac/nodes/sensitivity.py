@@ -12,8 +12,6 @@ from neuro_mrac import topics
 from neuro_mrac.core.sensitivity import Sensitivity
 from neuro_mrac.nodes.common import LayoutCodec, LoopNode, main_for
 
-W, C = topics.IDENTIFIER_WEIGHTS.name, topics.PLANT_COMMAND.name
-
 
 class SensitivityNode(LoopNode):
     """Adapter over ``core.sensitivity.Sensitivity``."""
@@ -33,8 +31,9 @@ class SensitivityNode(LoopNode):
         shapes = self.weights_codec.codec.shapes
         # A view into the received bytes may be misaligned, and numpy then sums the dot
         # products in another order (last-bit differences from the in-process loop).
-        weights = np.array(inputs[W], dtype=float)
-        jac = self.sens.jacobian(weights, float(inputs[C][0]), shapes)
+        weights = np.array(inputs[topics.IDENTIFIER_WEIGHTS.name], dtype=float)
+        u = float(inputs[topics.PLANT_COMMAND.name][0])
+        jac = self.sens.jacobian(weights, u, shapes)
         self.publish(topics.SENSITIVITY.name, k, (jac,))
 
 
