@@ -2,7 +2,8 @@
 
 core/ is plain numpy, nodes/ the rclpy adapters, bag/ storage. An edge of the
 graph is any import, at module top or inside a function: a function-local
-import is still a dependency, only a later one.
+import is still a dependency, only a later one (and is kept for optional
+dependencies such as rclpy and matplotlib, so the package imports without them).
 """
 
 import ast
@@ -22,6 +23,15 @@ MAX_LINES = 500
 PRIVATE_IMPORTS = {
     ("neuro_mrac.core.kernel", "neuro_mrac.core._mlp_kernel"):
         "the compiled extension, wrapped by its one public module",
+}
+
+# module -> why it imports a module of the package inside a function, not at its top.
+LOCAL_IMPORTS = {
+    "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
+    "neuro_mrac.core.config": "plants, augmented and reference import config (a cycle in core/)",
+    "neuro_mrac.nodes.common": "to be moved with the split",
+    "neuro_mrac.orchestrator": "to be moved with the split",
+    "neuro_mrac.plant_contract": "to be moved with the split",
 }
 
 # module -> why it is longer than MAX_LINES.
@@ -158,3 +168,26 @@ def test_modules_are_short():
     assert not bad, "\n".join(bad) + f" (over {MAX_LINES}: split it, or say why in LONG_MODULES)"
     short = [f for f in LONG_MODULES if lengths.get(f, 0) <= MAX_LINES]
     assert not short, f"no longer over {MAX_LINES} lines, drop from LONG_MODULES: {short}"
+
+
+def local_imports(path: Path) -> list[tuple[str, int]]:
+    """Modules of the package that ``path`` imports inside a function."""
+    out = []
+    for fn in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(NAME):
+                    out.append((node.module, node.lineno))
+                elif isinstance(node, ast.Import):
+                    out += [(a.name, node.lineno) for a in node.names if a.name.startswith(NAME)]
+    return out
+
+
+def test_package_imports_sit_at_module_top():
+    """the package's own modules are imported at module top; rclpy and the like may wait."""
+    found = {m: local_imports(p) for m, p in MODULES.items()}
+    bad = [f"{where(m, line)} imports {t} inside a function" for m, edges in found.items()
+           if m not in LOCAL_IMPORTS for t, line in edges]
+    assert not bad, "\n".join(bad) + " (move it to the top, or say why in LOCAL_IMPORTS)"
+    stale = [m for m in LOCAL_IMPORTS if not found.get(m)]
+    assert not stale, f"no function-local import left, drop from LOCAL_IMPORTS: {stale}"

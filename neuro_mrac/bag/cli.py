@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from neuro_mrac.bag.reader import read_bag
+from neuro_mrac.bag.recover import recover
 from neuro_mrac.errors import UsageError
 
 
@@ -36,8 +38,6 @@ def _fmt_duration(ns: int) -> str:
 
 def info_dict(path: str) -> dict:
     """What ``bag info`` shows, as a dict."""
-    from neuro_mrac.bag.reader import read_bag
-
     bag = read_bag(path)
     prov = dict(bag.provenance)
     duration = (bag.end_ns - bag.start_ns) if bag.start_ns is not None else 0
@@ -92,8 +92,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from neuro_mrac.bag.recover import recover
-
     try:
         result = recover(args.bag, force=args.force)
     except OSError as exc:

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from neuro_mrac import topics
+from neuro_mrac.bag.writer import BagWriter, qos_profile_dict
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.common import qos_profile, spin_with
 
@@ -57,7 +58,6 @@ def _ns(duration: Any) -> int:
 
 def offered_qos(endpoint_infos: list[Any]) -> list[dict[str, Any]]:
     """rosbag2-style QoS dicts of the publishers found on a topic."""
-    from neuro_mrac.bag.writer import qos_profile_dict
     out = []
     for info in endpoint_infos:
         q = info.qos_profile
@@ -77,8 +77,6 @@ class Recorder:
     def __init__(self, node: Any) -> None:
         from rcl_interfaces.msg import ParameterDescriptor
         from std_msgs.msg import Float64MultiArray, String
-
-        from neuro_mrac.bag.writer import BagWriter
 
         self.node = node
         self._stop = 0
@@ -171,7 +169,6 @@ class Recorder:
         except Exception:  # noqa: BLE001 - graph query failed: record the loop's QoS
             profiles = []
         if not profiles:
-            from neuro_mrac.bag.writer import qos_profile_dict
             q = self._fallback_qos
             profiles = [qos_profile_dict(q["reliability"], q["durability"], q["history"],
                                          topics.LOOP_QOS["depth"])]

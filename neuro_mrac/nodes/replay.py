@@ -32,7 +32,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from neuro_mrac import topics
+from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
+from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
+from neuro_mrac.wire import WireError, parse
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 NODE_NAME = "replay"
@@ -90,9 +93,6 @@ class Plan:
 
 def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] = ()) -> Plan:
     """Read the messages to replay from a bag (no ROS needed)."""
-    from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
-    from neuro_mrac.wire import WireError, parse
-
     locate(bag)  # one-line error for a missing or non-bag path, before any ROS start
     items: list[Item] = []
     types: dict[str, str] = {}
@@ -177,7 +177,6 @@ class Replayer:
                 Float64MultiArray, opts.await_topic, self._on_answer,
                 _qos_from([dict(topics.LOOP_QOS, depth=1000)]), raw=True)
             if opts.record:
-                from neuro_mrac.bag.writer import BagWriter
                 self.recorder = BagWriter(opts.record, extra={"source": "replay",
                                                               "replayed_bag": str(opts.bag)})
         self.ready_nodes: set[str] = set()
@@ -197,7 +196,6 @@ class Replayer:
             self.ready_nodes.add(str(info.get("node")))
 
     def _on_answer(self, raw: bytes, info: dict) -> None:
-        from neuro_mrac.wire import WireError, parse
         try:
             _, data = parse(raw)
             k = int(data[0])
