@@ -35,6 +35,7 @@ from neuro_mrac import topics
 from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
 from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.common import qos_profile
 from neuro_mrac.wire import WireError, parse
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
@@ -130,18 +131,16 @@ def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] =
 
 
 def _qos_from(profiles: list[dict[str, Any]]):  # -> rclpy.qos.QoSProfile
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    """The QoS to republish with: the first recorded profile, what it lacks as the loop's."""
     p = profiles[0] if profiles else {}
     # Discovery does not carry a remote history depth (recorded as 0/unknown): use the loop's.
-    depth = int(p.get("depth") or 0) or topics.LOOP_QOS["depth"]
-    keep_all = p.get("history") == "keep_all"
-    return QoSProfile(
-        reliability=ReliabilityPolicy.BEST_EFFORT if p.get("reliability") == "best_effort"
-        else ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if p.get("durability") == "transient_local"
-        else DurabilityPolicy.VOLATILE,
-        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
-        depth=depth)
+    return qos_profile({
+        "reliability": "best_effort" if p.get("reliability") == "best_effort" else "reliable",
+        "durability": ("transient_local" if p.get("durability") == "transient_local"
+                       else "volatile"),
+        "history": "keep_all" if p.get("history") == "keep_all" else "keep_last",
+        "depth": int(p.get("depth") or 0) or topics.LOOP_QOS["depth"],
+    })
 
 
 class ReplayError(Exception):
