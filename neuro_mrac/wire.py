@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["CDR_HEADER", "Codec", "DropCounter", "Shape", "WireError", "parse"]
+
 CDR_HEADER = b"\x00\x01\x00\x00"  # XCDR1, little endian
 _U32 = struct.Struct("<I")
 

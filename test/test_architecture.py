@@ -191,3 +191,36 @@ def test_package_imports_sit_at_module_top():
     assert not bad, "\n".join(bad) + " (move it to the top, or say why in LOCAL_IMPORTS)"
     stale = [m for m in LOCAL_IMPORTS if not found.get(m)]
     assert not stale, f"no function-local import left, drop from LOCAL_IMPORTS: {stale}"
+
+
+def public_face(path: Path) -> tuple[list[str] | None, set[str]]:
+    """A module's ``__all__`` (None without one) and the names it defines at top level."""
+    tree = ast.parse(path.read_text(), str(path))
+    names, exported = set(), None
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) \
+                and node in tree.body:
+            names.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign) and node in tree.body:
+            for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                if isinstance(t, ast.Name):
+                    names.add(t.id)
+                    if t.id == "__all__":
+                        exported = [ast.literal_eval(e) for e in node.value.elts]
+    return exported, names
+
+
+def test_a_modules_public_face_is_what_others_use():
+    """``__all__`` names what a module defines, and others import only from it."""
+    faces = {m: public_face(p) for m, p in MODULES.items()}
+    assert any(e is not None for e, _ in faces.values())
+    bad = [f"{m}.__all__ names {n}, which it does not define" for m, (e, names) in faces.items()
+           if e is not None for n in e if n not in names]
+    for m, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and faces.get(node.module, (None,))[0] \
+                    is not None and node.module != m:
+                bad += [f"{where(m, node.lineno)} imports {node.module}.{a.name}, "
+                        "not in its __all__" for a in node.names
+                        if a.name not in faces[node.module][0]]
+    assert not bad, "\n".join(bad)

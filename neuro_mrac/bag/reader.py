@@ -25,6 +25,10 @@ from neuro_mrac.errors import UsageError
 from neuro_mrac.topics import MSG_TYPE, STATUS_TYPE
 from neuro_mrac.wire import WireError, parse
 
+__all__ = ["Bag", "MCAP_MAGIC", "RawScan", "TopicData", "channel_qos", "decode_string", "iter_raw",
+           "load_metadata_yaml", "locate", "provenance_of", "read_bag", "resolve_topic",
+           "sample_time_of", "scan"]
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 

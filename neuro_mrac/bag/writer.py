@@ -32,6 +32,10 @@ from neuro_mrac import __version__
 from neuro_mrac.errors import UsageError
 
 ROSBAG2_VERSION = 9
+__all__ = ["BagWriter", "PROVENANCE_RECORD", "RMW_DURATION_INFINITE_NS", "bag_metadata",
+           "dump_qos_profiles", "message_definition", "qos_profile_dict",
+           "serialized_metadata", "type_description_hash", "write_metadata_yaml"]
+
 STORAGE_ID = "mcap"
 SERIALIZATION = "cdr"
 SCHEMA_ENCODING = "ros2msg"
