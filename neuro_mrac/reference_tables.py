@@ -43,7 +43,7 @@ def render_tables() -> str:
             f"| `{topics.GRAPH_READY}` | every node, the recorder | orchestrator | "
             "`{node, ready, pid, pubs: {topic: matched subscribers}, subs: {topic: matched "
             "publishers}}`, re-sent when a count changes |",
-            f"| `{common.GRAPH_START}` | orchestrator | plant_sim | `{{start: true, samples}}` |",
+            f"| `{topics.GRAPH_START}` | orchestrator | plant_sim | `{{start: true, samples}}` |",
             f"| `{topics.GRAPH_STATUS}` | plant_sim | orchestrator, recorder | 5 Hz `{{k, "
             "samples, done, mode, deadline_misses, wall_s, samples_per_s}`; the last has "
             "`done: true`, `produced`, `jitter`, `failure` |", ""]

@@ -11,7 +11,7 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.reference import ReferenceModel
-from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
+from neuro_mrac.nodes.common import LoopNode, main_for, samples_of
 
 LOOKAHEAD = 2
 # Samples published back to back (each its own message): the subscribers then take
@@ -40,7 +40,7 @@ class ReferenceModelNode(LoopNode):
         self.add_output(topics.REFERENCE)
         # On the start signal, the first samples go out beside y(0): sample 0 is then
         # not one hop longer than the others.
-        self.add_control(GRAPH_START, lambda data: self._publish_to(LOOKAHEAD))
+        self.add_control(topics.GRAPH_START, lambda data: self._publish_to(LOOKAHEAD))
 
     def _publish_to(self, last: int) -> None:
         last = min(last, self.n - 1)
