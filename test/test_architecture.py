@@ -76,15 +76,30 @@ def imports(path: Path) -> list[tuple[str, int]]:
 
 
 def private_imports(path: Path) -> list[tuple[str, int]]:
-    """Names with a leading underscore that ``path`` imports from another module."""
+    """Names with a leading underscore that ``path`` takes from another module.
+
+    Imported (``from m import _x``, ``import m._x``) or reached as an attribute
+    of an imported module of the package (``m._x``).
+    """
     out = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    modules: dict[str, str] = {}  # local name -> package module it is bound to
+    tree = ast.parse(path.read_text(), str(path))
+    for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(NAME):
             out += [(f"{node.module}.{a.name}", node.lineno) for a in node.names
                     if a.name.startswith("_") and not a.name.startswith("__")]
+            modules.update({a.asname or a.name: f"{node.module}.{a.name}" for a in node.names
+                            if is_module(f"{node.module}.{a.name}")})
         elif isinstance(node, ast.Import):
             out += [(a.name, node.lineno) for a in node.names if a.name.startswith(NAME)
                     and any(p.startswith("_") for p in a.name.split("."))]
+            modules.update({a.asname: a.name for a in node.names
+                            if a.name.startswith(NAME) and a.asname})
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id in modules and node.attr.startswith("_") \
+                and not node.attr.startswith("__"):
+            out.append((f"{modules[node.value.id]}.{node.attr}", node.lineno))
     return out
 
 
