@@ -32,14 +32,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from neuro_mrac import topics
+from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
+from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.common import qos_profile
+from neuro_mrac.wire import WireError, parse
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
 
 
-def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by ``neuro-mrac replay`` and ``ros2 run neuro_mrac replay``."""
     parser.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
     parser.add_argument("--rate", type=float, default=1.0,
@@ -90,9 +94,6 @@ class Plan:
 
 def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] = ()) -> Plan:
     """Read the messages to replay from a bag (no ROS needed)."""
-    from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
-    from neuro_mrac.wire import WireError, parse
-
     locate(bag)  # one-line error for a missing or non-bag path, before any ROS start
     items: list[Item] = []
     types: dict[str, str] = {}
@@ -130,18 +131,16 @@ def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] =
 
 
 def _qos_from(profiles: list[dict[str, Any]]):  # -> rclpy.qos.QoSProfile
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    """The QoS to republish with: the first recorded profile, what it lacks as the loop's."""
     p = profiles[0] if profiles else {}
     # Discovery does not carry a remote history depth (recorded as 0/unknown): use the loop's.
-    depth = int(p.get("depth") or 0) or topics.LOOP_QOS["depth"]
-    keep_all = p.get("history") == "keep_all"
-    return QoSProfile(
-        reliability=ReliabilityPolicy.BEST_EFFORT if p.get("reliability") == "best_effort"
-        else ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if p.get("durability") == "transient_local"
-        else DurabilityPolicy.VOLATILE,
-        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
-        depth=depth)
+    return qos_profile({
+        "reliability": "best_effort" if p.get("reliability") == "best_effort" else "reliable",
+        "durability": ("transient_local" if p.get("durability") == "transient_local"
+                       else "volatile"),
+        "history": "keep_all" if p.get("history") == "keep_all" else "keep_last",
+        "depth": int(p.get("depth") or 0) or topics.LOOP_QOS["depth"],
+    })
 
 
 class ReplayError(Exception):
@@ -177,7 +176,6 @@ class Replayer:
                 Float64MultiArray, opts.await_topic, self._on_answer,
                 _qos_from([dict(topics.LOOP_QOS, depth=1000)]), raw=True)
             if opts.record:
-                from neuro_mrac.bag.writer import BagWriter
                 self.recorder = BagWriter(opts.record, extra={"source": "replay",
                                                               "replayed_bag": str(opts.bag)})
         self.ready_nodes: set[str] = set()
@@ -197,7 +195,6 @@ class Replayer:
             self.ready_nodes.add(str(info.get("node")))
 
     def _on_answer(self, raw: bytes, info: dict) -> None:
-        from neuro_mrac.wire import WireError, parse
         try:
             _, data = parse(raw)
             k = int(data[0])
@@ -389,7 +386,7 @@ def main(args: list[str] | None = None) -> None:
 
     argv = list(sys.argv if args is None else args)
     parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
-    add_replay_arguments(parser)
+    add_arguments(parser)
     opts = parser.parse_args(remove_ros_args(argv)[1:])
     try:
         sys.exit(run(opts, argv))
