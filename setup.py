@@ -26,6 +26,7 @@ package_name = 'neuro_mrac'
 # executable name -> module providing main(); one source of truth for the launchers.
 NODE_EXECUTABLES = {
     'plant_sim': 'neuro_mrac.nodes.plant_sim',
+    'plant_hw': 'neuro_mrac.nodes.plant_hw',
     'reference_model': 'neuro_mrac.nodes.reference_model',
     'identifier': 'neuro_mrac.nodes.identifier',
     'controller': 'neuro_mrac.nodes.controller',
@@ -89,7 +90,10 @@ setup(
                       'matplotlib>=3.7', 'setuptools'],
     extras_require={
         'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
-        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros'],
+        # device drivers of plant_hw (Modbus, serial line); the tests use them too
+        'hardware': ['pymodbus==3.11.4', 'pyserial==3.5'],
+        'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros',
+                 'pymodbus==3.11.4', 'pyserial==3.5'],
     },
     zip_safe=False,
     maintainer='neuro_mrac maintainers',

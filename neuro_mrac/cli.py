@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("neuro_mrac.bag.replay", "republish a recorded bag on its topics"),
     "report": ("neuro_mrac.bag.report", "metrics and plots from a bag alone"),
     "check-plant": ("neuro_mrac.plant_contract", "run the plant contract test against a node"),
+    "rig-sim": ("neuro_mrac.hardware.rig_sim", "serve a simulated plant over Modbus or a "
+                "serial line (rehearse the hardware swap)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130

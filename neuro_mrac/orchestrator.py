@@ -47,6 +47,7 @@ PACKAGE = "neuro_mrac"
 LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
               "sensitivity")
 RECORDER = "recorder"
+HARDWARE_PLANT = "plant_hw"     # stands in for plant_sim with `plant: hardware`
 DOMAIN_RANGE = range(50, 100)   # picked when none is given; tests use their own ranges
 LOCK_DIR = Path("/tmp/neuro_mrac-domains")  # fixed: every run on the host must see the same
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
@@ -60,8 +61,8 @@ CAPTURE_TOPICS = tuple(t for t in topics.DATA_TOPICS if t is not topics.IDENTIFI
 
 # Stop order: what drives the actuator first, so the plant never sees a command after
 # it stopped; the recorder last, so it records the plant's safe-stop report.
-STOP_ORDER = (("controller",), LOOP_NODES, (RECORDER,))
-FAILURE_STOP_ORDER = (("controller",), LOOP_NODES + (RECORDER,))
+STOP_ORDER = (("controller",), LOOP_NODES + (HARDWARE_PLANT,), (RECORDER,))
+FAILURE_STOP_ORDER = (("controller",), LOOP_NODES + (HARDWARE_PLANT, RECORDER))
 # Learner failures a node reports in its stats (the divergence guards of core/).
 NODE_FAILURE_KEYS = (("controller", "controller_failure"), ("identifier", "identifier_failure"))
 
@@ -157,6 +158,9 @@ def main(args: argparse.Namespace) -> NoReturn:
                                    ("mode", args.mode), ("pipelined", args.pipelined))
                  if v is not None}
     config = load_config(args.config, overrides)
+    if config.experiment["plant"] == "hardware" and config.experiment["mode"] != "realtime":
+        raise UsageError(f"{args.config}: plant: hardware runs in realtime mode only "
+                         f"(mode is {config.experiment['mode']})")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
     for p in args.param:
@@ -283,7 +287,7 @@ def niceness_of(name: str, pipelined: bool) -> int:
     env = os.environ.get("NEURO_MRAC_NICE", "")
     if not env.isdigit() or int(env) == 0:
         return 0   # off by default: no measurable gain here, and a starved recorder lags
-    critical = {"plant_sim", "controller"} | (set() if pipelined else
+    critical = {"plant_sim", HARDWARE_PLANT, "controller"} | (set() if pipelined else
                                                {"identifier", "sensitivity"})
     return 0 if name in critical else int(env)
 
@@ -552,7 +556,9 @@ class Run:
         self.samples = self.config.samples
         self.external_plant = exp["plant"] == "external"
         self.record = bool(exp["record"]) and not self.args.no_bag
-        self.nodes = [n for n in LOOP_NODES if not (self.external_plant and n == "plant_sim")]
+        self.hardware_plant = exp["plant"] == "hardware"
+        self.nodes = [self.node_of(n) for n in LOOP_NODES
+                      if not (self.external_plant and n == "plant_sim")]
         self.graph = self.nodes + ([RECORDER] if self.record else [])
         self.capture: LiveCapture | None = None
         if self.args.trajectory or not (self.record and BagSource.available()):
@@ -566,8 +572,12 @@ class Run:
         if prio is None:
             prio = DEFAULT_RT_PRIORITY if exp["mode"] == "realtime" else 0
         self.rt_priority = prio if rt_permitted(prio) else 0
-        self.rt_nodes = {"plant_sim", "controller", "augmented_output"} | (
+        self.rt_nodes = {"plant_sim", HARDWARE_PLANT, "controller", "augmented_output"} | (
             set() if exp["pipelined"] else {"identifier", "sensitivity"})
+
+    def node_of(self, role: str) -> str:
+        """The node that plays a contract role (``plant_sim``: plant_hw on hardware)."""
+        return HARDWARE_PLANT if role == "plant_sim" and self.hardware_plant else role
 
     # ------------------------------------------------------------ commands
     def node_command(self, prefix: Path, exe: str) -> list[str]:
@@ -632,7 +642,7 @@ class Run:
         node = getattr(self, "node", None)
         out = {}
         for t in topics.DATA_TOPICS:
-            names = {s for s in t.subscribers if s in subs}
+            names = {self.node_of(s) for s in t.subscribers if self.node_of(s) in subs}
             n = len(names)
             if self.external_plant and "plant_sim" in t.subscribers:
                 n += 1
@@ -663,7 +673,7 @@ class Run:
             if unseen:
                 problems.append(f"{t}: no subscription of {', '.join(sorted(unseen))} "
                                 "discovered yet")
-            pub = topics.TOPICS_BY_NAME[t].publisher
+            pub = self.node_of(topics.TOPICS_BY_NAME[t].publisher)
             rep = self.reports.get(pub)
             if rep is None or "pubs" not in rep:
                 continue
@@ -970,13 +980,15 @@ class Run:
             "rt_priority": {n: self.rt_priority for n in self.rt_nodes
                             if n in self.graph} if self.rt_priority else None,
         }
+        # device transactions of plant_hw: latency per read/write, faults, reconnects
+        out["plant_io"] = (stats.get(HARDWARE_PLANT) or {}).get("io")
         out["dropped_messages"] = {n: s["dropped"] for n, s in stats.items()
                                    if s and s.get("dropped")}
         recorded = (stats.get(RECORDER) or {}).get("recorded", {}) if self.record else {}
         recorded = {k.lstrip("/"): v for k, v in recorded.items()}
         per_topic = {}
         for t in topics.DATA_TOPICS:
-            pub_stats = stats.get(t.publisher) or {}
+            pub_stats = stats.get(self.node_of(t.publisher)) or {}
             per_topic[t.name] = {"published": (pub_stats.get("published") or {}).get(t.name),
                                  "recorded": recorded.get(t.name) if self.record else None}
             if self.capture is not None and t in CAPTURE_TOPICS:
@@ -1041,6 +1053,11 @@ def format_run_summary(summary: dict[str, Any]) -> str:
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third"):
         if key in summary:
             head[key] = summary[key]
+    io = summary.get("plant_io") or {}
+    if io.get("read"):
+        head["device_read_ms"] = f"p50 {io['read']['p50_ms']:.2f}, p99 {io['read']['p99_ms']:.2f}"
+        head["device_write_ms"] = (f"p50 {io['write']['p50_ms']:.2f}, p99 "
+                                   f"{io['write']['p99_ms']:.2f}")
     head.update(deadline_misses=summary.get("deadline_misses"), dropped_messages=dropped,
                 messages_recorded=f"{recorded} of {published}" if summary.get("bag") else
                 "not recorded", data_lost=", ".join(summary.get("data_lost") or []) or "none",

@@ -92,6 +92,16 @@ _ROBUST_COMMON = {
                        "above this, is a failure (0 disables)", 0.0, 1e300),
 }
 
+# What every plant node (plant_sim, plant_hw) reads besides the shared values.
+_PLANT_CONTRACT = {
+    "autostart": _p(False, "lockstep: start publishing y(0) once every link of this node "
+                    "matched, without waiting for graph/start (for ros2 run)"),
+    "watchdog_timeout": _p(0.5, "seconds without a valid command before the plant "
+                           "applies safe_command until commands return (realtime: "
+                           "steps with it; lockstep: holds it as the applied command "
+                           "and reports it; 0 disables)", 0.0, 1e3),
+}
+
 SCHEMA: dict[str, dict[str, Param]] = {
     "plant_sim": {
         "model": _p("example1", "built-in plant (" + ", ".join(PLANT_MODELS) + ") or a user "
@@ -109,12 +119,44 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          1e-6, 1e3),
         "capacity": _p(10.0, "two_tank_rig: fill-tank capacity (gallons)", 1e-6, 1e9),
         "dead_band": _p(1.0, "two_tank_rig: DC pump dead band (V)", 0.0, 10.0),
-        "autostart": _p(False, "lockstep: start publishing y(0) once every link of this node "
-                        "matched, without waiting for graph/start (for ros2 run)"),
-        "watchdog_timeout": _p(0.5, "seconds without a valid command before the plant "
-                               "applies safe_command until commands return (realtime: "
-                               "steps with it; lockstep: holds it as the applied command "
-                               "and reports it; 0 disables)", 0.0, 1e3),
+        **_PLANT_CONTRACT,
+        **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
+                                  "safe_command")},
+    },
+    "plant_hw": {
+        "driver": _p("modbus", "device driver: modbus, serial (built in) or a user driver "
+                     "'package.module:Class' (doc/hardware.md)"),
+        "io_timeout": _p(0.05, "seconds one device transaction (read or write) may take before "
+                         "it is a fault", 1e-4, 60.0),
+        "reconnect_retries": _p(0, "reconnect policy: reconnect attempts after a device fault "
+                                "before the run fails (0: the first fault fails it)", 0, 1000),
+        "reconnect_backoff": _p(0.1, "reconnect policy: seconds before the first attempt, "
+                                "doubled after each failed one", 0.0, 60.0),
+        "max_missed_samples": _p(0, "reconnect policy: consecutive samples without a device "
+                                 "reading tolerated (each publishes the last reading, "
+                                 "u_applied = safe_command) before the run fails", 0, 10**6),
+        "modbus_transport": _p("tcp", "modbus: tcp (modbus_host, modbus_port) or rtu "
+                               "(serial_device, serial_baudrate)", choices=("tcp", "rtu")),
+        "modbus_host": _p("127.0.0.1", "modbus tcp: the device's address"),
+        "modbus_port": _p(502, "modbus tcp: the device's port", 1, 65535),
+        "modbus_unit": _p(1, "modbus: device (unit) id of an entry without unit=", 0, 247),
+        "outputs": _p([""], "modbus: register map of y, one 'key=value ...' entry per output "
+                      "(table=input|holding address type=int16|uint16|int32|uint32|float32 "
+                      "word_order scale offset unit min max)"),
+        "inputs": _p([""], "modbus: register map of u, one entry per actuator (table=holding "
+                     "as outputs, or table=coil with on_below|on_above; safe= required)"),
+        "serial_device": _p("/dev/ttyUSB0", "serial, modbus rtu: the serial port"),
+        "serial_baudrate": _p(115200, "serial, modbus rtu: baud rate", 50, 10**7),
+        "line_terminator": _p("\\n", "serial: end of every line (escapes such as \\n, \\r\\n)"),
+        "read_request": _p("R", "serial: the line that asks for y"),
+        "read_response": _p("Y {y}", "serial: the answer's format, {y} (or {y0}, {y1}, ...) a "
+                            "number"),
+        "write_request": _p("U {u:.4f}", "serial: the line that sets u ({u} or {u0}, ...; "
+                            "Python format spec)"),
+        "write_response": _p("OK", "serial: the acknowledgement of a write"),
+        "driver_args": _p([""], "a user driver's own settings, 'key=value' strings "
+                          "(neuro_mrac.hardware.driver.parse_fields)"),
+        **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
                                   "safe_command")},
     },
@@ -247,8 +289,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                   "safe_command")},
     },
     "orchestrator": {
-        "plant": _p("sim", "sim: start plant_sim; external: wait for a plant that honours the "
-                    "plant topics", choices=("sim", "external")),
+        "plant": _p("sim", "sim: start plant_sim; hardware: start plant_hw (its driver in the "
+                    "plant_hw section); external: wait for a plant that honours the plant "
+                    "topics", choices=("sim", "hardware", "external")),
         "record": _p(True, "record every run to a bag"),
         "bag_dir": _p("bags", "directory the bags are written under"),
         "ready_timeout": _p(20.0, "seconds to wait for every link of the graph to match",
@@ -290,6 +333,10 @@ def check_value(where: str, name: str, spec: Param, value: Any) -> Any:
             raise ConfigError(f"{where}: '{name}' must be one of {', '.join(spec.choices)}; "
                               f"got {value!r}")
         return value
+    elif kind is list and spec.default and isinstance(spec.default[0], str):
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{where}: '{name}' must be a list of strings, got {value!r}")
+        return list(value)
     elif kind is list:
         if not isinstance(value, list | tuple) or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) for v in value):

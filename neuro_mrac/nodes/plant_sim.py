@@ -1,279 +1,35 @@
 """plant_sim: the simulated plant; in realtime mode it is also the loop's clock.
 
-lockstep: on ``graph/start`` (or at once with ``autostart``) publish y(0); then
-y(k+1) as soon as u(k) arrives, until the run's N samples are out.
-realtime: sample on a wall-clock schedule k*Ts; a u(k) not there by sample
-k+1 is not waited for (the last command is held and a deadline miss counted),
-and the publishing jitter against the schedule is recorded.
-Both modes: no valid command for ``watchdog_timeout`` s engages the watchdog
-(safe_command becomes the applied command, reported once in the log, on
-``graph/status`` and in the stats) until commands return; the end of the run
-and any shutdown apply safe_command too (doc/plant_contract.md).
+The contract (start, lockstep and realtime sampling, limits, invalid commands,
+watchdog, status, safe stop) is :class:`neuro_mrac.nodes.plant.PlantNode`; this
+node only steps a ``core.plants`` model once per sample.
 """
 
 from __future__ import annotations
 
-import math
-import time
-from typing import Any
-
-import numpy as np
-
-from neuro_mrac import topics
 from neuro_mrac.core import seeds
-from neuro_mrac.core.loop import RUNAWAY_LIMIT
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
-
-STATUS_PERIOD_S = 0.2
-WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
-SAFE_STOP_ACK_S = 0.5     # at shutdown, wait this long for the safe-stop report to be acked
+from neuro_mrac.nodes.common import main_for
+from neuro_mrac.nodes.plant import PlantNode
 
 
-def jitter_summary(jitter_s: list[float]) -> dict[str, float]:
-    """p50/p99/max of the sampling lateness, in milliseconds."""
-    if not jitter_s:
-        return {"p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-    a = np.asarray(jitter_s) * 1e3
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max())}
-
-
-class PlantSimNode(LoopNode):
-    """Publishes plant/output, applies plant/command, reports progress on graph/status."""
+class PlantSimNode(PlantNode):
+    """The simulated plant: a core.plants model stepped once per sample."""
 
     NAME = "plant_sim"
 
-    def setup(self) -> None:
-        """Build the plant block and its links."""
+    def open_plant(self) -> None:
+        """The model named by ``model``, with the plant's own seeded generator."""
         p = self.params
         self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
-        self.n = samples_of(p)
-        self.ts = float(p["sample_time"])
-        self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
-        self.safe_command = float(p["safe_command"])
-        self.watchdog = float(p["watchdog_timeout"])
-        self.add_input(topics.PLANT_COMMAND, aligned=False)
-        self.add_output(topics.PLANT_OUTPUT)
-        self.status_pub = self.node.create_publisher(self._string, topics.GRAPH_STATUS,
-                                                     self.ready_qos)
-        self.add_control(GRAPH_START, self._on_start)
-        self.started = False
-        self.done = False
-        self.k = 0                 # index of the last output published
-        self.u_held = 0.0          # the command applied over [k-1, k)
-        self.pending: dict[int, float] = {}
-        self.misses = 0
-        self.miss_samples: list[int] = []   # the first misses, to see where they cluster
-        self.clipped = 0
-        self.jitter: list[float] = []
-        self.t_start = self.t_end = 0.0
-        self.last_command_t = 0.0
-        # Watchdog (as a hardware driver has): no valid command for watchdog_timeout s
-        # -> safe_command is the applied command until commands return.
-        self.watchdog_engaged = False
-        self.watchdog_engagements = 0
-        self.watchdog_latency_s: list[float] = []   # last command -> engagement, per event
-        self.safe_stop: dict[str, Any] | None = None
-        if self.watchdog > 0:
-            self.every(min(WATCHDOG_POLL_S, self.watchdog / 4), self._check_watchdog)
-        self.every(STATUS_PERIOD_S, self._status)
-        self.last_progress_t = time.monotonic()
-        self._stall_logged = -1
-        self.every(0.5, self._check_command_stall)
-        if p["autostart"]:
-            self.every(0.1, self._autostart)
 
-    # ------------------------------------------------------------ start / end
-    def _autostart(self) -> None:
-        if not self.started and self.is_ready(*self.match_counts()):
-            self.log.info("autostart: every link matched")
-            self._begin()
+    def plant_reset(self) -> float:
+        """y(0) of the model."""
+        return float(self.plant.reset())
 
-    def _on_start(self, data: dict[str, Any]) -> None:
-        if not self.started:
-            self._begin()
-
-    def _begin(self) -> None:
-        self.started = True
-        y0 = float(self.plant.reset())
-        self.t_start = self.last_command_t = time.monotonic()
-        if self.mode == "realtime":
-            self._tick_entry = self.every(self.ts, self._tick, start=self.t_start)
-            self._emit(0, y0, 0.0, self.t_start)
-        else:
-            self._emit(0, y0, 0.0, None)
-
-    def _emit(self, k: int, y: float, u_applied: float, scheduled: float | None) -> None:
-        self.k = k
-        self.last_progress_t = time.monotonic()
-        self.publish(topics.PLANT_OUTPUT.name, k, (y, u_applied))
-        if scheduled is not None:
-            self.jitter.append(time.monotonic() - scheduled)
-        if not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT:
-            self._finish(f"plant output ran away at sample {k} (y = {y!r})")
-
-    def _finish(self, failure: str | None = None) -> None:
-        if self.done:
-            return
-        self.done = True
-        self.t_end = time.monotonic()
-        if self.mode == "realtime":
-            self._periodic.remove(self._tick_entry)
-        if failure:
-            self.failure = failure
-            self.log.error(failure)
-        self.u_held = self.safe_command   # the run is over: nothing may stay switched on
-        self._status()
-
-    # ------------------------------------------------------------ commands
-    def _command_value(self, u: float) -> float:
-        if not self.u_min <= u <= self.u_max:
-            self.clipped += 1
-            u = min(self.u_max, max(self.u_min, u))
-        return u
-
-    def on_message(self, name: str, k: int, payload: np.ndarray) -> None:
-        """u(k) from the controller."""
-        if not self.started or self.done:
-            self.drop(name, "not_running", f"command for sample {k} outside the run")
-            return
-        if self.mode == "realtime":
-            if k < self.k:
-                self.drop(name, "late", f"command for sample {k} arrived after sample "
-                                        f"{k + 1} was taken")
-            elif k > self.k or k in self.pending:
-                self.drop(name, "stale" if k in self.pending else "future",
-                          f"command for sample {k}, plant at sample {self.k}")
-            else:
-                self.pending[k] = self._command_value(float(payload[0]))
-                self._command_arrived()
-            return
-        if k != self.k:
-            self.drop(name, "stale" if k < self.k else "future",
-                      f"command for sample {k}, plant waits for {self.k}")
-            return
-        u = self._command_value(float(payload[0]))
-        self.u_held = u
-        self._command_arrived()
-        if k >= self.n - 1:
-            self._finish()
-            return
-        y = float(self.plant.step(u))
-        self._emit(k + 1, y, u, None)
-
-    def _tick(self) -> None:
-        """Realtime: take every sample that is due (catching up after an overrun)."""
-        now = time.monotonic()
-        while not self.done and self.t_start + (self.k + 1) * self.ts <= now:
-            k = self.k
-            u = self.pending.pop(k, None)
-            if u is None:
-                self.misses += 1
-                if len(self.miss_samples) < 100:
-                    self.miss_samples.append(k)
-                self._check_watchdog()
-                u = self.safe_command if self.watchdog_engaged else self.u_held
-            self.u_held = u
-            if k >= self.n - 1:
-                self._finish()
-                return
-            y = float(self.plant.step(u))
-            self._emit(k + 1, y, u, self.t_start + (k + 1) * self.ts)
-
-    # ------------------------------------------------------------ watchdog / safe stop
-    def _check_watchdog(self) -> None:
-        """Engage when no valid command came for watchdog_timeout s during the run."""
-        if self.watchdog <= 0 or self.watchdog_engaged or not self.started or self.done:
-            return
-        silent = time.monotonic() - self.last_command_t
-        if silent <= self.watchdog:
-            return
-        self.watchdog_engaged = True
-        self.watchdog_engagements += 1
-        self.watchdog_latency_s.append(silent)
-        # realtime: the next samples step with it; lockstep: held as the applied command
-        # (a lockstep plant steps only on a command, but a driver's output stays on).
-        self.u_held = self.safe_command
-        if self.watchdog_engagements == 1:
-            self.log.warning(f"watchdog: no valid {topics.PLANT_COMMAND.name} for "
-                             f"{silent:.3f} s (timeout {self.watchdog:g} s) at sample "
-                             f"{self.k}: applying safe_command = {self.safe_command:g} "
-                             "(further engagements are only counted)")
-        self._status()
-
-    def _command_arrived(self) -> None:
-        """A valid command: feed the watchdog, release it if it was engaged."""
-        self.last_command_t = time.monotonic()
-        if self.watchdog_engaged:
-            self.watchdog_engaged = False
-            if self.watchdog_engagements == 1:
-                self.log.info(f"watchdog: commands resumed at sample {self.k}")
-            self._status()
-
-    def spin(self) -> None:
-        """Spin; whatever ends it (end of run, SIGINT, SIGTERM, an error), stop safe."""
-        try:
-            super().spin()
-        finally:
-            self._stop_safe()
-
-    def _stop_safe(self) -> None:
-        """Apply safe_command and say so: one log line, graph/status, the final stats."""
-        self.u_held = self.safe_command
-        self.safe_stop = {"u_applied": self.safe_command, "k": self.k, "started": self.started}
-        self.log.info(f"stopping: applied safe_command = {self.safe_command:g}")
-        report = {"node": self.NAME, "event": "safe_stop", "k": self.k, "done": self.done,
-                  "samples": self.n, "u_applied": self.safe_command, "safe": True}
-        try:
-            self.publish_json(self.status_pub, report)
-            self.status_pub.wait_for_all_acked(
-                self._rclpy.duration.Duration(seconds=SAFE_STOP_ACK_S))
-        except Exception as exc:  # noqa: BLE001 - the context may already be shut down
-            self.log.warning(f"safe-stop report not sent: {exc}")
-
-    def _check_command_stall(self) -> None:
-        if self.mode != "lockstep" or not self.started or self.done:
-            return
-        waited = time.monotonic() - self.last_progress_t
-        if waited >= self.stall_timeout and self._stall_logged != self.k:
-            self._stall_logged = self.k
-            self.log.error(f"stalled: sample {self.k} has waited {waited:.1f} s for "
-                           f"{topics.PLANT_COMMAND.name}[{self.k}]")
-
-    # ------------------------------------------------------------ reporting
-    def _status(self) -> None:
-        if not self.started:
-            return
-        end = self.t_end if self.done else time.monotonic()
-        wall = max(end - self.t_start, 1e-9)
-        samples = self.k + 1
-        report = {"node": self.NAME, "k": self.k, "samples": self.n, "done": self.done,
-                  "mode": self.mode, "deadline_misses": self.misses,
-                  "wall_s": wall, "samples_per_s": samples / wall,
-                  "u_applied": self.u_held, "watchdog": self.watchdog_engaged,
-                  "watchdog_engagements": self.watchdog_engagements,
-                  "safe": self.watchdog_engaged or self.done}
-        if self.done:
-            report.update(produced=samples, failure=self.failure,
-                          jitter=jitter_summary(self.jitter), clipped_commands=self.clipped)
-        self.publish_json(self.status_pub, report)
-
-    def stats(self) -> dict[str, Any]:
-        """Counters plus deadline misses and jitter."""
-        out = super().stats()
-        if self.started:
-            wall = max((self.t_end if self.done else time.monotonic()) - self.t_start, 1e-9)
-            out.update(wall_s=wall, samples_per_s=(self.k + 1) / wall)
-        out.update(deadline_misses=self.misses, missed_samples=self.miss_samples,
-                   jitter=jitter_summary(self.jitter),
-                   samples=self.k + 1 if self.started else 0, done=self.done,
-                   clipped_commands=self.clipped,
-                   watchdog={"timeout_s": self.watchdog, "engagements": self.watchdog_engagements,
-                             "latency_s": self.watchdog_latency_s[:100],
-                             "engaged": self.watchdog_engaged},
-                   safe_stop=self.safe_stop)
-        return out
+    def plant_step(self, u: float) -> float:
+        """One model step."""
+        return float(self.plant.step(u))
 
 
 def main(args: list[str] | None = None) -> None:

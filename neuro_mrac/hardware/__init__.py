@@ -1,0 +1,1 @@
+"""Device drivers behind the plant contract (``plant_hw``), and the rig simulator."""

@@ -1,0 +1,100 @@
+"""The driver API: what ``plant_hw`` needs of a device, nothing about ROS or timing.
+
+A driver is a small class named in the config (``plant_hw: driver:``) either by a
+built-in short name (``modbus``, ``serial``) or as ``package.module:Class``::
+
+    class MyDriver:
+        def open(self, params: dict) -> None: ...      # connect; params = the plant_hw section
+        def read(self) -> numpy.ndarray: ...           # y, shape (n,), the plant's units
+        def write(self, u: numpy.ndarray) -> None: ... # u, shape (r,), already clamped
+        def write_safe(self) -> None: ...              # every actuator to its safe state
+        def close(self) -> None: ...                   # release the device
+
+Every method raises (any exception; :class:`DeviceError` by convention, with a
+message naming what failed) on a device fault, and none sleeps to pace the loop:
+``plant_hw`` owns the clock, the watchdog, the limits and the reconnect policy.
+Today's loop is single-input single-output (n = r = 1); the shapes are arrays so a
+multi-variable plant fits the same API.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from neuro_mrac.errors import UsageError
+
+BUILT_IN = {
+    "modbus": "neuro_mrac.hardware.modbus:ModbusDriver",
+    "serial": "neuro_mrac.hardware.serial_line:SerialDriver",
+}
+METHODS = ("open", "read", "write", "write_safe", "close")
+
+
+class DeviceError(Exception):
+    """A device fault (no answer, a bad answer, a lost connection): the message says which."""
+
+
+@runtime_checkable
+class Driver(Protocol):
+    """The five methods ``plant_hw`` calls."""
+
+    def open(self, params: dict[str, Any]) -> None:
+        """Connect to the device."""
+        ...
+
+    def read(self) -> np.ndarray:
+        """The measured outputs y, shape (n,)."""
+        ...
+
+    def write(self, u: np.ndarray) -> None:
+        """Drive the actuators with u, shape (r,)."""
+        ...
+
+    def write_safe(self) -> None:
+        """Put every actuator in its safe state."""
+        ...
+
+    def close(self) -> None:
+        """Release the device."""
+        ...
+
+
+def load_driver(spec: str) -> Driver:
+    """An instance of the driver named by ``spec`` (a short name or ``module:Class``).
+
+    Raises
+    ------
+    UsageError
+        Unknown name, module not importable, class missing or lacking a method.
+    """
+    target = BUILT_IN.get(spec, spec)
+    if ":" not in target:
+        raise UsageError(f"plant_hw: 'driver' = {spec!r} is neither a built-in driver "
+                         f"({', '.join(BUILT_IN)}) nor 'package.module:Class'")
+    module_name, _, cls_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise UsageError(f"plant_hw: cannot import driver module {module_name!r}: {exc}"
+                         ) from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise UsageError(f"plant_hw: module {module_name!r} has no class {cls_name!r}")
+    missing = [m for m in METHODS if not callable(getattr(cls, m, None))]
+    if missing:
+        raise UsageError(f"plant_hw: driver {spec!r} lacks {', '.join(missing)}()")
+    return cls()
+
+
+def parse_fields(entry: str, where: str) -> dict[str, str]:
+    """``"key=value key=value"`` (one register-map or driver_args entry) as a dict."""
+    out: dict[str, str] = {}
+    for token in entry.split():
+        key, sep, value = token.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{where}: {token!r} in {entry!r} is not key=value")
+        out[key] = value
+    return out

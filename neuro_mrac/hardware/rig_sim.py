@@ -1,0 +1,472 @@
+"""``neuro-mrac rig-sim``: the config's simulated plant served over a real device protocol.
+
+Rehearse the swap to hardware on one machine: the rig simulator runs the
+``plant_sim`` section's model (``two_tank_rig`` for the two-tank rig) in real time on
+its own clock (one model step every ``sample_time``, applying what its actuators hold),
+and serves it
+
+* over Modbus TCP (``--modbus HOST:PORT``, a pymodbus server) with the register map
+  of the config's ``plant_hw`` section (``outputs``: y encoded into its input or
+  holding registers; ``inputs``: the holding registers and coils the driver writes,
+  read back into u as ``neuro_mrac.hardware.registers.command_of`` says), or
+* over a serial line (``--serial DEVICE``, or ``--serial pty`` to create a pty pair and
+  print the slave's path) with the ASCII line protocol of the ``plant_hw`` section.
+
+Like an I/O module it has a communication watchdog (``--comm-watchdog``): no request
+served for that long puts its actuators in their safe state. Faults can be injected,
+from stdin (one word a line) or scheduled with ``--fault KIND@T[+D]`` (T seconds after
+the first request, for D seconds): ``mute`` (stop answering), ``nan`` and ``range``
+(outputs read NaN or far out of range), ``garbage`` (serial: malformed lines), ``drop``
+(Modbus: close every client connection), ``clear``. ``--state FILE`` keeps a JSON
+snapshot (what the actuators last received and when, the faults injected, the level),
+rewritten every 50 ms and at exit, so a test can prove the pumps are off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import os
+import re
+import select
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac.errors import UsageError
+
+FAULTS = ("mute", "nan", "range", "garbage", "drop", "clear")
+STATE_PERIOD_S = 0.05
+OUT_OF_RANGE = 1.0e6      # what a `range` fault makes an output read (plant units)
+HISTORY = 400             # actuator changes kept in the state file
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``neuro-mrac rig-sim``."""
+    parser.add_argument("config", metavar="CONFIG", help="experiment config: the plant_sim "
+                        "section is the plant, the plant_hw section the protocol")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--modbus", metavar="HOST:PORT", help="serve Modbus TCP here")
+    where.add_argument("--serial", metavar="DEVICE", help="serve the line protocol on DEVICE "
+                       "('pty': create a pty pair and print the device to connect to)")
+    parser.add_argument("--comm-watchdog", type=float, default=0.5, metavar="S",
+                        help="no request for S seconds -> actuators safe (0: off; default 0.5)")
+    parser.add_argument("--fault", action="append", default=[], metavar="KIND@T[+D]",
+                        help=f"inject KIND ({', '.join(FAULTS)}) T s after the first request "
+                             "(for D s)")
+    parser.add_argument("--state", metavar="FILE", help="keep a JSON snapshot of the rig here")
+    parser.add_argument("--rt-priority", type=int, default=20, metavar="P",
+                        help="SCHED_FIFO priority where permitted, as a device answers on "
+                             "time (default 20; 0: normal scheduling)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after S seconds (default: until SIGINT/SIGTERM)")
+
+
+def parse_fault(text: str) -> tuple[str, float, float | None]:
+    """``KIND@T[+D]`` -> (kind, t, duration)."""
+    m = re.fullmatch(r"([a-z]+)@([0-9.]+)(?:\+([0-9.]+))?", text)
+    if m is None or m.group(1) not in FAULTS:
+        raise UsageError(f"--fault {text!r}: expected KIND@T[+D], KIND one of "
+                         f"{', '.join(FAULTS)}")
+    return m.group(1), float(m.group(2)), float(m.group(3)) if m.group(3) else None
+
+
+class Rig:
+    """The plant on its own clock, its actuators, faults and the state snapshot."""
+
+    def __init__(self, config: Any, actuators: dict[str, float], safe: dict[str, float],
+                 to_u: Any, comm_watchdog: float, state_path: str | None) -> None:
+        from neuro_mrac.core import seeds
+        from neuro_mrac.core.plants import make_plant
+        p = config.params("plant_sim")
+        self.model = p["model"]
+        self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
+        self.ts = float(p["sample_time"])
+        self.y = float(self.plant.reset())
+        self.lock = threading.Lock()
+        self.actuators = dict(safe)
+        self.initial = dict(actuators)
+        self.safe = dict(safe)
+        self.to_u = to_u
+        self.u = float(to_u(self.actuators))
+        self.comm_watchdog = comm_watchdog
+        self.state_path = state_path
+        self.faults: set[str] = set()
+        self.events: list[dict[str, Any]] = []
+        self.history: list[dict[str, Any]] = []
+        self.last_write: dict[str, dict[str, Any]] = {}
+        self.requests = 0
+        self.writes = 0
+        self.first_request_t: float | None = None
+        self.last_request_t = time.monotonic()
+        self.comm_lost = False
+        self.steps = 0
+        self.stop = threading.Event()
+        self.drop_hook: Any = None
+
+    # ------------------------------------------------------------ protocol side
+    def served(self) -> None:
+        """A request was answered (feeds the comm watchdog)."""
+        now = time.monotonic()
+        self.requests += 1
+        self.last_request_t = now
+        if self.first_request_t is None:
+            self.first_request_t = now
+        if self.comm_lost:
+            self.comm_lost = False
+            self.event("comm_restored")
+
+    def output(self) -> float:
+        """The measured output as the faults make it read."""
+        if "nan" in self.faults:
+            return math.nan
+        if "range" in self.faults:
+            return OUT_OF_RANGE
+        return self.y
+
+    def set_actuator(self, name: str, value: float) -> None:
+        """An actuator received a value."""
+        now = time.monotonic()
+        with self.lock:
+            self.writes += 1
+            self.last_write[name] = {"value": value, "t": now}
+            if self.actuators.get(name) != value:
+                self.history.append({"t": now, "name": name, "value": value})
+                del self.history[:-HISTORY]
+            self.actuators[name] = value
+            self.u = float(self.to_u(self.actuators))
+
+    # ------------------------------------------------------------ faults
+    def event(self, kind: str, **extra: Any) -> None:
+        """Remember a fault or watchdog event with its time."""
+        self.events.append({"t": time.monotonic(), "event": kind, **extra})
+        print(f"rig-sim: {kind}", flush=True)
+
+    def inject(self, kind: str) -> None:
+        """Apply one fault (or clear them)."""
+        if kind == "clear":
+            self.faults.clear()
+        elif kind == "drop":
+            if self.drop_hook is not None:
+                self.drop_hook()
+        else:
+            self.faults.add(kind)
+        self.event(kind)
+
+    def schedule(self, faults: list[tuple[str, float, float | None]]) -> None:
+        """Run the --fault schedule (times from the first request)."""
+        def run() -> None:
+            while self.first_request_t is None and not self.stop.is_set():
+                time.sleep(0.005)
+            plan = []
+            for kind, t, dur in faults:
+                plan.append((t, kind))
+                if dur is not None:
+                    plan.append((t + dur, "clear" if kind != "drop" else "noop"))
+            for t, kind in sorted(plan):
+                while not self.stop.is_set() and time.monotonic() < self.first_request_t + t:
+                    time.sleep(0.001)
+                if kind != "noop" and not self.stop.is_set():
+                    self.inject(kind)
+        threading.Thread(target=run, daemon=True, name="faults").start()
+
+    # ------------------------------------------------------------ physics
+    def run_physics(self) -> None:
+        """One model step per sample_time on an absolute schedule; snapshots every 50 ms."""
+        t0 = time.monotonic()
+        next_state = t0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            while t0 + (self.steps + 1) * self.ts <= now:
+                self._check_comm(now)
+                with self.lock:
+                    u = self.u
+                y = float(self.plant.step(u))
+                self.y = y
+                self.steps += 1
+            if now >= next_state:
+                self.write_state()
+                next_state += STATE_PERIOD_S
+            wake = min(t0 + (self.steps + 1) * self.ts, next_state)
+            self.stop.wait(max(0.0, wake - time.monotonic()))
+        self.write_state()
+
+    def _check_comm(self, now: float) -> None:
+        if (self.comm_watchdog > 0 and not self.comm_lost and self.first_request_t is not None
+                and now - self.last_request_t > self.comm_watchdog):
+            self.comm_lost = True
+            for name, value in self.safe.items():
+                self.set_actuator(name, value)
+            self.event("comm_watchdog", silent_s=now - self.last_request_t)
+
+    def snapshot(self) -> dict[str, Any]:
+        """What a test reads: level, u, actuators (and when each last received a value)."""
+        with self.lock:
+            return {"t": time.monotonic(), "model": self.model, "y": self.y, "u": self.u,
+                    "steps": self.steps, "actuators": dict(self.actuators),
+                    "safe_state": dict(self.safe),
+                    "safe": all(self.actuators.get(k) == v for k, v in self.safe.items()),
+                    "last_write": dict(self.last_write), "writes": self.writes,
+                    "requests": self.requests, "first_request_t": self.first_request_t,
+                    "last_request_t": self.last_request_t, "faults": sorted(self.faults),
+                    "events": list(self.events), "history": list(self.history)}
+
+    def write_state(self) -> None:
+        """Rewrite the state file atomically."""
+        if not self.state_path:
+            return
+        tmp = f"{self.state_path}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(self.snapshot(), f)
+        os.replace(tmp, self.state_path)
+
+
+# --------------------------------------------------------------------------- Modbus
+
+def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> None:
+    """Serve the rig over Modbus TCP until stopped."""
+    from pymodbus.constants import ExcCodes
+    from pymodbus.datastore import ModbusServerContext
+    from pymodbus.datastore.context import ModbusBaseDeviceContext
+    from pymodbus.exceptions import NoSuchIdException
+    from pymodbus.server import ModbusTcpServer
+
+    from neuro_mrac.hardware.registers import command_of, parse_map
+
+    p = config.params("plant_hw")
+    outs, ins = parse_map(p["outputs"], p["inputs"], (p["u_min"], p["u_max"]))
+    unit = int(p["modbus_unit"])
+    safe = {e.name: float(e.safe) for e in ins}
+    rig = Rig(config, safe, safe, lambda a: command_of(ins, a), args.comm_watchdog, args.state)
+    by_table: dict[tuple[int, str], list[Any]] = {}
+    for e in outs + ins:
+        by_table.setdefault((unit if e.unit is None else e.unit, e.table), []).append(e)
+
+    class Device(ModbusBaseDeviceContext):
+        """One unit: registers computed from the rig, writes routed to its actuators."""
+
+        def __init__(self, dev: int) -> None:
+            self.dev = dev
+
+        def _entries(self, table: str, address: int, count: int) -> list[Any] | None:
+            entries = [e for e in by_table.get((self.dev, table), [])
+                       if address <= e.address and e.address + e.count <= address + count]
+            covered = sum(e.count for e in entries)
+            return entries if covered == count else None
+
+        def getValues(self, func_code: int, address: int, count: int = 1) -> Any:  # noqa: N802
+            table = {"i": "input", "h": "holding", "c": "coil"}.get(self.decode(func_code))
+            entries = self._entries(table, address, count) if table else None
+            if not entries:
+                return ExcCodes.ILLEGAL_ADDRESS
+            rig.served()
+            words: list[Any] = []
+            for e in sorted(entries, key=lambda e: e.address):
+                if e in outs:
+                    value = rig.output()
+                    words += e.encode(value) if math.isfinite(value) or e.kind == "float32" \
+                        else e.encode(OUT_OF_RANGE)
+                elif e.table == "coil":
+                    words.append(bool(rig.actuators[e.name]))
+                else:
+                    words += e.encode(rig.actuators[e.name])
+            return words
+
+        def setValues(self, func_code: int, address: int, values: list[Any]) -> Any:  # noqa: N802
+            table = {"h": "holding", "c": "coil"}.get(self.decode(func_code))
+            entries = self._entries(table, address, len(values)) if table else None
+            if not entries or any(e in outs for e in entries):
+                return ExcCodes.ILLEGAL_ADDRESS
+            rig.served()
+            for e in entries:
+                off = e.address - address
+                value = (1.0 if values[off] else 0.0) if e.table == "coil" else \
+                    e.decode(list(values[off:off + e.count]))
+                rig.set_actuator(e.name, value)
+            return None
+
+    devices = {d: Device(d) for d in {k[0] for k in by_table}}
+
+    class Context(ModbusServerContext):
+        """The units; none while muted (the server then does not answer at all)."""
+
+        def __getitem__(self, device_id: int) -> Any:
+            if "mute" in rig.faults or device_id not in devices:
+                raise NoSuchIdException(f"unit {device_id} not answering")
+            return devices[device_id]
+
+    context = Context(devices=devices, single=False)
+    loop = asyncio.new_event_loop()
+    holder: dict[str, Any] = {}
+    up = threading.Event()
+
+    async def start() -> None:
+        server = ModbusTcpServer(context, address=(host, port), ignore_missing_devices=True)
+        holder["server"] = server
+        try:
+            await server.serve_forever(background=True)
+        except (OSError, RuntimeError) as exc:
+            holder["error"] = exc
+            up.set()
+            return
+        up.set()
+        with contextlib.suppress(asyncio.CancelledError):
+            await server.serving
+
+    def drop() -> None:
+        def close_all() -> None:
+            for conn in list(holder["server"].active_connections.values()):
+                conn.close()
+        loop.call_soon_threadsafe(close_all)
+    rig.drop_hook = drop
+
+    def serve() -> None:
+        asyncio.set_event_loop(loop)
+        loop.run_until_complete(start())
+    threading.Thread(target=serve, daemon=True, name="modbus").start()
+    up.wait(10.0)
+    if "error" in holder or "server" not in holder:
+        exc = holder.get("error")
+        raise UsageError(f"--modbus {host}:{port}: cannot listen: "
+                         f"{getattr(exc, 'strerror', None) or exc}")
+    print(f"rig-sim: {rig.model} over Modbus TCP at {host}:{port}, units "
+          f"{sorted(devices)}, Ts {rig.ts:g} s", flush=True)
+    run_rig(rig, args)
+    with contextlib.suppress(Exception):
+        asyncio.run_coroutine_threadsafe(holder["server"].shutdown(), loop).result(2.0)
+
+
+# --------------------------------------------------------------------------- serial
+
+def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
+    """Serve the rig over the ASCII line protocol until stopped."""
+    import numpy as np
+
+    from neuro_mrac.hardware.serial_line import request, response_pattern
+
+    p = config.params("plant_hw")
+    term = str(p["line_terminator"]).encode().decode("unicode_escape").encode()
+    read_req = request(str(p["read_request"]), np.zeros(1)).encode()
+    # the write request as the device parses it: {u} / {u0} are numbers
+    write_pat, write_idx = response_pattern(str(p["write_request"]), "u")
+    read_fmt = re.sub(r"\{y(\d*)(:[^}]*)?\}", lambda m: "{y" + (m.group(2) or "") + "}",
+                      str(p["read_response"]))
+    ack = str(p["write_response"])
+    safe = {"u": float(p["safe_command"])}
+    rig = Rig(config, safe, safe, lambda a: a["u"], args.comm_watchdog, args.state)
+    if device == "pty":
+        import tty
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        device_path = os.ttyname(slave)
+        fd = master
+    else:
+        fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
+        device_path = device
+    print(f"rig-sim: {rig.model} over the serial line protocol on {device_path}, "
+          f"Ts {rig.ts:g} s", flush=True)
+
+    def answer(line: bytes) -> bytes | None:
+        if "mute" in rig.faults:
+            return None
+        text = line.decode(errors="replace").strip()
+        if "garbage" in rig.faults:
+            rig.served()
+            return b"#?garbled" + term
+        if text.encode() == read_req.strip():
+            rig.served()
+            y = rig.output()
+            return read_fmt.format(y=y).encode() + term
+        m = write_pat.match(text)
+        if m is not None:
+            rig.served()
+            try:
+                value = float(m.group(1 + write_idx.index(0)))
+            except ValueError:
+                return b"ERR" + term
+            rig.set_actuator("u", value)
+            return ack.encode() + term
+        return b"ERR" + term
+
+    def serve() -> None:
+        buf = b""
+        while not rig.stop.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                chunk = os.read(fd, 4096)
+            except OSError:
+                time.sleep(0.01)     # the other end closed the pty: wait for a new one
+                continue
+            buf += chunk
+            while term in buf:
+                line, buf = buf.split(term, 1)
+                out = answer(line)
+                if out:
+                    os.write(fd, out)
+    threading.Thread(target=serve, daemon=True, name="serial").start()
+    run_rig(rig, args)
+
+
+# --------------------------------------------------------------------------- main loop
+
+def run_rig(rig: Rig, args: argparse.Namespace) -> None:
+    """Physics, scheduled faults, stdin commands, until SIGINT/SIGTERM or --duration."""
+    rig.schedule([parse_fault(f) for f in args.fault])
+
+    def on_signal(signum: int, frame: Any) -> None:
+        rig.stop.set()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    def commands() -> None:
+        for line in sys.stdin:
+            word = line.strip()
+            if word == "state":
+                print(json.dumps(rig.snapshot()), flush=True)
+            elif word in FAULTS:
+                rig.inject(word)
+            elif word:
+                print(f"rig-sim: unknown command {word!r} (state, {', '.join(FAULTS)})",
+                      flush=True)
+    threading.Thread(target=commands, daemon=True, name="stdin").start()
+    if args.duration:
+        threading.Timer(args.duration, rig.stop.set).start()
+    rig.run_physics()
+    print(f"rig-sim: stopped after {rig.steps} steps, {rig.requests} requests; actuators "
+          f"{rig.actuators}", flush=True)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the rig simulator."""
+    from neuro_mrac.core.config import load_config
+
+    config = load_config(args.config)
+    if args.rt_priority > 0:
+        with contextlib.suppress(OSError):   # not permitted: normal scheduling
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+    for f in args.fault:
+        parse_fault(f)
+    if args.state:
+        Path(args.state).parent.mkdir(parents=True, exist_ok=True)
+    if args.modbus:
+        host, sep, port = args.modbus.rpartition(":")
+        if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+            raise UsageError(f"--modbus {args.modbus!r}: expected HOST:PORT")
+        try:
+            modbus_rig(config, host or "127.0.0.1", int(port), args)
+        except OSError as exc:
+            raise UsageError(f"--modbus {args.modbus}: {exc.strerror or exc}") from None
+    else:
+        try:
+            serial_rig(config, args.serial, args)
+        except OSError as exc:
+            raise UsageError(f"--serial {args.serial}: {exc.strerror or exc}") from None
+    return 0

@@ -1,0 +1,220 @@
+"""plant_hw: a real plant behind the plant contract, through a device driver.
+
+The contract (start, realtime sampling on the node's own clock at Ts, limits,
+invalid commands, watchdog, status, safe stop) is :class:`PlantNode`, shared with
+``plant_sim``; this node supplies the device: at each sample it reads y through the
+driver and publishes it; a command that arrives in time is clamped and written at
+once (a late one is dropped and the last written value holds: a deadline miss);
+the safe state is written whenever safe_command becomes the applied command (the
+watchdog, the end of the run, SIGINT/SIGTERM, a device fault, any other exit).
+
+A device fault (the driver raises on open, read, write) follows the reconnect
+policy (``reconnect_retries``, ``reconnect_backoff``, ``max_missed_samples``;
+doc/hardware.md): within it, the sample publishes the last reading with
+``u_applied = safe_command`` and reconnects are tried on later samples; past it, the
+safe state is written (best effort), the run ends with a failure naming the driver,
+the operation and the device error, and the orchestrator exits 1. Realtime only:
+hardware does not wait for the controller.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from neuro_mrac.errors import UsageError
+from neuro_mrac.hardware.driver import load_driver
+from neuro_mrac.nodes.common import main_for
+from neuro_mrac.nodes.plant import PlantNode
+
+LATENCY_KEEP = 200_000   # per-sample latencies kept for the percentiles (~10 min at 3 ms)
+
+
+def latency_summary(seconds: list[float]) -> dict[str, float | int]:
+    """count, p50/p99/max of device transaction times, in milliseconds."""
+    if not seconds:
+        return {"count": 0, "p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
+    a = np.asarray(seconds) * 1e3
+    return {"count": len(a), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line of text."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, Exception) and str(exc) else f"{type(exc).__name__}: {text}"
+
+
+class PlantHwNode(PlantNode):
+    """Samples a device on the node's own clock; writes commands and the safe state."""
+
+    NAME = "plant_hw"
+
+    def open_plant(self) -> None:
+        """Load and open the driver (a bad driver or an unreachable device: one line, exit 2)."""
+        p = self.params
+        if self.mode != "realtime":
+            raise UsageError("plant_hw: runs in realtime mode only (hardware does not wait "
+                             "for a command); set mode: realtime")
+        self.driver_name = str(p["driver"])
+        self.driver = load_driver(self.driver_name)
+        self.y_last = 0.0
+        self.io = {"read": [], "write": [], "write_safe": []}
+        self.io_faults: list[dict[str, Any]] = []
+        self.faulted = False          # the device failed; writes wait for a good reading
+        self.fault_samples = 0        # consecutive samples without a reading
+        self.retries_left = int(p["reconnect_retries"])
+        self.reconnect_at = 0.0
+        self.backoff = float(p["reconnect_backoff"])
+        self.reconnects = 0
+        self._safe_error_logged = False
+        try:
+            self.driver.open(dict(p))
+        except UsageError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any driver error, reported in one line
+            raise UsageError(f"driver {self.driver_name}: open failed: {one_line(exc)}"
+                             ) from None
+        self.opened = True
+
+    # ------------------------------------------------------------ device calls
+    def _timed(self, op: str, fn: Any, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            lat = self.io[op]
+            if len(lat) < LATENCY_KEEP:
+                lat.append(time.perf_counter() - t0)
+
+    def plant_reset(self) -> float:
+        """y(0): the first reading (a fault here ends the run at once)."""
+        try:
+            self.y_last = float(self._timed("read", self.driver.read)[0])
+        except Exception as exc:  # noqa: BLE001
+            self._fail("read", exc)
+            return self.y_last
+        return self.y_last
+
+    def plant_step(self, u: float) -> float | None:
+        """y(k+1): a reading (u was written when it arrived)."""
+        now = time.monotonic()
+        if self.faulted and self.retries_left >= 0 and now >= self.reconnect_at:
+            self._reconnect(now)
+        try:
+            y = float(self._timed("read", self.driver.read)[0])
+        except Exception as exc:  # noqa: BLE001 - every driver error is a device fault
+            return self._fault("read", exc)
+        if self.faulted:
+            self.log.info(f"device answers again at sample {self.k + 1}")
+            self.faulted = False
+            self.fault_samples = 0
+            self.retries_left = int(self.params["reconnect_retries"])
+            self.backoff = float(self.params["reconnect_backoff"])
+            if not self.watchdog_engaged:
+                self._write(self.u_held)
+        self.fault_samples = 0
+        self.y_last = y
+        return y
+
+    def _write(self, u: float) -> None:
+        try:
+            self._timed("write", self.driver.write, np.array([u]))
+        except Exception as exc:  # noqa: BLE001
+            self._fault("write", exc)
+
+    def command_accepted(self, u: float) -> None:
+        """A command in time for its sample: to the actuators now."""
+        if not self.faulted and not self.done:
+            self._write(u)
+
+    def apply_safe(self) -> None:
+        """Write the safe state (best effort: a failure is logged, never raised)."""
+        if not getattr(self, "opened", False):
+            return
+        try:
+            self._timed("write_safe", self.driver.write_safe)
+        except Exception as exc:  # noqa: BLE001
+            if not self._safe_error_logged:
+                self._safe_error_logged = True
+                self.log.error(f"driver {self.driver_name}: write_safe failed: {one_line(exc)}")
+
+    # ------------------------------------------------------------ faults
+    def _fault(self, op: str, exc: BaseException) -> float | None:
+        """A device fault at this sample: within the policy hold, past it fail."""
+        first = not self.faulted
+        self.faulted = True
+        self.io_faults.append({"k": self.k, "op": op, "error": one_line(exc),
+                               "t": time.monotonic() - self.t_start})
+        if op == "read":
+            self.fault_samples += 1
+        if self.fault_samples > int(self.params["max_missed_samples"]) or (
+                self.retries_left < 0):
+            self._fail(op, exc)
+            return None
+        if first:
+            self.log.warning(f"driver {self.driver_name}: {op} failed at sample {self.k}: "
+                             f"{one_line(exc)}; holding the last reading, actuators safe "
+                             "(reconnect policy)")
+            self.reconnect_at = time.monotonic() + self.backoff
+        self.apply_safe()
+        self.u_held = self.safe_command
+        return self.y_last
+
+    def _reconnect(self, now: float) -> None:
+        connect = getattr(self.driver, "connect", None)
+        if self.retries_left == 0:
+            self.retries_left = -1    # used up: the next failed sample ends the run
+            return
+        self.retries_left -= 1
+        self.reconnects += 1
+        self.reconnect_at = now + self.backoff
+        self.backoff *= 2
+        if callable(connect):
+            try:
+                connect()
+            except Exception as exc:  # noqa: BLE001
+                self.log.warning(f"driver {self.driver_name}: reconnect failed: "
+                                 f"{one_line(exc)}")
+
+    def _fail(self, op: str, exc: BaseException) -> None:
+        reason = f"plant_hw: driver {self.driver_name}: {op} failed: {one_line(exc)}"
+        if self.faulted and len(self.io_faults) > 1:
+            reason += f" (after {self.fault_samples} faulty samples, {self.reconnects} " \
+                      "reconnects)"
+        self.faulted = True
+        self._finish(reason)
+
+    # ------------------------------------------------------------ lifecycle, stats
+    def spin(self) -> None:
+        """Spin (the base writes the safe state on every way out), then close the device."""
+        try:
+            super().spin()
+        finally:
+            try:
+                self.driver.close()
+            except Exception as exc:  # noqa: BLE001
+                self.log.warning(f"driver {self.driver_name}: close failed: {one_line(exc)}")
+
+    def stats(self) -> dict[str, Any]:
+        """The plant's stats plus device latency, faults and the driver's own counters."""
+        out = super().stats()
+        io: dict[str, Any] = {op: latency_summary(v) for op, v in self.io.items()}
+        io.update(driver=self.driver_name, faults=len(self.io_faults),
+                  first_faults=self.io_faults[:20], reconnects=self.reconnects)
+        own = getattr(self.driver, "stats", None)
+        if callable(own):
+            io.update(own())
+        out["io"] = io
+        return out
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the plant_hw node."""
+    main_for(PlantHwNode, args)
+
+
+if __name__ == "__main__":
+    main()
