@@ -3,11 +3,11 @@
 # rig simulator serving the same register map on this machine:
 #   neuro-mrac rig-sim config/example5_modbus.yaml --modbus 127.0.0.1:15020
 #   neuro-mrac run config/example5_modbus.yaml
-# Realtime at Ts = 3 ms (what the link and the graph sustain here, doc/hardware.md); the
+# Realtime at Ts = 4 ms (what the link and the graph sustain here, doc/hardware.md); the
 # model is per sample, so the plant_sim section (the simulator's plant) is the rig's.
 /**:
   ros__parameters:
-    sample_time: 0.003
+    sample_time: 0.004
     seed: 0
     duration: 30.0
     mode: realtime
@@ -65,7 +65,7 @@ plant_hw:
     modbus_host: 127.0.0.1
     modbus_port: 15020
     modbus_unit: 1
-    io_timeout: 0.05        # s per transaction
+    io_timeout: 0.2         # s per transaction (slower is a device fault)
     watchdog_timeout: 0.2   # s without a valid command: pumps off
     # y: the fill tank's volume (gal), a float32 input register pair
     outputs: ["name=level table=input address=0 type=float32 word_order=big min=-0.5 max=10.5"]

@@ -3,10 +3,10 @@
 # Rehearse it with the rig simulator on a pty pair:
 #   neuro-mrac rig-sim config/example5_serial.yaml --serial pty     # prints /dev/pts/N
 #   neuro-mrac run config/example5_serial.yaml -p serial_device:=/dev/pts/N
-# Realtime at Ts = 3 ms, as config/example5_modbus.yaml.
+# Realtime at Ts = 4 ms, as config/example5_modbus.yaml.
 /**:
   ros__parameters:
-    sample_time: 0.003
+    sample_time: 0.004
     seed: 0
     duration: 30.0
     mode: realtime
@@ -62,7 +62,7 @@ plant_hw:
     driver: serial
     serial_device: /dev/ttyUSB0   # rig-sim --serial pty prints the device to use instead
     serial_baudrate: 115200
-    io_timeout: 0.05              # s per request/response
+    io_timeout: 0.2               # s per request/response (slower is a device fault)
     watchdog_timeout: 0.2         # s without a valid command: pumps off
     line_terminator: "\\n"
     read_request: "R"             # -> "Y 3.217": the volume in gal

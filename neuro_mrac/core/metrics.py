@@ -67,5 +67,25 @@ def summarize(
     return out
 
 
+def settled_tracking(y: np.ndarray, yd: np.ndarray, sample_time: float, settle_s: float = 1.0,
+                     skip_s: float = 3.0) -> dict[str, float]:
+    """Tracking error after each step's first transient (step references).
+
+    The error e = yd - y counts from ``skip_s`` on, leaving out ``settle_s`` after each
+    change of yd: ``settled_rmse``, ``settled_max_abs_error`` and ``settled_samples``.
+    """
+    y = np.asarray(y, dtype=float)
+    yd = np.asarray(yd, dtype=float)
+    keep = np.ones(len(y), dtype=bool)
+    n = int(round(settle_s / sample_time))
+    keep[:int(round(skip_s / sample_time))] = False
+    for c in np.flatnonzero(np.diff(yd) != 0) + 1:
+        keep[c:c + n] = False
+    e = (yd - y)[keep]
+    return {"settled_rmse": _rms(e),
+            "settled_max_abs_error": float(np.max(np.abs(e))) if len(e) else float("nan"),
+            "settled_samples": int(len(e))}
+
+
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")

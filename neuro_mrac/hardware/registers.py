@@ -82,9 +82,10 @@ class Entry:
         """Plant units from the registers read."""
         return from_registers(words, self.kind, self.word_order) * self.scale + self.offset
 
-    def encode(self, value: float) -> list[int]:
-        """Registers for a plant value (clamped to [min, max] first)."""
-        value = min(self.hi, max(self.lo, value))
+    def encode(self, value: float, clamp: bool = True) -> list[int]:
+        """Registers for a plant value (clamped to [min, max] first, unless not ``clamp``)."""
+        if clamp:
+            value = min(self.hi, max(self.lo, value))
         return to_registers((value - self.offset) / self.scale, self.kind, self.word_order)
 
     def coil_on(self, u: float) -> bool:

@@ -270,8 +270,9 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
             for e in sorted(entries, key=lambda e: e.address):
                 if e in outs:
                     value = rig.output()
-                    words += e.encode(value) if math.isfinite(value) or e.kind == "float32" \
-                        else e.encode(OUT_OF_RANGE)
+                    # as read, faults included (an integer register cannot hold NaN)
+                    words += e.encode(value if math.isfinite(value) or e.kind == "float32"
+                                      else OUT_OF_RANGE, clamp=False)
                 elif e.table == "coil":
                     words.append(bool(rig.actuators[e.name]))
                 else:

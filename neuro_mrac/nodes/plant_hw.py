@@ -146,8 +146,9 @@ class PlantHwNode(PlantNode):
         """A device fault at this sample: within the policy hold, past it fail."""
         first = not self.faulted
         self.faulted = True
+        now = time.monotonic()
         self.io_faults.append({"k": self.k, "op": op, "error": one_line(exc),
-                               "t": time.monotonic() - self.t_start})
+                               "t": now - self.t_start, "monotonic": now})
         if op == "read":
             self.fault_samples += 1
         if self.fault_samples > int(self.params["max_missed_samples"]) or (

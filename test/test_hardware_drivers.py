@@ -1,0 +1,181 @@
+"""Drivers against the real protocol stacks: the rig simulator's pymodbus server on
+loopback, and a pty pair for the serial line. No ROS here."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from rig import MODBUS, SERIAL, RigSim, free_port, rig_config
+
+from neuro_mrac.core.config import load_config
+from neuro_mrac.errors import UsageError
+from neuro_mrac.hardware.driver import DeviceError, load_driver
+from neuro_mrac.hardware.registers import TYPES, from_registers, parse_entry, to_registers
+
+
+@pytest.mark.parametrize("kind", list(TYPES))
+@pytest.mark.parametrize("order", ["big", "little"])
+def test_register_types_round_trip_in_both_word_orders(kind, order):
+    values = [3.217, -7.5, 123456.0] if kind == "float32" else [0, 1, 1234, 65535, -3]
+    for v in values:
+        words = to_registers(v, kind, order)
+        assert len(words) == TYPES[kind][1] and all(0 <= w <= 0xFFFF for w in words)
+        got = from_registers(words, kind, order)
+        if kind == "float32":
+            assert got == pytest.approx(v, rel=1e-6)
+        else:   # integers saturate at their type's range
+            lo, hi = {"int16": (-32768, 32767), "uint16": (0, 65535),
+                      "int32": (-2**31, 2**31 - 1), "uint32": (0, 2**32 - 1)}[kind]
+            assert got == min(hi, max(lo, v))
+    if TYPES[kind][1] == 2:   # the word order really swaps the words
+        assert to_registers(70000.0, kind, "big") == to_registers(70000.0, kind, "little")[::-1]
+
+
+def test_scale_offset_and_clamp_of_an_actuator():
+    e = parse_entry("name=dc table=holding address=3 type=int16 scale=0.01 offset=-1 min=0 "
+                    "max=10 safe=0", "t", False, (-10, 10))
+    assert e.encode(4.5) == [550] and e.decode([550]) == pytest.approx(4.5)
+    assert e.encode(-3.0) == e.encode(0.0) and e.encode(99.0) == e.encode(10.0)
+    coil = parse_entry("name=ac table=coil address=0 on_below=0 safe=off", "t", False, (-10, 10))
+    assert coil.coil_on(-0.1) and not coil.coil_on(0.0) and coil.on_value == -10
+
+
+@pytest.mark.parametrize("entry, says", [
+    ("table=input address=0 type=float64", "'type' must be one of"),
+    ("table=coil address=0 safe=off", "'table' must be one of input, holding"),
+    ("table=input address=x", "'address' must be an integer"),
+    ("table=input address=0 scale=0", "'scale' must be finite and non-zero"),
+    ("table=input address=0 colour=red", "unknown field 'colour'"),
+    ("table=input address0", "is not key=value"),
+])
+def test_a_bad_output_entry_is_one_line_naming_it(entry, says):
+    with pytest.raises(UsageError) as exc:
+        parse_entry(entry, "plant_hw: outputs", True, (-1, 1))
+    assert says in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_an_input_needs_its_safe_state():
+    with pytest.raises(UsageError, match="needs 'safe'"):
+        parse_entry("table=holding address=0", "plant_hw: inputs", False, (-1, 1))
+
+
+def test_driver_names_resolve_and_a_bad_one_is_refused():
+    assert type(load_driver("modbus")).__name__ == "ModbusDriver"
+    assert type(load_driver("serial")).__name__ == "SerialDriver"
+    assert type(load_driver("example_driver:ModelDriver")).__name__ == "ModelDriver"
+    for bad, says in (("canbus", "neither a built-in"), ("nosuch_mod:X", "cannot import"),
+                      ("example_driver:Nope", "has no class"), ("math:pi", "lacks")):
+        with pytest.raises(UsageError, match=says):
+            load_driver(bad)
+
+
+def _modbus_params(port: int, **extra) -> dict:
+    p = load_config(MODBUS).params("plant_hw")
+    p.update(modbus_port=port, io_timeout=0.1, **extra)
+    return p
+
+
+def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
+    port = free_port()
+    rig = RigSim(MODBUS, tmp_path, modbus_port=port, comm_watchdog=0)
+    d = load_driver("modbus")
+    try:
+        d.open(_modbus_params(port))
+        assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
+        d.write(np.array([-2.0]))                                   # drain: AC pump coil
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
+        d.write(np.array([3.0]))                                    # fill: DC pump volts
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
+        level = d.read()[0]
+        time.sleep(0.3)
+        assert d.read()[0] > level                                  # the pump fills the tank
+        d.write_safe()
+        time.sleep(0.12)
+        s = rig.state()
+        assert s["safe"] and s["actuators"] == s["safe_state"]
+        for fault, says in (("nan", "reads nan"), ("range", "outside [-0.5, 10.5]")):
+            rig.send(fault)
+            time.sleep(0.1)
+            with pytest.raises(DeviceError, match=says.replace("[", r"\[")):
+                d.read()
+            rig.send("clear")
+            time.sleep(0.1)
+            assert math.isfinite(d.read()[0])
+        rig.send("mute")
+        time.sleep(0.1)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceError, match="input register 0 .level."):
+            d.read()
+        assert 0.09 <= time.monotonic() - t0 < 0.5                  # io_timeout 0.1 s
+        rig.send("clear")
+        rig.send("drop")
+        time.sleep(0.2)
+        with pytest.raises(DeviceError):
+            d.read()
+        d.connect()                                                 # the server listens on
+        assert math.isfinite(d.read()[0])
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_serial_driver_over_a_pty_counts_timeouts_and_malformed_lines(tmp_path):
+    rig = RigSim(SERIAL, tmp_path, comm_watchdog=0)
+    d = load_driver("serial")
+    p = load_config(SERIAL).params("plant_hw")
+    p.update(serial_device=rig.device, io_timeout=0.1)
+    try:
+        d.open(p)
+        assert d.read()[0] == pytest.approx(2.0, abs=0.05)
+        d.write(np.array([4.5]))
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"u": 4.5}
+        d.write_safe()
+        time.sleep(0.12)
+        assert rig.state()["safe"]
+        rig.send("garbage")
+        time.sleep(0.1)
+        with pytest.raises(DeviceError, match="malformed answer"):
+            d.read()
+        rig.send("clear")
+        rig.send("nan")
+        time.sleep(0.1)
+        with pytest.raises(DeviceError, match="non-finite"):
+            d.read()
+        rig.send("clear")
+        rig.send("mute")
+        time.sleep(0.1)
+        with pytest.raises(DeviceError, match="no answer to 'R' within 0.1 s"):
+            d.read()
+        rig.send("clear")
+        time.sleep(0.1)
+        assert math.isfinite(d.read()[0])
+        assert d.stats() == {"malformed_lines": 2, "timeouts": 1}
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_serial_formats_are_configurable(tmp_path):
+    cfg = rig_config(tmp_path, SERIAL, plant_hw__read_request="MEAS?",
+                     plant_hw__read_response="LEVEL={y} gal",
+                     plant_hw__write_request="SET {u:.2f}",
+                     plant_hw__write_response="ACK", plant_hw__line_terminator="\\r\\n")
+    rig = RigSim(cfg, tmp_path, comm_watchdog=0)
+    d = load_driver("serial")
+    p = load_config(cfg).params("plant_hw")
+    p.update(serial_device=rig.device)
+    try:
+        d.open(p)
+        assert d.read()[0] == pytest.approx(2.0, abs=0.05)
+        d.write(np.array([-1.25]))
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"u": -1.25}
+    finally:
+        d.close()
+        rig.stop()
