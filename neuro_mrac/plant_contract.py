@@ -58,7 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``neuro-mrac check-plant``."""
     parser.add_argument("--config", required=True, metavar="CONFIG",
                         help="experiment config: limits, safe_command, watchdog_timeout and "
-                             "sample time are taken from its plant_sim section")
+                             "sample time are taken from its plant_sim section (plant_hw's "
+                             "with plant: hardware)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"),
                         help="the mode to check (default: the config's); when the plant "
                              "command has --ros-args, '-p mode:=MODE' is appended to it")
@@ -82,7 +83,8 @@ def main(args: argparse.Namespace) -> int:
     if not cmd:
         raise UsageError("no plant command given (put it after --)")
     config = load_config(args.config, {"mode": args.mode} if args.mode else None)
-    p = config.params("plant_sim")
+    # the plant node's own section: plant_hw's for `plant: hardware`
+    p = config.params("plant_hw" if config.experiment["plant"] == "hardware" else "plant_sim")
     if args.mode and "--ros-args" in cmd:
         cmd += ["-p", f"mode:={args.mode}"]
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:

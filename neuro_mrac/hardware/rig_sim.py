@@ -44,7 +44,7 @@ from neuro_mrac.errors import UsageError
 FAULTS = ("mute", "nan", "range", "garbage", "drop", "clear")
 STATE_PERIOD_S = 0.05
 OUT_OF_RANGE = 1.0e6      # what a `range` fault makes an output read (plant units)
-HISTORY = 400             # actuator changes kept in the state file
+HISTORY = 400             # actuator writes kept in the state file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -106,6 +106,7 @@ class Rig:
         self.first_request_t: float | None = None
         self.last_request_t = time.monotonic()
         self.comm_lost = False
+        self.safe_since: float | None = None   # when the actuators last entered the safe state
         self.steps = 0
         self.stop = threading.Event()
         self.drop_hook: Any = None
@@ -136,11 +137,15 @@ class Rig:
         with self.lock:
             self.writes += 1
             self.last_write[name] = {"value": value, "t": now}
-            if self.actuators.get(name) != value:
-                self.history.append({"t": now, "name": name, "value": value})
-                del self.history[:-HISTORY]
+            self.history.append({"t": now, "name": name, "value": value})
+            del self.history[:-HISTORY]
             self.actuators[name] = value
             self.u = float(self.to_u(self.actuators))
+            if all(self.actuators.get(k) == v for k, v in self.safe.items()):
+                if self.safe_since is None:
+                    self.safe_since = now
+            else:
+                self.safe_since = None
 
     # ------------------------------------------------------------ faults
     def event(self, kind: str, **extra: Any) -> None:
@@ -212,6 +217,7 @@ class Rig:
                     "steps": self.steps, "actuators": dict(self.actuators),
                     "safe_state": dict(self.safe),
                     "safe": all(self.actuators.get(k) == v for k, v in self.safe.items()),
+                    "safe_since": self.safe_since,
                     "last_write": dict(self.last_write), "writes": self.writes,
                     "requests": self.requests, "first_request_t": self.first_request_t,
                     "last_request_t": self.last_request_t, "faults": sorted(self.faults),

@@ -1,0 +1,275 @@
+"""plant_hw in the full graph against the rig simulator: the contract, tracking, faults.
+
+Each fault test is one row of doc/hardware.md's fault table: it measures the
+detection time, reads from the simulator what the actuators last received, checks
+the exit code and that the bag holds every sample up to the fault.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import ROOT, Orchestrator, node_pid, ros_env
+from rig import MODBUS, SERIAL, RigSim, free_port, mcap_count, plant_output_ks, rig_config
+
+from neuro_mrac.bag.reader import read_bag
+from neuro_mrac.core.metrics import settled_tracking
+
+pytestmark = pytest.mark.ros
+
+PLANT_HW = [str(ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_hw"), "--ros-args",
+            "--params-file"]
+TOLERANCE_GAL = 0.3          # 5 % of the commanded 2-8 gal range
+MISS_FRACTION = 0.005
+FAULT_AT_S = 1.0             # into the run
+FAULT_RUN_S = 3.0
+FAULT_TS = 0.01              # the fault runs need no tracking: a sample time that leaves
+                             # the loaded test machine slack
+
+
+def modbus_rig(tmp_path, name: str = "modbus", faults: tuple[str, ...] = (), **changes):
+    port = free_port()
+    cfg = rig_config(tmp_path, MODBUS, name, plant_hw__modbus_port=port, **changes)
+    return cfg, RigSim(cfg, tmp_path, modbus_port=port, faults=faults)
+
+
+def serial_rig(tmp_path, name: str = "serial", **changes):
+    rig = RigSim(rig_config(tmp_path, SERIAL, name + "_rig", **changes), tmp_path)
+    cfg = rig_config(tmp_path, SERIAL, name, plant_hw__serial_device=rig.device, **changes)
+    return cfg, rig
+
+
+# --------------------------------------------------------------------------- the contract
+
+@pytest.mark.parametrize("driver", ["modbus", "serial"])
+def test_check_plant_passes_every_realtime_clause_against_plant_hw(safety_domain, tmp_path,
+                                                                   driver):
+    cfg, rig = (modbus_rig if driver == "modbus" else serial_rig)(tmp_path)
+    out = tmp_path / "check.json"
+    try:
+        r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "check-plant", "--config",
+                            str(cfg), "--domain-id", str(safety_domain), "--json", str(out),
+                            "--", *PLANT_HW, str(cfg)], cwd=tmp_path,
+                           env=ros_env(safety_domain), capture_output=True, text=True,
+                           timeout=90)
+    finally:
+        state = rig.stop()
+    res = json.loads(out.read_text())
+    verdicts = {c["name"]: c["ok"] for c in res["clauses"]}
+    assert r.returncode == 0 and all(verdicts.values()), r.stdout + r.stderr
+    assert {"realtime_rate", "realtime_applies", "limits", "rejects_invalid", "watchdog",
+            "resume", "status", "safe_stop"} <= set(verdicts)
+    # the check drove the real actuators, and the plant's safe stop reached them
+    assert state["writes"] > 100 and state["safe"], state["actuators"]
+
+
+# --------------------------------------------------------------------------- tracking
+
+@pytest.mark.parametrize("driver", ["modbus", "serial"])
+def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, driver):
+    cfg, rig = (modbus_rig if driver == "modbus" else serial_rig)(tmp_path)
+    duration = 12.0       # steps to 5 gal at 5 s and to 8 gal at 10 s
+    try:
+        o = Orchestrator([cfg, "--duration", duration], domain, tmp_path)
+        rc = o.wait(120)
+    finally:
+        state = rig.stop()
+    s = o.summary()
+    assert rc == 0 and s["ok"], o.stderr
+    n = s["samples"]
+    assert n == int(round(duration / 0.004)) and not s["data_lost"]
+    bag = tmp_path / s["bag"]
+    ks = plant_output_ks(bag)
+    assert np.array_equal(ks, np.arange(n)) and mcap_count(bag, "/plant/command") == n
+    rows = {}
+    for topic, field in (("plant/output", "y"), ("reference", "yd")):
+        data = read_bag(bag, [topic]).topic(topic)
+        k = np.asarray(data.k)
+        rows[field] = np.full(n, np.nan)
+        rows[field][k[k < n]] = np.asarray(data.column(field), float)[k < n]
+    m = settled_tracking(rows["y"], rows["yd"], 0.004)
+    print(f"{driver}: settled rmse {m['settled_rmse']:.4f} gal, max "
+          f"{m['settled_max_abs_error']:.4f} gal, misses {s['deadline_misses']} of {n}, "
+          f"read {s['plant_io']['read']}, write {s['plant_io']['write']}")
+    assert m["settled_rmse"] <= TOLERANCE_GAL and m["settled_samples"] > 1000, m
+    assert s["deadline_misses"] <= MISS_FRACTION * n, s["node_stats"]["plant_hw"]["missed_samples"]
+    io = s["plant_io"]
+    assert io["driver"] == driver and io["faults"] == 0 and io["read"]["count"] >= n
+    assert state["safe"], state["actuators"]      # the run's end left the pumps off
+
+
+# --------------------------------------------------------------------------- faults
+
+def fault_run(tmp_path, domain, inject, name="fault", faults=(), **changes):
+    """Run the graph against the Modbus rig; ``inject(rig, orchestrator)`` at FAULT_AT_S.
+
+    Returns (exit code, summary, final rig state, the injection time, stderr).
+    """
+    cfg, rig = modbus_rig(tmp_path, name, faults, glob__duration=FAULT_RUN_S,
+                          glob__sample_time=FAULT_TS, **changes)
+    t_fault = None
+    try:
+        o = Orchestrator([cfg], domain, tmp_path)
+        o.wait_started()
+        time.sleep(FAULT_AT_S)
+        t_fault = inject(rig, o)
+        rc = o.wait(60)
+    finally:
+        state = rig.stop() if rig.proc.poll() is None else rig.state()
+    return rc, o.summary(), state, t_fault, o.stderr
+
+
+def first_fault(summary):
+    faults = summary["node_stats"]["plant_hw"]["io"]["first_faults"]
+    assert faults, summary["node_stats"]["plant_hw"]["io"]
+    return faults[0]
+
+
+def bag_complete_up_to(tmp_path, summary, k_fault: int) -> int:
+    """The bag's plant/output holds every sample 0..k (k >= the fault's); returns k."""
+    ks = plant_output_ks(tmp_path / summary["bag"])
+    assert np.array_equal(ks, np.arange(len(ks))), "a gap in plant/output"
+    assert len(ks) - 1 >= k_fault and not summary["data_lost"], (
+        len(ks), k_fault, summary["topics"], summary["stopped_with"])
+    return len(ks) - 1
+
+
+def report(row: str, **figures) -> None:
+    print(f"FAULT {row}: " + ", ".join(f"{k} {v}" for k, v in figures.items()))
+
+
+def test_fault_simulator_killed(domain, tmp_path):
+    rc, s, state, t, err = fault_run(tmp_path, domain, lambda rig, o: rig.kill(), "killed")
+    f = first_fault(s)
+    assert rc == 1 and s["failure"].startswith("plant_hw: driver modbus: "), err
+    assert "\n" not in s["failure"] and f["op"] in ("read", "write")
+    detect = f["monotonic"] - t
+    assert 0 <= detect < 0.5
+    k = bag_complete_up_to(tmp_path, s, f["k"])
+    # the device is gone: what its actuators last received is the last command
+    report("simulator killed", detection_s=round(detect, 3), exit=rc, last=state["actuators"],
+           bag_samples=k + 1)
+
+
+def test_fault_simulator_stops_answering(domain, tmp_path):
+    rc, s, state, t, err = fault_run(tmp_path, domain, lambda rig, o: (rig.send("mute"),
+                                                                        time.monotonic())[1],
+                                     "mute")
+    f = first_fault(s)
+    assert rc == 1 and "read failed" in s["failure"] and "No response" in s["failure"], err
+    detect = f["monotonic"] - t
+    assert 0.2 <= detect < 0.6        # io_timeout 0.2 s
+    bag_complete_up_to(tmp_path, s, f["k"])
+    # nothing reaches a mute device; its own comm watchdog switched the pumps off
+    assert state["safe"] and any(e["event"] == "comm_watchdog" for e in state["events"])
+    report("stops answering", detection_s=round(detect, 3), exit=rc,
+           safe_after_s=round(state["safe_since"] - t, 3), last=state["actuators"])
+
+
+@pytest.mark.parametrize("kind, says", [("nan", "reads nan"), ("range", "reads 1000000.0")])
+def test_fault_bad_register_values(domain, tmp_path, kind, says):
+    rc, s, state, t, err = fault_run(tmp_path, domain, lambda rig, o: (rig.send(kind),
+                                                                        time.monotonic())[1],
+                                     kind)
+    f = first_fault(s)
+    assert rc == 1 and says in s["failure"] and "level (input register 0)" in s["failure"], err
+    detect = f["monotonic"] - t
+    assert 0 <= detect < 0.1          # the next sample's reading (Ts 10 ms)
+    bag_complete_up_to(tmp_path, s, f["k"])
+    # the link still works: the safe state was written at once
+    assert state["safe"] and 0 <= state["safe_since"] - f["monotonic"] < 0.1
+    report(f"{kind} register", detection_s=round(detect, 3), exit=rc,
+           safe_after_s=round(state["safe_since"] - t, 3), last=state["actuators"])
+
+
+def test_fault_connection_dropped_and_restored_within_the_policy(domain, tmp_path):
+    rc, s, state, t, err = fault_run(
+        tmp_path, domain, lambda rig, o: (rig.send("drop"), time.monotonic())[1], "drop_ok",
+        plant_hw__reconnect_retries=3, plant_hw__reconnect_backoff=0.02,
+        plant_hw__max_missed_samples=50)
+    io = s["node_stats"]["plant_hw"]["io"]
+    f = first_fault(s)
+    assert rc == 0 and s["ok"], (s["failure"], s["data_lost"], s["topics"], err)
+    # the sample after the drop failed; the next ones read again (pymodbus reconnects
+    # on the next transaction; plant_hw's own reconnects count explicit connect() calls)
+    assert io["faults"] >= 1 and io["faults"] <= 50, (io, state["events"])
+    held = io["faults"]
+    k = bag_complete_up_to(tmp_path, s, f["k"])
+    assert k + 1 == s["samples_expected"]
+    assert state["safe"]
+    report("connection dropped, reconnect policy 3 x 20 ms, 50 samples",
+           detection_s=round(f["monotonic"] - t, 3), faulty_samples=held,
+           reconnects=io["reconnects"], exit=rc)
+
+
+def test_fault_connection_dropped_default_policy_fails_cleanly(domain, tmp_path):
+    rc, s, state, t, err = fault_run(tmp_path, domain,
+                                     lambda rig, o: (rig.send("drop"), time.monotonic())[1],
+                                     "drop_fail")
+    f = first_fault(s)
+    assert rc == 1 and s["failure"].startswith("plant_hw: driver modbus:"), err
+    bag_complete_up_to(tmp_path, s, f["k"])
+    # reconnected for the safe state: the final write_safe reached the pumps
+    report("connection dropped, default policy", detection_s=round(f["monotonic"] - t, 3),
+           exit=rc, last=state["actuators"], safe=state["safe"])
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_fault_orchestrator_signalled(domain, tmp_path, sig, code):
+    def inject(rig, o):
+        t = time.monotonic()
+        os.kill(o.proc.pid, sig)
+        return t
+    rc, s, state, t, err = fault_run(tmp_path, domain, inject, sig.name)
+    assert rc == code, err
+    assert state["safe"] and state["safe_since"] > t
+    k = bag_complete_up_to(tmp_path, s, 0)
+    report(f"orchestrator {sig.name}", safe_after_s=round(state["safe_since"] - t, 3), exit=rc,
+           bag_samples=k + 1)
+
+
+def test_fault_controller_killed(domain, tmp_path):
+    def inject(rig, o):
+        pid = node_pid(domain, "controller")
+        t = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        return t
+    rc, s, state, t, err = fault_run(tmp_path, domain, inject, "controller_kill")
+    assert rc == 1 and "node controller" in s["failure"], err
+    # the orchestrator saw the death and stopped the graph: the plant's safe stop came
+    # before its watchdog (0.2 s) had to
+    safe_after = state["safe_since"] - t
+    assert state["safe"] and 0 < safe_after < 0.5, state["safe_since"]
+    k = bag_complete_up_to(tmp_path, s, 0)
+    report("controller SIGKILL", safe_after_s=round(safe_after, 3), exit=rc,
+           watchdog_engagements=s["node_stats"]["plant_hw"]["watchdog"]["engagements"],
+           bag_samples=k + 1)
+
+
+def test_fault_controller_stalled_watchdog(domain, tmp_path):
+    def inject(rig, o):
+        pid = node_pid(domain, "controller")
+        t = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.6)
+        inject.state = rig.state()          # while the controller is stopped
+        os.kill(pid, signal.SIGCONT)
+        return t
+    rc, s, state, t, err = fault_run(tmp_path, domain, inject, "controller_stop")
+    assert rc == 0, err
+    wd = s["node_stats"]["plant_hw"]["watchdog"]
+    mid = inject.state
+    safe_after = mid["safe_since"] - t
+    assert wd["engagements"] >= 1 and mid["safe"] and 0.2 <= safe_after < 0.3, (wd, mid)
+    k = bag_complete_up_to(tmp_path, s, 0)
+    assert k + 1 == s["samples_expected"]
+    report("controller SIGSTOP 0.6 s", safe_after_s=round(safe_after, 3),
+           watchdog_latency_s=[round(x, 3) for x in wd["latency_s"]], exit=rc,
+           bag_samples=k + 1)
