@@ -179,3 +179,20 @@ def test_serial_formats_are_configurable(tmp_path):
     finally:
         d.close()
         rig.stop()
+
+
+def test_the_documented_example_driver_runs_the_rig_model():
+    d = load_driver("example_driver:ModelDriver")
+    p = load_config(MODBUS).params("plant_hw")
+    p["driver_args"] = ["model=two_tank_rig"]
+    d.open(p)
+    y0 = d.read()
+    assert y0.shape == (1,) and y0[0] == pytest.approx(2.0, abs=0.05)
+    d.write(np.array([8.0]))                     # DC pump well above its dead band
+    for _ in range(50):
+        y = d.read()
+    assert y[0] > y0[0] + 0.5
+    d.write_safe()
+    held = d.read()[0]
+    assert d.read()[0] == pytest.approx(held, abs=0.02)   # pumps off: the level holds
+    d.close()
