@@ -238,12 +238,17 @@ def test_fault_orchestrator_signalled(domain, tmp_path, sig, code):
            bag_samples=k + 1)
 
 
+def signal_controller(domain: int, sig: int) -> tuple[int, float]:
+    """Signal the run's controller process; (its pid, when)."""
+    pid = node_pid(domain, "controller")
+    t = time.monotonic()
+    os.kill(pid, sig)
+    return pid, t
+
+
 def test_fault_controller_killed(domain, tmp_path):
     def inject(rig, o):
-        pid = node_pid(domain, "controller")
-        t = time.monotonic()
-        os.kill(pid, signal.SIGKILL)
-        return t
+        return signal_controller(domain, signal.SIGKILL)[1]
     rc, s, state, t, err = fault_run(tmp_path, domain, inject, "controller_kill")
     assert rc == 1 and "node controller" in s["failure"], err
     # the orchestrator saw the death and stopped the graph: the plant's safe stop came
@@ -258,9 +263,7 @@ def test_fault_controller_killed(domain, tmp_path):
 
 def test_fault_controller_stalled_watchdog(domain, tmp_path):
     def inject(rig, o):
-        pid = node_pid(domain, "controller")
-        t = time.monotonic()
-        os.kill(pid, signal.SIGSTOP)
+        pid, t = signal_controller(domain, signal.SIGSTOP)
         time.sleep(0.6)
         inject.state = rig.state()          # while the controller is stopped
         os.kill(pid, signal.SIGCONT)

@@ -283,6 +283,19 @@ BUILT_IN: dict[str, type] = {
 assert set(BUILT_IN) == set(PLANT_MODELS)
 
 
+def import_class(target: str, where: str, what: str, error: type[Exception]) -> type:
+    """The class a ``package.module:Class`` reference names (``error`` says what is wrong)."""
+    module_name, _, cls_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise error(f"{where}cannot import {what} {module_name!r}: {exc}") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise error(f"{where}module {module_name!r} has no class {cls_name!r}")
+    return cls
+
+
 def load_plant_class(model: str) -> type:
     """The plant class for a built-in name or a ``package.module:Class`` reference."""
     if model in BUILT_IN:
@@ -290,15 +303,7 @@ def load_plant_class(model: str) -> type:
     if ":" not in model:
         raise ConfigError(f"plant_sim: 'model' = {model!r} is neither a built-in plant "
                           f"({', '.join(BUILT_IN)}) nor 'package.module:Class'")
-    module_name, _, cls_name = model.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ConfigError(f"plant_sim: cannot import plant module {module_name!r}: {exc}"
-                          ) from None
-    cls = getattr(module, cls_name, None)
-    if cls is None:
-        raise ConfigError(f"plant_sim: module {module_name!r} has no class {cls_name!r}")
+    cls = import_class(model, "plant_sim: ", "plant module", ConfigError)
     if not (callable(getattr(cls, "reset", None)) and callable(getattr(cls, "step", None))):
         raise ConfigError(f"plant_sim: {model!r} lacks reset() and step(u)")
     return cls

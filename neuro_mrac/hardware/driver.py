@@ -19,11 +19,11 @@ multi-variable plant fits the same API.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from neuro_mrac.core.plants import import_class
 from neuro_mrac.errors import UsageError
 
 BUILT_IN = {
@@ -74,15 +74,7 @@ def load_driver(spec: str) -> Driver:
     if ":" not in target:
         raise UsageError(f"plant_hw: 'driver' = {spec!r} is neither a built-in driver "
                          f"({', '.join(BUILT_IN)}) nor 'package.module:Class'")
-    module_name, _, cls_name = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise UsageError(f"plant_hw: cannot import driver module {module_name!r}: {exc}"
-                         ) from None
-    cls = getattr(module, cls_name, None)
-    if cls is None:
-        raise UsageError(f"plant_hw: module {module_name!r} has no class {cls_name!r}")
+    cls = import_class(target, "plant_hw: ", "driver module", UsageError)
     missing = [m for m in METHODS if not callable(getattr(cls, m, None))]
     if missing:
         raise UsageError(f"plant_hw: driver {spec!r} lacks {', '.join(missing)}()")

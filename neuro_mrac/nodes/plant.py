@@ -188,10 +188,15 @@ class PlantNode(LoopNode):
         if k >= self.n - 1:
             self._finish()
             return
+        self._step(k, u, None)
+
+    def _step(self, k: int, u: float, scheduled: float | None) -> bool:
+        """Apply u(k) and publish y(k+1); False when the plant could not take the sample."""
         y = self.plant_step(u)
         if y is None:
-            return
-        self._emit(k + 1, y, self.u_held, None)
+            return False
+        self._emit(k + 1, y, self.u_held, scheduled)
+        return True
 
     def _tick(self) -> None:
         """Realtime: take every sample that is due (catching up after an overrun)."""
@@ -209,10 +214,8 @@ class PlantNode(LoopNode):
             if k >= self.n - 1:
                 self._finish()
                 return
-            y = self.plant_step(u)
-            if y is None:
+            if not self._step(k, u, self.t_start + (k + 1) * self.ts):
                 return
-            self._emit(k + 1, y, self.u_held, self.t_start + (k + 1) * self.ts)
 
     # ------------------------------------------------------------ watchdog / safe stop
     def _check_watchdog(self) -> None:
