@@ -273,7 +273,9 @@ def test_fault_controller_stalled_watchdog(domain, tmp_path):
     wd = s["node_stats"]["plant_hw"]["watchdog"]
     mid = inject.state
     safe_after = mid["safe_since"] - t
-    assert wd["engagements"] >= 1 and mid["safe"] and 0.2 <= safe_after < 0.3, (wd, mid)
+    # the watchdog counts from the last command that arrived, just before the stop
+    assert wd["engagements"] >= 1 and min(wd["latency_s"]) >= 0.2, wd
+    assert mid["safe"] and 0.1 <= safe_after < 0.3, mid
     k = bag_complete_up_to(tmp_path, s, 0)
     assert k + 1 == s["samples_expected"]
     report("controller SIGSTOP 0.6 s", safe_after_s=round(safe_after, 3),
