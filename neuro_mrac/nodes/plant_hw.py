@@ -64,7 +64,8 @@ class PlantHwNode(PlantNode):
         self.io = {"read": [], "write": [], "write_safe": []}
         self.io_faults: list[dict[str, Any]] = []
         self.faulted = False          # the device failed; writes wait for a good reading
-        self.fault_samples = 0        # consecutive samples without a reading
+        self.fault_samples = 0        # consecutive samples with a device fault
+        self._fault_k = -1
         self.retries_left = int(p["reconnect_retries"])
         self.reconnect_at = 0.0
         self.backoff = float(p["reconnect_backoff"])
@@ -149,7 +150,8 @@ class PlantHwNode(PlantNode):
         now = time.monotonic()
         self.io_faults.append({"k": self.k, "op": op, "error": one_line(exc),
                                "t": now - self.t_start, "monotonic": now})
-        if op == "read":
+        if self._fault_k != self.k:      # a sample's write and read fault count once
+            self._fault_k = self.k
             self.fault_samples += 1
         if self.fault_samples > int(self.params["max_missed_samples"]) or (
                 self.retries_left < 0):
