@@ -132,9 +132,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 "before the run fails (0: the first fault fails it)", 0, 1000),
         "reconnect_backoff": _p(0.1, "reconnect policy: seconds before the first attempt, "
                                 "doubled after each failed one", 0.0, 60.0),
-        "max_missed_samples": _p(0, "reconnect policy: consecutive samples without a device "
-                                 "reading tolerated (each publishes the last reading, "
-                                 "u_applied = safe_command) before the run fails", 0, 10**6),
+        "max_missed_samples": _p(0, "reconnect policy: consecutive samples with a device "
+                                 "fault (a failed read or write) tolerated (each publishes the "
+                                 "last reading, u_applied = safe_command) before the run fails",
+                                 0, 10**6),
         "modbus_transport": _p("tcp", "modbus: tcp (modbus_host, modbus_port) or rtu "
                                "(serial_device, serial_baudrate)", choices=("tcp", "rtu")),
         "modbus_host": _p("127.0.0.1", "modbus tcp: the device's address"),
