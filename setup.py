@@ -26,6 +26,7 @@ package_name = 'neuro_mrac'
 # executable name -> module providing main(); one source of truth for the launchers.
 NODE_EXECUTABLES = {
     'plant_sim': 'neuro_mrac.nodes.plant_sim',
+    'plant_hw': 'neuro_mrac.nodes.plant_hw',
     'reference_model': 'neuro_mrac.nodes.reference_model',
     'identifier': 'neuro_mrac.nodes.identifier',
     'controller': 'neuro_mrac.nodes.controller',
@@ -91,9 +92,12 @@ setup(
         'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
         # `neuro-mrac sweep --scheduler`: runs on an existing dask.distributed cluster.
         'cluster': ['dask>=2024.1', 'distributed>=2024.1'],
-        # The tests also run a sweep on a two-worker LocalCluster, hence dask here too.
+        # device drivers of plant_hw (Modbus, serial line)
+        'hardware': ['pymodbus==3.11.4', 'pyserial==3.5'],
+        # The tests also run a sweep on a two-worker LocalCluster and the drivers against
+        # a Modbus server and a pty, hence dask, pymodbus and pyserial here too.
         'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros',
-                 'dask>=2024.1', 'distributed>=2024.1'],
+                 'dask>=2024.1', 'distributed>=2024.1', 'pymodbus==3.11.4', 'pyserial==3.5'],
     },
     zip_safe=False,
     maintainer='neuro_mrac maintainers',
