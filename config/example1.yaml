@@ -39,17 +39,12 @@ identifier:
     hidden: 5
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1    # NLMS step (paper: alpha_i = 0.002, plain gradient); the default
-    momentum: 0.01
 controller:
   ros__parameters:
     hidden: 8
     y_taps: 2
     u_taps: 2
     r_taps: 2
-    rate_a0: 0.3          # NLMS step (paper: 3e-4, plain gradient); the default
-    rate_a1: 0.3
-    momentum: 0.01
     warmup: 0.2
 orchestrator:
   ros__parameters:

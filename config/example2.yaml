@@ -37,17 +37,12 @@ identifier:
     hidden: 5
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1    # NLMS step (default); printed 0.002 is a plain-gradient rate that learns little at 1 ms
-    momentum: 0.01
 controller:
   ros__parameters:
     hidden: 5
     y_taps: 2
     u_taps: 2
     r_taps: 2
-    rate_a0: 0.3          # NLMS step (default); printed 3e-4 is a plain-gradient rate
-    rate_a1: 0.3
-    momentum: 0.01
     warmup: 0.2
 orchestrator:
   ros__parameters:

@@ -34,17 +34,12 @@ identifier:
     hidden: 5
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1    # NLMS step (default); printed 0.002 is a plain-gradient rate that learns little at 1 ms
-    momentum: 0.01
 controller:
   ros__parameters:
     hidden: 6
     y_taps: 2
     u_taps: 4
     r_taps: 2
-    rate_a0: 0.3          # NLMS step (default); printed 5e-3 is a plain-gradient rate
-    rate_a1: 0.0     # a constant rate as printed
-    momentum: 0.01
     warmup: 0.2
 orchestrator:
   ros__parameters:

@@ -65,30 +65,13 @@ identifier:
     hidden: 5
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.5    # NLMS step; the printed 0.002 is a plain-gradient rate
-    momentum: 0.01
-    y_scale: 5.0          # Remark 2: |yd| <= 5
-    u_normalisation: manual
-    u_offset: 0.0
-    u_scale: 10.0
-    predict_increment: true
-    increment_scale: 0.1  # |y(k+1) - y(k)| per 10 ms sample, order of magnitude
 controller:
   ros__parameters:
     hidden: 5
     y_taps: 2
     u_taps: 2
     r_taps: 2
-    y_scale: 100.0
-    r_scale: 1.5          # |r| <= 1.5 (eq 31)
-    step_rule: gauss_newton
-    rate_a0: 0.3          # fraction of eps(k) / J(k-1) taken per step
-    rate_a1: 0.0
-    momentum: 0.01
     warmup: 0.2
-    excitation_range_fraction: 0.05
-    jacobian_floor: 0.5
-    jacobian_floor_window: 20.0
 orchestrator:
   ros__parameters:
     plant: sim

@@ -20,6 +20,8 @@
     u_min: -10.0
     u_max: 10.0
     safe_command: 0.0
+    y_min: 0.0            # gal: the 0-10 gal tank
+    y_max: 10.0
 plant_sim:
   ros__parameters:
     model: two_tank
@@ -39,28 +41,13 @@ identifier:
     hidden: 6
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1    # NLMS step (default); printed 0.001
-    momentum: 0.1
-    y_offset: 5.0         # Remark 2: volume (gal) centred on the 0-10 gal tank
-    y_scale: 5.0
-    predict_increment: true    # skip connection: y_hat(k+1) = y(k) + 0.05 NNI(x)
-    increment_scale: 0.05      # gal/sample: about the largest fill (0.049) or drain (0.039)
 controller:
   ros__parameters:
     hidden: 5
     y_taps: 2
     u_taps: 4
     r_taps: 2
-    rate_a0: 0.3          # NLMS step (default); printed 5e-4
-    rate_a1: 0.0     # a constant rate as printed
-    momentum: 0.01
     warmup: 0.2
-    y_offset: 5.0         # Remark 2, as the identifier's
-    y_scale: 5.0
-    r_offset: 5.0
-    r_scale: 5.0
-    step_rule: gauss_newton    # Delta u = alpha_c eps / J: no collapse on the flat pump map
-    jacobian_min: 0.005        # gal/V: |J| floor of the Gauss-Newton step
 orchestrator:
   ros__parameters:
     plant: sim

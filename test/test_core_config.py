@@ -3,7 +3,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from neuro_mrac.core.config import SCHEMA, ConfigError, from_dict, load_config
+from neuro_mrac.core.config import (
+    CONFIG_FACTS,
+    SCHEMA,
+    ConfigError,
+    from_dict,
+    load_config,
+    non_fact_keys,
+)
 
 CONFIGS = sorted(Path(__file__).resolve().parent.parent.joinpath("config").rglob("*.yaml"))
 
@@ -74,3 +81,26 @@ def test_every_parameter_is_described():
     for node, params in SCHEMA.items():
         for name, spec in params.items():
             assert spec.description, f"{node}.{name}"
+
+
+FACT_CONFIGS = [p for p in CONFIGS if "paper" not in p.relative_to(p.parents[1]).parts
+                and p.parent.name != "paper"]
+
+
+@pytest.mark.parametrize("path", FACT_CONFIGS, ids=lambda p: p.name)
+def test_configs_state_only_facts(path):
+    """a config under config/ (not config/paper/) sets no key outside CONFIG_FACTS: every
+    learning option stays at its default or is chosen by the blocks from measurements."""
+    assert non_fact_keys(yaml.safe_load(path.read_text())) == []
+
+
+def test_non_fact_keys_names_each_offender():
+    """the rule itself: allowed keys pass, learning options are named section.key."""
+    raw = {"/**": {"ros__parameters": {"sample_time": 0.01, "y_max": 1.0, "pipelined": True}},
+           "plant_sim": {"ros__parameters": {"model": "tank", "y0": 5.0}},
+           "identifier": {"ros__parameters": {"hidden": 4, "predict_increment": True}},
+           "controller": {"ros__parameters": {"warmup": 0.2, "step_rule": "gauss_newton"}},
+           "augmented_output": {"ros__parameters": {"A": [0.1], "B": [0.0]}}}
+    assert non_fact_keys(raw) == ["/**.pipelined", "identifier.predict_increment",
+                                  "controller.step_rule"]
+    assert set(CONFIG_FACTS) <= set(SCHEMA) | {"/**"}

@@ -120,3 +120,67 @@ def test_expm_matches_closed_form():
     t = 3.0
     np.testing.assert_allclose(plants.expm(A * t),
                                math.cosh(t) * np.eye(2) + math.sinh(t) * A, rtol=1e-12)
+
+
+# ----------------------------------------------------------------- the public suite
+
+def test_tank_torricelli_drain_and_equilibrium_by_hand():
+    """pump off: sqrt(h) falls linearly, a sqrt(2g)/(2A) per second; at u = a sqrt(2gh)/k
+    the level holds; the level stays in [0, 20] cm and a negative u pumps nothing."""
+    T = plants.Tank
+    p = T(params(model="tank", sample_time=0.1, y0=9.0))
+    assert p.reset() == 9.0
+    ys = [p.step(0.0) for _ in range(100)]          # 10 s
+    slope = T.OUTLET * math.sqrt(2.0 * T.GRAVITY) / (2.0 * T.AREA)
+    assert ys[-1] == pytest.approx((3.0 - slope * 10.0) ** 2, rel=1e-6)
+    h = 12.0
+    u_eq = T.OUTLET * math.sqrt(2.0 * T.GRAVITY * h) / T.PUMP_GAIN
+    p = T(params(model="tank", sample_time=0.1, y0=h))
+    assert [p.step(u_eq) for _ in range(50)][-1] == pytest.approx(h, abs=1e-9)
+    p = T(params(model="tank", sample_time=0.1, y0=19.9))
+    assert max(p.step(10.0) for _ in range(200)) == T.HEIGHT
+    p = T(params(model="tank", sample_time=0.1, y0=0.01))
+    assert min(p.step(-5.0) for _ in range(50)) == 0.0
+
+
+def test_oscillator_zoh_step_response_by_hand():
+    """G(s) = 4/(s^2 + 0.4 s + 4): y(t) = 1 - e^{-0.2t} (cos wd t + 0.2/wd sin wd t)."""
+    ts = 0.01
+    p = plants.Oscillator(params(model="oscillator", sample_time=ts))
+    p.reset()
+    ys = np.array([p.step(1.0) for _ in range(500)])
+    t = ts * np.arange(1, 501)
+    wd = math.sqrt(4.0 - 0.04)
+    exact = 1.0 - np.exp(-0.2 * t) * (np.cos(wd * t) + 0.2 / wd * np.sin(wd * t))
+    np.testing.assert_allclose(ys, exact, atol=1e-9)
+
+
+def test_deadzone_by_hand():
+    """y(k+1) = 0.8 y(k) + 0.4 dz(u), dz(u) = sign(u) max(|u| - 0.3, 0)."""
+    p = plants.DeadZone(params(model="deadzone", y0=1.0))
+    assert p.reset() == 1.0
+    assert p.step(0.25) == pytest.approx(0.8)
+    assert p.step(-1.3) == pytest.approx(0.64 - 0.4)
+    assert plants.dead_zone(0.3) == 0.0 and plants.dead_zone(-2.0) == pytest.approx(-1.7)
+
+
+def test_gain_drop_halves_the_run():
+    """g = 1 for samples k < N/2, 0.3 from N/2 on (N = duration / Ts)."""
+    p = plants.GainDrop(params(model="gain_drop", sample_time=0.01, duration=1.0))
+    p.reset()
+    ys = [p.step(1.0) for _ in range(100)]
+    y = 0.0
+    for k in range(100):
+        y = 0.5 * y + (1.0 if k < 50 else 0.3) * math.tanh(1.0)
+        assert ys[k] == pytest.approx(y)
+
+
+@pytest.mark.parametrize("d", [0, 1, 3])
+def test_delay_by_hand(d):
+    """y(k+1) = 0.9 y(k) + 0.2 u(k-d): a pulse at k = 0 first shows in y(d+1)."""
+    p = plants.Delay(params(model="delay", input_delay=d))
+    p.reset()
+    ys = [p.step(1.0 if k == 0 else 0.0) for k in range(d + 4)]
+    assert ys[:d] == [0.0] * d
+    assert ys[d] == pytest.approx(0.2)
+    assert ys[d + 1] == pytest.approx(0.18)

@@ -63,10 +63,59 @@ SHARED: dict[str, Param] = {
     "u_max": Param(1e3, "actuator upper limit", -1e9, 1e9, shared=True),
     "safe_command": Param(0.0, "command applied when the controller or the link fails",
                           -1e9, 1e9, shared=True),
+    "y_min": Param(0.0, "expected lower end of the plant output (Remark 2 normalisation "
+                   "of y and r when y_max > y_min; equal: not given)", -1e9, 1e9, shared=True),
+    "y_max": Param(0.0, "expected upper end of the plant output (see y_min)", -1e9, 1e9,
+                   shared=True),
+    "input_delay": Param(0, "known dead time in whole samples d: u(k) first reaches "
+                         "y(k+1+d)", 0, 1000, shared=True),
 }
 
+# What a config under config/ (other than config/paper/) may state: facts about the plant
+# and the experiment, never a learning option (those stay at their defaults, or are
+# chosen from measurements by the blocks themselves). None: every key of the section.
+CONFIG_FACTS: dict[str, frozenset[str] | None] = {
+    "/**": frozenset(("sample_time", "duration", "seed", "mode", "u_min", "u_max",
+                      "safe_command", "y_min", "y_max", "input_delay")),
+    "plant_sim": None,
+    "reference_model": None,
+    "augmented_output": frozenset(("A", "B")),
+    "identifier": frozenset(("hidden", "y_taps", "u_taps")),
+    "controller": frozenset(("hidden", "y_taps", "u_taps", "r_taps", "warmup")),
+    "orchestrator": None,
+}
+
+
+def non_fact_keys(raw: dict[str, Any]) -> list[str]:
+    """``section.key`` of every key of a parsed params file outside ``CONFIG_FACTS``."""
+    bad = []
+    for section, body in (raw or {}).items():
+        name = section if section == "/**" else section.lstrip("/")
+        allowed = CONFIG_FACTS.get(name, frozenset())
+        values = (body or {}).get("ros__parameters", {}) if isinstance(body, dict) else {}
+        if allowed is None:
+            continue
+        bad += [f"{name}.{k}" for k in values if k not in allowed]
+    return bad
+
+
+def samples_of_seconds(seconds: float, sample_time: float, floor: int) -> int:
+    """``seconds`` as whole samples of ``sample_time``, at least ``floor`` (0 stays 0).
+
+    Durations of the learning blocks are given in seconds sized for 1 ms sampling;
+    the floor keeps them meaningful at a slow sample time (0.2 s at Ts = 1 s is no
+    sample at all).
+    """
+    if seconds <= 0.0:
+        return 0
+    return max(int(floor), int(round(seconds / sample_time)))
+
+# Floors (in samples) of the learning blocks' durations given in seconds.
+WARMUP_MIN_SAMPLES = 200
+TIMEOUT_MIN_SAMPLES = 1000
+
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
-                "two_tank_rig")
+                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")
 
 _NETWORK_NORMALISATION = {
     "y_offset": _p(0.0, "plant output normalisation offset (Remark 2)", -1e9, 1e9),
@@ -116,7 +165,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                "steps with it; lockstep: holds it as the applied command "
                                "and reports it; 0 disables)", 0.0, 1e3),
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
-                                  "safe_command")},
+                                  "safe_command", "input_delay")},
     },
     "reference_model": {
         "signal": _p("sin", "reference input r(t)", choices=("sin", "example3", "example4",
@@ -165,7 +214,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 " u-dependent part is a small fraction of y)"),
         "increment_scale": _p(1.0, "predict_increment: scale of y(k+1) - y(k) (e.g. its largest"
                               " magnitude per sample)", 1e-12, 1e9),
-        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max")},
+        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
+                                  "input_delay")},
     },
     "sensitivity": {
         "gate_error_ratio": _p(0.5, "Jacobian sanity (section 2.6): publish J = 0 until the "
@@ -174,9 +224,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                "(RMS over gate_window); latched open once passed (0: off)",
                                0.0, 1e3),
         "gate_window": _p(100, "samples of the RMS the gate compares", 1, 10**7),
-        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (keep equal "
-                           "to the controller's warmup_max; 0: never)", 0.0, 1e6),
-        **{k: SHARED[k] for k in ("sample_time", "mode")},
+        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless, at least "
+                           "TIMEOUT_MIN_SAMPLES samples (keep equal to the controller's "
+                           "warmup_max; 0: never)", 0.0, 1e6),
+        **{k: SHARED[k] for k in ("sample_time", "mode", "input_delay")},
     },
     "controller": {
         "hidden": _p(8, "hidden tanh units of NNC", 1, 1000),
@@ -187,8 +238,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                       "rate_normalisation: the NLMS step size)", 0.0, 100.0),
         "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
         "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999),
-        "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)",
-                     0.0, 1e6),
+        "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)"
+                     ", at least WARMUP_MIN_SAMPLES samples", 0.0, 1e6),
         "excitation": _p("uniform", "warm-up excitation: uniform (new value every hold) or "
                          "prbs (+-amplitude)", choices=("uniform", "prbs")),
         "excitation_amplitude": _p(1.0, "warm-up excitation amplitude around "
@@ -209,8 +260,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                         "actuator half-range (u_max - u_min)/2, clipped to "
                                         "the range (0: use excitation_amplitude)", 0.0, 1.0),
         "warmup_max": _p(2.0, "Jacobian sanity: keep exciting past warmup until J(k-1) is "
-                         "non-zero with a consistent sign, for at most this many seconds "
-                         "(<= warmup: no extension)", 0.0, 1e6),
+                         "non-zero with a consistent sign, for at most this many seconds, "
+                         "at least TIMEOUT_MIN_SAMPLES samples (0: no extension)", 0.0, 1e6),
         "jacobian_window": _p(0.1, "seconds of the running means of J and |J| behind the "
                               "sign check and the floor", 1e-6, 1e6),
         "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
@@ -244,7 +295,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "stability_min_factor": _p(0.1, "lowest rate factor (0: learning may pause)",
                                    0.0, 1.0),
         **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "pipelined", "u_min", "u_max",
-                                  "safe_command")},
+                                  "safe_command", "y_min", "y_max", "input_delay")},
     },
     "orchestrator": {
         "plant": _p("sim", "sim: start plant_sim; external: wait for a plant that honours the "
@@ -331,6 +382,9 @@ def resolve(node: str, given: dict[str, Any], where: str | None = None) -> dict[
 def _check_cross(where: str, p: dict[str, Any]) -> None:
     if "u_min" in p and p["u_min"] >= p["u_max"]:
         raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
+    if "y_min" in p and p["y_min"] > p["y_max"]:
+        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
+                          f"{p['y_max']}")
     if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
         raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
                           f"[u_min, u_max]")

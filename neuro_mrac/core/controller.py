@@ -45,7 +45,12 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
-from neuro_mrac.core.identifier import NORM_CHECK_EVERY, actuator_normalisation
+from neuro_mrac.core.config import TIMEOUT_MIN_SAMPLES, WARMUP_MIN_SAMPLES, samples_of_seconds
+from neuro_mrac.core.identifier import (
+    NORM_CHECK_EVERY,
+    actuator_normalisation,
+    output_normalisation,
+)
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
@@ -81,17 +86,21 @@ class Controller:
     def __init__(self, params: dict[str, Any], seed: int) -> None:
         g = params.get
         self.ny, self.nu, self.nr = (int(params[k]) for k in ("y_taps", "u_taps", "r_taps"))
-        self.y_offset, self.y_scale = float(params["y_offset"]), float(params["y_scale"])
+        self.y_offset, self.y_scale = output_normalisation(params)
         self.u_min, self.u_max = float(params["u_min"]), float(params["u_max"])
         self.u_offset, self.u_scale = actuator_normalisation(params)
-        self.r_offset, self.r_scale = float(params["r_offset"]), float(params["r_scale"])
+        # r is the reference of y: with a stated output range it is normalised as y is.
+        ranged = float(g("y_max", 0.0)) > float(g("y_min", 0.0))
+        self.r_offset, self.r_scale = ((self.y_offset, self.y_scale) if ranged else
+                                       (float(params["r_offset"]), float(params["r_scale"])))
         self.safe_command = float(params["safe_command"])
         self.rate_a0, self.rate_a1 = float(params["rate_a0"]), float(params["rate_a1"])
         self.momentum = float(params["momentum"])
         ts = float(params["sample_time"])
-        self.warmup_samples = int(round(float(params["warmup"]) / ts))
-        self.warmup_max_samples = max(self.warmup_samples,
-                                      int(round(float(g("warmup_max", 0.0)) / ts)))
+        self.warmup_samples = samples_of_seconds(float(params["warmup"]), ts,
+                                                 WARMUP_MIN_SAMPLES)
+        self.warmup_max_samples = max(self.warmup_samples, samples_of_seconds(
+            float(g("warmup_max", 0.0)), ts, TIMEOUT_MIN_SAMPLES))
         self.normalised = bool(g("rate_normalisation", False))
         self.rate_delta = float(g("rate_delta", 1e-3))
         self.rate_max = float(g("rate_max", 1.0))

@@ -58,6 +58,19 @@ def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
     return float(params["u_offset"]), float(params["u_scale"])
 
 
+def output_normalisation(params: dict[str, Any]) -> tuple[float, float]:
+    """Remark 2 for y: ``(y_offset, y_scale)``, from the stated output range or as given.
+
+    When the config states ``y_min < y_max`` (the output's expected operating range)
+    the offset and scale are its centre and half-width, so the networks see O(1)
+    signals; otherwise ``y_offset`` and ``y_scale`` as given (default 0 and 1).
+    """
+    lo, hi = float(params.get("y_min", 0.0)), float(params.get("y_max", 0.0))
+    if hi > lo:
+        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return float(params["y_offset"]), float(params["y_scale"])
+
+
 class Identifier:
     """The online identifier of one SISO plant.
 
@@ -68,7 +81,7 @@ class Identifier:
 
     def __init__(self, params: dict[str, Any], seed: int) -> None:
         self.ny, self.nu = int(params["y_taps"]), int(params["u_taps"])
-        self.y_offset, self.y_scale = float(params["y_offset"]), float(params["y_scale"])
+        self.y_offset, self.y_scale = output_normalisation(params)
         self.u_offset, self.u_scale = actuator_normalisation(params)
         self.learning_rate = float(params["learning_rate"])
         self.momentum = float(params["momentum"])

@@ -276,9 +276,134 @@ class TwoTankRig(TwoTank):
         return self.level + self.d2()
 
 
+# --------------------------------------------------------------- the public suite
+# Plants none of the paper's examples is: config/suite/ runs each with the default
+# learning configuration (doc/results.md).
+
+class Tank:
+    """One tank of a quadruple-tank rig (Torricelli): ``A dh/dt = k u - a sqrt(2 g h)``.
+
+    A = 28 cm^2, a = 0.071 cm^2, k = 3.33 cm^3/(V s), g = 981 cm/s^2; the level is
+    held in [0, height] (it cannot hold less than nothing or more than its height),
+    the pump only fills (u < 0 gives no flow). The ODE is integrated over each sample
+    by ``substeps`` fixed RK4 steps.
+    """
+
+    AREA, OUTLET, PUMP_GAIN, GRAVITY, HEIGHT = 28.0, 0.071, 3.33, 981.0, 20.0
+
+    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None,
+                 substeps: int = 10) -> None:
+        self.y0 = float(params.get("y0", 5.0))
+        self.dt = float(params["sample_time"]) / substeps
+        self.substeps = substeps
+        self.reset()
+
+    def reset(self) -> float:
+        """Start at y0 (cm)."""
+        self.h = min(self.HEIGHT, max(0.0, self.y0))
+        return self.h
+
+    def rate(self, h: float, u: float) -> float:
+        """dh/dt (cm/s) at level h under pump voltage u."""
+        out = self.OUTLET * math.sqrt(2.0 * self.GRAVITY * max(h, 0.0))
+        return (self.PUMP_GAIN * max(u, 0.0) - out) / self.AREA
+
+    def step(self, u: float) -> float:
+        """Hold u for one sample (RK4 sub-steps), level clamped to the tank."""
+        h, dt = self.h, self.dt
+        for _ in range(self.substeps):
+            k1 = self.rate(h, u)
+            k2 = self.rate(h + 0.5 * dt * k1, u)
+            k3 = self.rate(h + 0.5 * dt * k2, u)
+            k4 = self.rate(h + dt * k3, u)
+            h = min(self.HEIGHT, max(0.0, h + dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0))
+        self.h = h
+        return h
+
+
+class Oscillator(LTI):
+    """A lightly damped second-order plant ``G(s) = 4 / (s^2 + 0.4 s + 4)``, ZOH at Ts."""
+
+    NUM, DEN = [4.0], [1.0, 0.4, 4.0]
+
+    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
+        super().__init__({**params, "lti_num": self.NUM, "lti_den": self.DEN}, rng)
+
+
+def dead_zone(u: float, width: float = 0.3) -> float:
+    """``dz(u) = sign(u) max(|u| - width, 0)``."""
+    return math.copysign(max(abs(u) - width, 0.0), u)
+
+
+class DeadZone:
+    """``y(k+1) = 0.8 y(k) + 0.4 dz(u(k))``, dz a dead zone of half-width 0.3."""
+
+    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
+        self.y0 = float(params.get("y0", 0.0))
+        self.reset()
+
+    def reset(self) -> float:
+        """Rest at y0."""
+        self.y = self.y0
+        return self.y
+
+    def step(self, u: float) -> float:
+        """One sample."""
+        self.y = 0.8 * self.y + 0.4 * dead_zone(u)
+        return self.y
+
+
+class GainDrop:
+    """``y(k+1) = 0.5 y(k) + g tanh(u(k))``, g = 1 for the first half of the run, 0.3 after."""
+
+    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
+        self.y0 = float(params.get("y0", 0.0))
+        self.half = int(round(float(params["duration"]) / float(params["sample_time"]))) // 2
+        self.reset()
+
+    def reset(self) -> float:
+        """Rest at y0, full gain."""
+        self.y, self.k = self.y0, 0
+        return self.y
+
+    def gain(self, k: int) -> float:
+        """g of sample k."""
+        return 1.0 if k < self.half else 0.3
+
+    def step(self, u: float) -> float:
+        """One sample; y(k+1) uses the gain of sample k."""
+        self.y = 0.5 * self.y + self.gain(self.k) * math.tanh(u)
+        self.k += 1
+        return self.y
+
+
+class Delay:
+    """``y(k+1) = 0.9 y(k) + 0.2 u(k-d)``, d = ``input_delay`` whole samples of dead time."""
+
+    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
+        self.y0 = float(params.get("y0", 0.0))
+        self.d = int(params.get("input_delay", 1))
+        self.reset()
+
+    def reset(self) -> float:
+        """Rest at y0 with u = 0 in the dead-time line."""
+        self.y = self.y0
+        self.line = [0.0] * self.d      # u(k-1) .. u(k-d)
+        return self.y
+
+    def step(self, u: float) -> float:
+        """One sample: u(k) enters the line, u(k-d) acts."""
+        self.line.insert(0, u)
+        acting = self.line.pop()
+        self.y = 0.9 * self.y + 0.2 * acting
+        return self.y
+
+
 BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
+    "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
+    "delay": Delay,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 

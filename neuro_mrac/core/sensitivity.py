@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from neuro_mrac.core.config import TIMEOUT_MIN_SAMPLES, samples_of_seconds
 from neuro_mrac.core.mlp import _mlp_kernel
 
 
@@ -54,8 +55,9 @@ class Sensitivity:
         params = params or {}
         self.gate_ratio = float(params.get("gate_error_ratio", 0.0))
         window = int(params.get("gate_window", 100))
-        self.gate_timeout = int(round(float(params.get("gate_timeout", 0.0))
-                                      / float(params.get("sample_time", 1e-3))))
+        self.gate_timeout = samples_of_seconds(float(params.get("gate_timeout", 0.0)),
+                                               float(params.get("sample_time", 1e-3)),
+                                               TIMEOUT_MIN_SAMPLES)
         self.gate_open = self.gate_ratio <= 0.0
         self._forget = 1.0 / max(1, window)
         self._count = 0
