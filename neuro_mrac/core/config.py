@@ -214,6 +214,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 " u-dependent part is a small fraction of y)"),
         "increment_scale": _p(1.0, "predict_increment: scale of y(k+1) - y(k) (e.g. its largest"
                               " magnitude per sample)", 1e-12, 1e9),
+        "increment_detection": _p(True, "choose predict_increment from the first 100 outputs "
+                                  "(the warm-up's): on, with increment_scale the largest "
+                                  "|y(k+1) - y(k)| seen, when mean (Delta y)^2 / var(y) < 0.15 "
+                                  "(an integrating, slow or unstable plant); logged"),
         **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
                                   "input_delay")},
     },
@@ -274,7 +278,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                     "seconds (a plain mean from the first non-zero J until "
                                     "the window is full) instead of the switch-in means "
                                     "(0: switch-in)", 0.0, 1e6),
-        "step_rule": _p("gradient", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
+        "step_rule": _p("gauss_newton", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
                         "gauss_newton: NNC's output at x_c(k-1) is moved (one unit NLMS step)"
                         " toward u(k-1) + alpha_c eps(k) / J(k-1), |J| floored at "
                         "jacobian_min with its sign kept, clipped to [u_min, u_max]",

@@ -40,6 +40,7 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -137,7 +138,15 @@ class Controller:
         self.excitation = Excitation(params["excitation"], float(params["excitation_center"]),
                                      amplitude, int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
-        self.x = self.net.x      # x_c(k), built in the network's input buffer (no copy)
+        # Dead time d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
+        # = dy_hat(k)/du(k-1-d) and back-propagates at x_c(k-1-d), both kept here.
+        self.delay = int(g("input_delay", 0))
+        self._past: deque[tuple[np.ndarray, float, float]] = deque(maxlen=self.delay + 1)
+        self._j_past: deque[float] = deque(maxlen=self.delay + 1)
+        self._u_cause = 0.0      # the command eps(k) is paired with: u(k-1-d)
+        # x_c(k), built in the network's input buffer (no copy) unless a delayed regressor
+        # must be replayed through the network.
+        self.x = self.net.x if not self.delay else np.zeros(self.ny + self.nu + self.nr)
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0
@@ -249,7 +258,7 @@ class Controller:
             return
         # u(k-1) is the command the plant saw (clipped); NNC's raw output may lie past it.
         target = min(self.u_max, max(self.u_min,
-                                     self.u_prev + self.learning_rate * eps / j))
+                                     self._u_cause + self.learning_rate * eps / j))
         out = float(self.net.out[0])          # NNC(x_c(k-1)): the last forward pass
         err = (target - self.u_offset) / self.u_scale - out
         # Unit NLMS step on F = err^2: the output moves by ~err |g|^2 / (delta + |g|^2).
@@ -284,8 +293,17 @@ class Controller:
         if self.switch_k is None:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None
+        self._u_cause = self.u_prev
+        if self.delay:
+            if jacobian is not None:
+                self._j_past.append(jacobian)
+            jacobian = self._j_past[0] if len(self._j_past) > self.delay else None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k)
+                    and switched and k > self.switch_k + self.delay)
+        if learning and self.delay:
+            # Replay x_c(k-1-d) through NNC: the step below is taken at that input.
+            x_old, self._u_cause, self._clipped = self._past[0]
+            self.net.forward1(x_old)
         if learning:
             if self.stability:
                 self._check_stability(v)
@@ -308,5 +326,7 @@ class Controller:
             self._clipped = 1.0 if out > self.u_max else (-1.0 if out < self.u_min else 0.0)
         u = min(self.u_max, max(self.u_min, u))
         self.u_prev = u
+        if self.delay:
+            self._past.append((self.x.copy(), u, self._clipped))
         self.k += 1
         return u

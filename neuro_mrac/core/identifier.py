@@ -27,6 +27,7 @@ Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,10 @@ NORM_CHECK_EVERY = 8
 # tanh(g x)/g = x (1 - (g x)^2/3 + ..), off by ~3e-9 x^3 for |x| ~ 1, and it has no
 # weight on u(k), so the payload's dy_hat/du is exactly the identifier's.
 SKIP_GAIN = 1e-4
+# increment_detection: outputs observed before predict_increment is chosen, and the
+# threshold of mean (Delta y)^2 / var(y) below which it is (see _decide_increment).
+PROBE_SAMPLES = 100
+INCREMENT_RATIO = 0.15
 
 
 def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
@@ -80,7 +85,10 @@ class Identifier:
     """
 
     def __init__(self, params: dict[str, Any], seed: int) -> None:
-        self.ny, self.nu = int(params["y_taps"]), int(params["u_taps"])
+        # Dead time d: x(k) = [y(k) .., u(k) .. u(k-nu-d+1)] predicts y(k+1+d), and y(k)
+        # scores the regressor completed d+1 samples earlier (kept here).
+        self.delay = int(params.get("input_delay", 0))
+        self.ny, self.nu = int(params["y_taps"]), int(params["u_taps"]) + self.delay
         self.y_offset, self.y_scale = output_normalisation(params)
         self.u_offset, self.u_scale = actuator_normalisation(params)
         self.learning_rate = float(params["learning_rate"])
@@ -96,32 +104,83 @@ class Identifier:
         # Output normalisation: y_scale, or the increment's own scale (skip connection).
         self.out_scale = (float(params.get("increment_scale", 1.0)) if self.increment
                           else self.y_scale)
+        # Automatic choice of predict_increment from the first PROBE_SAMPLES outputs.
+        self.detect = bool(params.get("increment_detection", False)) and not self.increment
+        self._probe: list[float] = []
+        self.choices: dict[str, str] = {}
+        self._seed = seed
+        self._init_scale = float(params["init_scale"])
+        self._init_output_scale = float(params.get("init_output_scale", 1.0))
         self._healthy = self.net.params.copy()
         self.learning = True
         self.failure: str | None = None
-        # Normalised regressor x(k), built in the network's input buffer (no copy).
-        self.x = self.net.x
+        self._pending: deque[np.ndarray] = deque()
+        # Normalised regressor x(k), built in the network's input buffer (no copy) unless
+        # a delayed regressor must be replayed through the network.
+        self.x = self.net.x if not self.delay else np.zeros(self.ny + self.nu)
         self.k = 0
         self.last_error = float("nan")
         n = self.net
         nx = self.ny + self.nu
         # The payload is one one-hidden-layer network whose output is y_hat(k+1)
-        # normalised by y_scale; with the skip connection it has one extra unit.
-        h = n.hidden + (1 if self.increment else 0)
+        # normalised by y_scale; with the skip connection it has one extra unit (zero
+        # until the increment is chosen, when the choice is automatic).
+        self.skip = self.increment or self.detect
+        h = n.hidden + (1 if self.skip else 0)
         self.weights_shapes = ((h, nx), (h,), (1, h), (1,), (nx,), (4,))
         self._payload = np.zeros(h * (nx + 2) + 1 + nx + 4)
         self._payload[-4:] = (self.ny, self.u_offset, self.u_scale, self.y_scale)
-        if self.increment:
+        if self.skip:
             i = h * nx
             w1 = self._payload[:i].reshape(h, nx)
-            w1[-1, 0] = SKIP_GAIN                    # the skip unit reads y_n(k) only
-            self._payload[i + h + h - 1] = 1.0 / SKIP_GAIN   # its output weight
+            self._skip_w = (w1[-1:, 0:1], self._payload[i + h + h - 1:i + h + h])
             # Views of the payload's W1 rows, b1, W2 row and b2 of the learned units.
             self._pw1 = w1[:-1]
             self._pb1 = self._payload[i:i + h - 1]
             self._pw2 = self._payload[i + h:i + 2 * h - 1]
             self._pb2 = self._payload[i + 2 * h:i + 2 * h + 1]
-            self._ratio = self.out_scale / self.y_scale
+            self._set_skip()
+
+    def _set_skip(self) -> None:
+        """The skip unit's weights and the learned units' output ratio in the payload."""
+        on = self.increment
+        self._skip_w[0][:] = SKIP_GAIN if on else 0.0   # the skip unit reads y_n(k) only
+        self._skip_w[1][:] = 1.0 / SKIP_GAIN if on else 0.0   # its output weight
+        self._ratio = self.out_scale / self.y_scale if on else 1.0
+
+    def _decide_increment(self) -> None:
+        """Choose predict_increment from the probe: the output moves little per sample.
+
+        With the warm-up's white excitation, mean (Delta y)^2 / var(y) is 2 (1 - a) for a
+        first-order plant of pole a, and about 6 / PROBE_SAMPLES for an integrator: below
+        INCREMENT_RATIO (a > 0.925: integrating, slow or unstable) the u-dependent part
+        of y(k+1) is a small fraction of y, so NNI predicts the increment, on the scale
+        of the largest increment seen (times d+1 under dead time), and is restarted.
+        """
+        y = np.asarray(self._probe)
+        dy = np.diff(y)
+        var = float(np.var(y))
+        ratio = float(np.mean(dy * dy)) / var if var > 0.0 else float("inf")
+        step = float(np.max(np.abs(dy))) * (self.delay + 1) if len(dy) else 0.0
+        if ratio < INCREMENT_RATIO and step > 0.0:
+            self.increment = True
+            self.out_scale = step
+            self.net = MLP(self.ny + self.nu, self.net.hidden, 1,
+                           seeds.generator(self._seed, seeds.IDENTIFIER_WEIGHTS),
+                           self._init_scale)
+            self.net.W2 *= self._init_output_scale
+            if not self.delay:
+                self.net.x[:] = self.x
+                self.x = self.net.x
+            self._healthy = self.net.params.copy()
+            self._set_skip()
+            self.choices["predict_increment"] = (
+                f"on, increment_scale {step:.3g}: mean(dy^2)/var(y) = {ratio:.3g} < "
+                f"{INCREMENT_RATIO:g} over the first {len(y)} samples (integrating or slow)")
+        else:
+            self.choices["predict_increment"] = (
+                f"off: mean(dy^2)/var(y) = {ratio:.3g} >= {INCREMENT_RATIO:g} over the "
+                f"first {len(y)} samples")
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
@@ -155,10 +214,15 @@ class Identifier:
         return True
 
     def observe(self, y: float, u_applied: float) -> float | None:
-        """Take y(k) and u(k-1); learn; return the prediction of y(k) made at k-1.
+        """Take y(k) and u(k-1); learn; return the prediction of y(k) made at k-1-d.
 
-        Returns None at k = 0, when no prediction exists yet.
+        Returns None at k = 0, when no prediction exists yet (NaN for k <= d).
         """
+        if self.detect:
+            self._probe.append(y)
+            if len(self._probe) > PROBE_SAMPLES:
+                self.detect = False
+                self._decide_increment()
         yn = (y - self.y_offset) / self.y_scale
         x = self.x
         y_hat = None
@@ -166,10 +230,15 @@ class Identifier:
             x[:self.ny] = yn        # the past is taken to have rested at y(0)
         else:
             x[self.ny] = (u_applied - self.u_offset) / self.u_scale   # completes x(k-1)
-            y_hat = self.predict(x)
+            scored = x
+            if self.delay:
+                self._pending.append(x.copy())
+                scored = self._pending.popleft() if len(self._pending) > self.delay else None
+            y_hat = self.predict(scored) if scored is not None else float("nan")
             err = (y - y_hat) / self.out_scale
             self.last_error = y - y_hat
-            if self.learning and self._guard(y_hat) and math.isfinite(err):
+            if (scored is not None and self.learning and self._guard(y_hat)
+                    and math.isfinite(err)):
                 if self.normalised:
                     self.net.normalised_step(err, 1.0, self.learning_rate, self.rate_delta,
                                              self.momentum)
@@ -190,7 +259,7 @@ class Identifier:
         ``(y_hat(k+1) - y_offset) / y_scale`` as without it (eq 11 through it is exact).
         """
         nx = len(self.x)
-        if self.increment:
+        if self.skip:
             net = self.net
             self._pw1[:] = net.W1
             self._pb1[:] = net.b1
