@@ -112,7 +112,7 @@ def samples_of_seconds(seconds: float, sample_time: float, floor: int) -> int:
 
 # Floors (in samples) of the learning blocks' durations given in seconds.
 WARMUP_MIN_SAMPLES = 200
-TIMEOUT_MIN_SAMPLES = 1000
+TIMEOUT_MIN_SAMPLES = 200
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
                 "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")

@@ -220,7 +220,7 @@ class Identifier:
         """
         if self.detect:
             self._probe.append(y)
-            if len(self._probe) > PROBE_SAMPLES:
+            if len(self._probe) >= PROBE_SAMPLES:
                 self.detect = False
                 self._decide_increment()
         yn = (y - self.y_offset) / self.y_scale

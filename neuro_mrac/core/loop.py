@@ -78,6 +78,8 @@ class Trajectory:
     wall_s: float
     failure: str | None = None
     weights_shapes: tuple = field(default_factory=tuple)
+    # What the blocks chose from their measurements, and why (block.option -> reason).
+    choices: dict[str, str] = field(default_factory=dict)
 
     def field(self, topic: str, name: str) -> np.ndarray:
         """One payload field of one topic over time."""
@@ -114,6 +116,8 @@ class Trajectory:
         s.update(wall_s=self.wall_s,
                  samples_per_s=self.samples / self.wall_s if self.wall_s > 0 else float("inf"),
                  failure=self.failure)
+        if self.choices:
+            s["choices"] = "; ".join(f"{k} {v}" for k, v in self.choices.items())
         return s
 
 
@@ -188,4 +192,5 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         if rs:
             a[:len(rs)] = rs
         sig[name] = a
-    return Trajectory(float(exp["sample_time"]), sig, n, wall, failure, shapes)
+    choices = {f"identifier.{k}": v for k, v in ident.choices.items()}
+    return Trajectory(float(exp["sample_time"]), sig, n, wall, failure, shapes, choices)

@@ -8,6 +8,7 @@ regressor x(k) that produced the prediction y_hat(k+1) (eq 11, Fig. 8).
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -63,7 +64,10 @@ class Sensitivity:
         self._count = 0
         self._min_count = window
         self._err2 = self._dy2 = 0.0
-        self._pred = self._y_prev = float("nan")
+        # Dead time d: the prediction made at k-1 is of y(k+d); y(k) scores the one made
+        # d+1 samples earlier, against the output's change over those d+1 samples.
+        self._past: deque[tuple[float, float]] = deque(
+            [(float("nan"), float("nan"))] * (int(params.get("input_delay", 0)) + 1))
 
     def _parse(self, payload: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> tuple:
         # Views into the payload, cached while the caller reuses one buffer (the
@@ -129,15 +133,15 @@ class Sensitivity:
         ``yn`` is y(k) normalised (the regressor's first entry), ``pred_next`` this
         sample's prediction of y(k+1).
         """
+        pred, y_prev = self._past.popleft()
         if self._count > 0:
             f = self._forget
-            err, dy = yn - self._pred, yn - self._y_prev
+            err, dy = yn - pred, yn - y_prev
             if math.isfinite(err):
                 self._err2 += f * (err * err - self._err2)
                 self._dy2 += f * (dy * dy - self._dy2)
         self._count += 1
-        self._pred = pred_next
-        self._y_prev = yn
+        self._past.append((pred_next, yn))
         if ((self._count > self._min_count
              and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
                 or 0 < self.gate_timeout <= self._count):
