@@ -113,6 +113,7 @@ def samples_of_seconds(seconds: float, sample_time: float, floor: int) -> int:
 # Floors (in samples) of the learning blocks' durations given in seconds.
 WARMUP_MIN_SAMPLES = 200
 TIMEOUT_MIN_SAMPLES = 200
+WINDOW_MIN_SAMPLES = 100
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
                 "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")
@@ -248,7 +249,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          "prbs (+-amplitude)", choices=("uniform", "prbs")),
         "excitation_amplitude": _p(1.0, "warm-up excitation amplitude around "
                                    "excitation_center", 0.0, 1e9),
-        "excitation_center": _p(0.0, "warm-up excitation centre", -1e9, 1e9),
+        "excitation_center": _p(0.0, "warm-up excitation centre (0 with u normalised from the "
+                                "actuator range: the range's centre)", -1e9, 1e9),
         "excitation_hold": _p(1, "samples each excitation value is held", 1, 1000000),
         "r_offset": _p(0.0, "reference normalisation offset (Remark 2)", -1e9, 1e9),
         "r_scale": _p(1.0, "reference normalisation scale (Remark 2)", 1e-12, 1e9),
@@ -267,7 +269,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          "non-zero with a consistent sign, for at most this many seconds, "
                          "at least TIMEOUT_MIN_SAMPLES samples (0: no extension)", 0.0, 1e6),
         "jacobian_window": _p(0.1, "seconds of the running means of J and |J| behind the "
-                              "sign check and the floor", 1e-6, 1e6),
+                              "sign check and the floor, at least WINDOW_MIN_SAMPLES samples",
+                              1e-6, 1e6),
+        "limit_reexcite": _p(2.0, "seconds (at least WARMUP_MIN_SAMPLES samples) NNC's command "
+                             "may sit at an actuator limit before the loop returns to the "
+                             "warm-up to re-identify the plant (0: never); logged", 0.0, 1e6),
         "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
                                    0.0, 1.0),
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"

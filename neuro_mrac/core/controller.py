@@ -46,11 +46,17 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import seeds
-from neuro_mrac.core.config import TIMEOUT_MIN_SAMPLES, WARMUP_MIN_SAMPLES, samples_of_seconds
+from neuro_mrac.core.config import (
+    TIMEOUT_MIN_SAMPLES,
+    WARMUP_MIN_SAMPLES,
+    WINDOW_MIN_SAMPLES,
+    samples_of_seconds,
+)
 from neuro_mrac.core.identifier import (
     NORM_CHECK_EVERY,
     actuator_normalisation,
     output_normalisation,
+    uses_actuator_range,
 )
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
@@ -106,7 +112,15 @@ class Controller:
         self.rate_delta = float(g("rate_delta", 1e-3))
         self.rate_max = float(g("rate_max", 1.0))
         self.weight_limit = float(g("weight_limit", 0.0))
-        self.j_forget = min(1.0, ts / float(g("jacobian_window", 0.1)))
+        self.j_forget = 1.0 / max(1, samples_of_seconds(float(g("jacobian_window", 0.1)), ts,
+                                                        WINDOW_MIN_SAMPLES))
+        # Re-excitation: NNC's command held at an actuator limit this many samples in a
+        # row (0: never) sends the loop back to the warm-up (Remark 1) to re-identify.
+        stuck = float(g("limit_reexcite", 0.0))
+        self.stuck_samples = samples_of_seconds(stuck, ts, WARMUP_MIN_SAMPLES)
+        self._at_limit = 0
+        self._warmup_start = 0
+        self.choices: dict[str, str] = {}
         self.j_consistency = float(g("jacobian_consistency", 0.9))
         self.j_floor_fraction = float(g("jacobian_floor", 0.0))
         # jacobian_floor_window > 0: the floor's reference and the sign follow slow running
@@ -135,7 +149,12 @@ class Controller:
         fraction = float(g("excitation_range_fraction", 0.0))
         if fraction > 0.0:
             amplitude = fraction * 0.5 * (self.u_max - self.u_min)
-        self.excitation = Excitation(params["excitation"], float(params["excitation_center"]),
+        # Remark 1 around the middle of the actuator range when Remark 2 takes u from it
+        # (a pump that only fills, u in [0, 10], is excited about 5 V, not clipped at 0).
+        center = float(params["excitation_center"])
+        if center == 0.0 and uses_actuator_range(params):
+            center = self.u_offset
+        self.excitation = Excitation(params["excitation"], center,
                                      amplitude, int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
         # Dead time d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
@@ -198,14 +217,32 @@ class Controller:
 
     def _maybe_switch_in(self, k: int) -> None:
         """Remark 1's switch-in, delayed (up to warmup_max) until J is sane."""
-        if k < self.warmup_samples:
+        if k - self._warmup_start < self.warmup_samples:
             return
-        if k < self.warmup_max_samples and not self._jacobian_consistent():
+        if (k - self._warmup_start < self.warmup_max_samples
+                and not self._jacobian_consistent()):
             return
         self.switch_k = k
         if self.j_mean != 0.0:
             self.j_sign = 1.0 if self.j_mean > 0.0 else -1.0
         self.j_floor = self.j_floor_fraction * abs(self.j_mean)
+
+    def _reexcite(self, k: int, u: float) -> None:
+        """Back to the warm-up from sample k+1: the command sat at a limit too long.
+
+        A command held at a limit excites nothing, so the identifier cannot correct a
+        Jacobian that points the wrong way (the usual cause: the step then pushes into
+        the limit, which anti-windup refuses); the warm-up's excitation re-identifies it
+        and the sign is taken afresh at the next switch-in.
+        """
+        self.switch_k = None
+        self._warmup_start = k + 1
+        self._at_limit = 0
+        self._clipped = 0.0
+        n = len([c for c in self.choices if c.startswith("reexcite")])
+        self.choices[f"reexcite{n + 1}"] = (
+            f"at sample {k}: u held at {u:g} for {self.stuck_samples} samples; "
+            "warm-up restarted")
 
     def _sane_jacobian(self, jacobian: float) -> float:
         """J with its learned sign and at least the floor's magnitude."""
@@ -325,6 +362,10 @@ class Controller:
         if self.anti_windup and not self.safe and switched:
             self._clipped = 1.0 if out > self.u_max else (-1.0 if out < self.u_min else 0.0)
         u = min(self.u_max, max(self.u_min, u))
+        if self.stuck_samples and switched and not self.safe:
+            self._at_limit = self._at_limit + 1 if u in (self.u_min, self.u_max) else 0
+            if self._at_limit >= self.stuck_samples:
+                self._reexcite(k, u)
         self.u_prev = u
         if self.delay:
             self._past.append((self.x.copy(), u, self._clipped))

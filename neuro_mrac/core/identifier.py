@@ -54,11 +54,17 @@ PROBE_SAMPLES = 100
 INCREMENT_RATIO = 0.15
 
 
-def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
-    """Remark 2 for u: ``(u_offset, u_scale)``, from the actuator range or as given."""
+def uses_actuator_range(params: dict[str, Any]) -> bool:
+    """Whether Remark 2 for u comes from the actuator range (``u_normalisation``)."""
     mode = params.get("u_normalisation", "manual")
     lo, hi = float(params.get("u_min", -UNBOUNDED)), float(params.get("u_max", UNBOUNDED))
-    if mode == "actuator" or (mode == "auto" and (lo > -UNBOUNDED or hi < UNBOUNDED)):
+    return mode == "actuator" or (mode == "auto" and (lo > -UNBOUNDED or hi < UNBOUNDED))
+
+
+def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
+    """Remark 2 for u: ``(u_offset, u_scale)``, from the actuator range or as given."""
+    if uses_actuator_range(params):
+        lo, hi = float(params["u_min"]), float(params["u_max"])
         return 0.5 * (lo + hi), 0.5 * (hi - lo)
     return float(params["u_offset"]), float(params["u_scale"])
 

@@ -193,4 +193,5 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
             a[:len(rs)] = rs
         sig[name] = a
     choices = {f"identifier.{k}": v for k, v in ident.choices.items()}
+    choices.update({f"controller.{k}": v for k, v in ctrl.choices.items()})
     return Trajectory(float(exp["sample_time"]), sig, n, wall, failure, shapes, choices)

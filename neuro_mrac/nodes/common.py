@@ -442,6 +442,13 @@ class LoopNode:
         self._periodic.append(entry)
         return entry
 
+    def log_choices(self, k: int, choices: dict[str, str]) -> None:
+        """One info line per choice the block made from its measurements, once each."""
+        logged = getattr(self, "_logged_choices", 0)
+        for option, why in list(choices.items())[logged:]:
+            self.log.info(f"sample {k}: chose {option} {why}")
+        self._logged_choices = len(choices)
+
     def publish(self, name: str, k: int, payload: Sequence[float] | np.ndarray) -> None:
         """Publish sample ``k`` of output ``name``."""
         pub, codec = self._pubs[name]

@@ -44,6 +44,7 @@ class ControllerNode(LoopNode):
         ym = None if inputs[A] is None else float(inputs[A][0])
         jac = None if inputs[S] is None else float(inputs[S][0])
         u = self.ctrl.step(k, y, r, yd, ym, jac)
+        self.log_choices(k, self.ctrl.choices)
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
         u = min(self.u_max, max(self.u_min, u))

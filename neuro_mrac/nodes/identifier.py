@@ -26,16 +26,12 @@ class IdentifierNode(LoopNode):
                         Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))
         self.add_output(topics.IDENTIFIER_PREDICTION)
         self._reported_failure = False
-        self._logged_choices = 0
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
         y, u_applied = (float(v) for v in inputs[OUT])
         y_hat = self.ident.observe(y, u_applied)
-        if len(self.ident.choices) > self._logged_choices:
-            for option, why in list(self.ident.choices.items())[self._logged_choices:]:
-                self.log.info(f"sample {k}: chose {option} {why}")
-            self._logged_choices = len(self.ident.choices)
+        self.log_choices(k, self.ident.choices)
         if self.ident.failure and not self._reported_failure:
             self._reported_failure = True
             self.log.error(f"sample {k}: {self.ident.failure}; learning stopped at the last "
