@@ -293,10 +293,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
                            0.0, 1e9),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
-        "stability_check": _p(True, "eq 13-15: when Delta V = e(k)^2 - e(k-1)^2 > 0 (eq 14 "
-                              "fails) with |e(k)| above stability_dead_zone, the rate is "
-                              "multiplied by stability_shrink; it recovers by "
-                              "stability_recover per passing sample"),
+        "stability_check": _p(False, "a heuristic after eq 13-15: when Delta V = e(k)^2 - "
+                              "e(k-1)^2 > 0 with |e(k)| above stability_dead_zone, the rate "
+                              "is multiplied by stability_shrink; it recovers by "
+                              "stability_recover per passing sample (off by default: on every"
+                              " config of config/ and config/suite/ it only slowed learning, "
+                              "doc/results.md)"),
         "stability_dead_zone": _p(0.01, "|e| (in y_scale units) below which Delta V > 0 is "
                                   "not counted", 0.0, 1e9),
         "stability_shrink": _p(0.8, "rate factor applied when the check fails", 0.0, 1.0),

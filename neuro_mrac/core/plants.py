@@ -367,7 +367,7 @@ class GainDrop:
         return self.y
 
     def gain(self, k: int) -> float:
-        """g of sample k."""
+        """The gain g of sample k."""
         return 1.0 if k < self.half else 0.3
 
     def step(self, u: float) -> float:
