@@ -215,10 +215,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 " u-dependent part is a small fraction of y)"),
         "increment_scale": _p(1.0, "predict_increment: scale of y(k+1) - y(k) (e.g. its largest"
                               " magnitude per sample)", 1e-12, 1e9),
-        "increment_detection": _p(True, "choose predict_increment from the first 100 outputs "
+        "increment_detection": _p(True, "choose predict_increment from the first 100 samples "
                                   "(the warm-up's): on, with increment_scale the largest "
-                                  "|y(k+1) - y(k)| seen, when mean (Delta y)^2 / var(y) < 0.15 "
-                                  "(an integrating, slow or unstable plant); logged"),
+                                  "|y(k+1) - y(k)| seen, when a least-squares ARX(2, 2) fit's "
+                                  "a1 + a2 >= 0.95 (the plant integrates); logged"),
         **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
                                   "input_delay")},
     },

@@ -49,9 +49,9 @@ NORM_CHECK_EVERY = 8
 # weight on u(k), so the payload's dy_hat/du is exactly the identifier's.
 SKIP_GAIN = 1e-4
 # increment_detection: outputs observed before predict_increment is chosen, and the
-# threshold of mean (Delta y)^2 / var(y) below which it is (see _decide_increment).
+# sum of the fitted AR coefficients from which it is (see _decide_increment).
 PROBE_SAMPLES = 100
-INCREMENT_RATIO = 0.15
+INCREMENT_POLE = 0.95
 
 
 def uses_actuator_range(params: dict[str, Any]) -> bool:
@@ -112,7 +112,7 @@ class Identifier:
                           else self.y_scale)
         # Automatic choice of predict_increment from the first PROBE_SAMPLES outputs.
         self.detect = bool(params.get("increment_detection", False)) and not self.increment
-        self._probe: list[float] = []
+        self._probe: list[tuple[float, float]] = []
         self.choices: dict[str, str] = {}
         self._seed = seed
         self._init_scale = float(params["init_scale"])
@@ -155,20 +155,27 @@ class Identifier:
         self._ratio = self.out_scale / self.y_scale if on else 1.0
 
     def _decide_increment(self) -> None:
-        """Choose predict_increment from the probe: the output moves little per sample.
+        """Choose predict_increment from the probe: does the plant integrate?
 
-        With the warm-up's white excitation, mean (Delta y)^2 / var(y) is 2 (1 - a) for a
-        first-order plant of pole a, and about 6 / PROBE_SAMPLES for an integrator: below
-        INCREMENT_RATIO (a > 0.925: integrating, slow or unstable) the u-dependent part
-        of y(k+1) is a small fraction of y, so NNI predicts the increment, on the scale
-        of the largest increment seen (times d+1 under dead time), and is restarted.
+        A least-squares ARX fit ``y(k+1) = a1 y(k) + a2 y(k-1) + b1 u(k-d) + b2 u(k-d-1)
+        + c`` over the probe (the warm-up's excitation) gives ``a1 + a2``, 1 for an
+        integrator and 1 - (1 - pole) for a first-order plant. At INCREMENT_POLE or
+        above (an integrating, unstable or finely sampled slow plant) the u-dependent
+        part of y(k+1) is a small fraction of y, so NNI predicts the increment
+        y(k+1) - y(k) (on the scale of the largest increment seen, times d+1 under
+        dead time) and is restarted.
         """
-        y = np.asarray(self._probe)
+        y = np.asarray([p[0] for p in self._probe])
+        u = np.asarray([p[1] for p in self._probe])    # u[k] = u(k-1)
+        d = self.delay
         dy = np.diff(y)
-        var = float(np.var(y))
-        ratio = float(np.mean(dy * dy)) / var if var > 0.0 else float("inf")
-        step = float(np.max(np.abs(dy))) * (self.delay + 1) if len(dy) else 0.0
-        if ratio < INCREMENT_RATIO and step > 0.0:
+        step = float(np.max(np.abs(dy))) * (d + 1) if len(dy) else 0.0
+        # Rows k = d+2 .. n-1: target y(k), regressors y(k-1), y(k-2), u(k-1-d), u(k-2-d).
+        k = np.arange(d + 2, len(y))
+        rows = np.column_stack([y[k - 1], y[k - 2], u[k - d], u[k - d - 1], np.ones(len(k))])
+        coef = np.linalg.lstsq(rows, y[k], rcond=None)[0] if len(k) > 5 else np.zeros(5)
+        ratio = float(coef[0] + coef[1])
+        if ratio >= INCREMENT_POLE and step > 0.0 and math.isfinite(ratio):
             self.increment = True
             self.out_scale = step
             self.net = MLP(self.ny + self.nu, self.net.hidden, 1,
@@ -181,12 +188,12 @@ class Identifier:
             self._healthy = self.net.params.copy()
             self._set_skip()
             self.choices["predict_increment"] = (
-                f"on, increment_scale {step:.3g}: mean(dy^2)/var(y) = {ratio:.3g} < "
-                f"{INCREMENT_RATIO:g} over the first {len(y)} samples (integrating or slow)")
+                f"on, increment_scale {step:.3g}: ARX a1 + a2 = {ratio:.4g} >= "
+                f"{INCREMENT_POLE:g} over the first {len(y)} samples (the plant integrates)")
         else:
             self.choices["predict_increment"] = (
-                f"off: mean(dy^2)/var(y) = {ratio:.3g} >= {INCREMENT_RATIO:g} over the "
-                f"first {len(y)} samples")
+                f"off: ARX a1 + a2 = {ratio:.4g} < {INCREMENT_POLE:g} over the first "
+                f"{len(y)} samples")
 
     def predict(self, x: np.ndarray) -> float:
         """y_hat for a normalised regressor ``x`` (de-normalised output)."""
@@ -225,7 +232,7 @@ class Identifier:
         Returns None at k = 0, when no prediction exists yet (NaN for k <= d).
         """
         if self.detect:
-            self._probe.append(y)
+            self._probe.append((y, u_applied))
             if len(self._probe) >= PROBE_SAMPLES:
                 self.detect = False
                 self._decide_increment()
