@@ -1,12 +1,8 @@
-# Example 1 (section 5.1), the variant that tracks. Plant eq 17-18, r = sin t,
-# switching reference model eq 19-20, A = 0.01, B = 0.001, network sizes as printed.
-# Changed from config/paper/example1.yaml (everything else as printed):
-# - learning rates: with the NLMS step (rate_normalisation, on by default) the
-#   rate is the fraction of the error removed per sample; the printed 0.002 and
-#   3e-4 learn next to nothing in 1 ms samples (rmse_last_third 0.43).
-# - every robustness option of core/config.py at its default (warm-up amplitude
-#   from the actuator range, Remark 2 from the actuator range, Jacobian sanity,
-#   eq 13-15 check, divergence guards).
+# Example 1 (section 5.1). Plant eq 17-18, r = sin t, switching reference model eq 19-20,
+# A = 0.01, B = 0.001, network sizes as printed. Facts only: every learning option at its
+# default (NLMS steps, whose rate is the fraction of the error removed per sample, instead
+# of the printed plain-gradient 0.002 and 3e-4, which learn next to nothing in 1 ms
+# samples; warm-up, Remark 2 and Jacobian sanity from the actuator range; divergence guards).
 /**:
   ros__parameters:
     sample_time: 0.001

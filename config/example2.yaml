@@ -1,9 +1,6 @@
-# Example 2 (section 5.2), the variant that tracks. Plant eq 23; Example 1's reference
-# (not printed for Example 2); A = 0.1, B = 0.005; NNI 5-5-1, NNC 6-5-1; u in [-10, 10].
-# Changed from config/paper/example2.yaml: the learning rates (NLMS steps).
-# Every robustness option of core/config.py is at its default (warm-up amplitude
-# from the actuator range, Remark 2 for u from the actuator range, NLMS steps,
-# Jacobian sanity, eq 13-15 rate check, divergence guards).
+# Example 2 (section 5.2). Plant eq 23; Example 1's reference (not printed for Example 2);
+# A = 0.1, B = 0.005; NNI 5-5-1, NNC 6-5-1; u in [-10, 10]. Facts only: every learning
+# option at its default (NLMS steps instead of the printed plain-gradient rates).
 /**:
   ros__parameters:
     sample_time: 0.001

@@ -1,11 +1,8 @@
-# Example 3 (section 5.3), the variant that tracks. Plant eq 25-26 with D ~ U(-0.3, 0.3)
-# every 3 s; r eq 27, yd = sin r (eq 28); A = 0.1, B = 0.01; NNI 5-5-1, NNC 8-6-1.
-# Changed from config/paper/example3.yaml: the learning rates (NLMS steps) and the
-# actuator range, +-2 (not printed; the paper config's +-10): u(k-1) multiplies the
+# Example 3 (section 5.3). Plant eq 25-26 with D ~ U(-0.3, 0.3) every 3 s; r eq 27,
+# yd = sin r (eq 28); A = 0.1, B = 0.01; NNI 5-5-1, NNC 8-6-1. Facts only: every learning
+# option at its default (NLMS steps instead of the printed plain-gradient rates).
+# The actuator range is +-2 (not printed; the paper config's +-10): u(k-1) multiplies the
 # cubic term of eq 26, so a warm-up at half of +-10 makes the plant escape in 60 samples.
-# Every robustness option of core/config.py is at its default (warm-up amplitude
-# from the actuator range, Remark 2 for u from the actuator range, NLMS steps,
-# Jacobian sanity, eq 13-15 rate check, divergence guards).
 /**:
   ros__parameters:
     sample_time: 0.001

@@ -1,17 +1,11 @@
-# Example 5, noisy model (eq 37-38), the variant that tracks: D1 std 0.1 (pump gain),
-# D2 std 0.002 gal per sample, both held 10 ms (band-limited; powers not printed).
-# Volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
-# Changed from config/paper/example5_noisy.yaml: the learning rates (NLMS steps) and
-# Remark 2 for the volume (offset 5 gal, scale 5 gal: the networks see O(1) signals).
-# Two options beyond the defaults, both for the integrating plant:
-# - identifier predict_increment: y_hat(k+1) = y(k) + 0.05 NNI(x). The volume changes by at
-#   most ~0.05 gal per sample, ~1 % of the normalised output; predicting y(k+1) whole, NNI
-#   learned the pump map (and so dy_hat/du) on only some seeds.
-# - controller step_rule gauss_newton: Delta u = alpha_c eps / J, |J| >= 0.005 gal/V. Eq 35's
-#   slope spans 5e-4 (dead band) to 0.28 gal/V (drain branch), so the eq 11 gradient
-#   step stalled where the map is flat (a tank left draining at -10 V) or chattered.
-# Every other robustness option of core/config.py is at its default. 10 of 10 seeds
-# track (doc/results.md).
+# Example 5, noisy model (eq 37-38): D1 std 0.1 (pump gain), D2 std 0.002 gal per sample,
+# both held 10 ms (band-limited; powers not printed). Volume steps 2, 5, 8, 4, 6, 3 gal
+# (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
+# Changed from config/paper/: y_min/y_max, the 0-10 gal tank (Remark 2 for y and r).
+# Facts only: every learning option at its default. The identifier chooses
+# predict_increment from its warm-up (ARX a1 + a2 = 0.99: the volume integrates the pump
+# flow); the controller's default Gauss-Newton step does not collapse where eq 35's
+# slope is flat (5e-4 gal/V in the dead band, 0.28 on the drain branch).
 /**:
   ros__parameters:
     sample_time: 0.001

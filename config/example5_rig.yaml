@@ -3,12 +3,8 @@
 # [0, 10] gal, pump-gain noise D1 and level measurement noise D2. The graph this file
 # configures is the one pointed at the hardware: same limits, same safe command.
 # Volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
-# Identifier and controller as config/example5.yaml (eq 35 model) except one option:
-# stability_check is off. On the rig the hold region u in [0, 1) V moves nothing, so
-# Delta V > 0 after every step command until u leaves the dead band, and the eq 13-15
-# check then shrinks the rate exactly when the controller has to move: with it on, 3 of
-# 4 seeds lost the volume (drained to 0 or filled to the brim); with it off all
-# settle (doc/safety.md has the figures).
+# Facts only, as config/example5.yaml (the rate-shrinking stability_check, which lost
+# the volume on the rig's dead band, is off by default).
 /**:
   ros__parameters:
     sample_time: 0.001
