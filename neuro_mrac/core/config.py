@@ -218,7 +218,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "increment_detection": _p(True, "choose predict_increment from the first 100 samples "
                                   "(the warm-up's): on, with increment_scale the largest "
                                   "|y(k+1) - y(k)| seen, when a least-squares ARX(2, 2) fit's "
-                                  "a1 + a2 >= 0.95 (the plant integrates); logged"),
+                                  "a1 + a2 >= 0.8 (a pole near or past 1: the plant "
+                                  "integrates, is slow or unstable); logged"),
         **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
                                   "input_delay")},
     },

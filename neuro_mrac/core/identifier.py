@@ -51,7 +51,7 @@ SKIP_GAIN = 1e-4
 # increment_detection: outputs observed before predict_increment is chosen, and the
 # sum of the fitted AR coefficients from which it is (see _decide_increment).
 PROBE_SAMPLES = 100
-INCREMENT_POLE = 0.95
+INCREMENT_POLE = 0.8
 
 
 def uses_actuator_range(params: dict[str, Any]) -> bool:
@@ -155,13 +155,13 @@ class Identifier:
         self._ratio = self.out_scale / self.y_scale if on else 1.0
 
     def _decide_increment(self) -> None:
-        """Choose predict_increment from the probe: does the plant integrate?
+        """Choose predict_increment from the probe: whether the plant integrates.
 
         A least-squares ARX fit ``y(k+1) = a1 y(k) + a2 y(k-1) + b1 u(k-d) + b2 u(k-d-1)
         + c`` over the probe (the warm-up's excitation) gives ``a1 + a2``, 1 for an
-        integrator and 1 - (1 - pole) for a first-order plant. At INCREMENT_POLE or
-        above (an integrating, unstable or finely sampled slow plant) the u-dependent
-        part of y(k+1) is a small fraction of y, so NNI predicts the increment
+        integrator and the pole for a first-order plant. At INCREMENT_POLE or above (an
+        integrating, unstable or finely sampled slow plant) the u-dependent part of
+        y(k+1) is a small fraction of y, so NNI predicts the increment
         y(k+1) - y(k) (on the scale of the largest increment seen, times d+1 under
         dead time) and is restarted.
         """

@@ -1,0 +1,154 @@
+"""The choices the learning blocks make from their own measurements, and the defaults
+that carry over between sample times: each choice is made on a plant that needs it and
+not on one that does not."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neuro_mrac.core.config import load_config, resolve
+from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.identifier import PROBE_SAMPLES, Identifier
+from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.sensitivity import Sensitivity
+
+CONFIGS = Path(__file__).resolve().parent.parent / "config"
+
+
+def choices(path: Path, samples: int = 2 * PROBE_SAMPLES, **overrides) -> dict:
+    cfg = load_config(path, overrides)
+    ts = cfg.experiment["sample_time"]
+    short = load_config(path, {"duration": samples * ts, **overrides})
+    return run_loop(short, record_weights=False).choices
+
+
+@pytest.mark.parametrize("path", ["example5.yaml", "example4.yaml", "suite/tank.yaml",
+                                  "suite/oscillator.yaml"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_increment_chosen_where_the_plant_integrates(path, seed):
+    """eq 34's volume integrates the pump, Example 4 and the tank integrate at their
+    sample rates: the identifier switches to predicting the increment."""
+    why = choices(CONFIGS / path, seed=seed)["identifier.predict_increment"]
+    assert why.startswith("on, increment_scale"), why
+
+
+@pytest.mark.parametrize("path", ["example1.yaml", "example2.yaml", "example3.yaml",
+                                  "suite/gain_drop.yaml"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_increment_not_chosen_for_static_gain_plants(path, seed):
+    """plants whose output is mostly this sample's input keep the plain prediction."""
+    why = choices(CONFIGS / path, seed=seed)["identifier.predict_increment"]
+    assert why.startswith("off"), why
+
+
+def test_increment_choice_by_hand_on_an_integrator():
+    """the ARX fit of a pure integrator y(k+1) = y(k) + 0.1 u(k) gives a1 + a2 = 1, and the
+    increment scale is the largest |y(k+1) - y(k)| of the probe; the payload then
+    predicts y(k) + increment exactly as the identifier does."""
+    ident = Identifier(resolve("identifier", {"u_min": -1.0, "u_max": 1.0}), 0)
+    rng = np.random.default_rng(3)
+    y, u, steps = 0.0, 0.0, []
+    for _ in range(PROBE_SAMPLES + 1):
+        ident.observe(y, u)
+        u = float(rng.uniform(-1.0, 1.0))
+        steps.append(0.1 * abs(u))
+        y += 0.1 * u
+    assert ident.increment
+    why = ident.choices["predict_increment"]
+    assert "a1 + a2 = 1 " in why
+    assert ident.out_scale == pytest.approx(max(steps[:PROBE_SAMPLES - 1]))
+    sens = Sensitivity()
+    j = sens.jacobian(ident.weights_payload(), 0.3, ident.weights_shapes)
+    x = ident.x.copy()
+    x[ident.ny] = 0.3
+    h = 1e-6
+    x2 = x.copy()
+    x2[ident.ny] += h
+    numeric = (ident.predict(x2) - ident.predict(x)) / h
+    assert j == pytest.approx(numeric, rel=1e-4)
+
+
+def test_durations_floored_in_samples_at_a_slow_sample_time():
+    """0.2 s of warm-up at Ts = 1 s would be no sample: the warm-up is 200 samples, and
+    the warm-up extension and the Jacobian gate's timeout 200; at 1 ms they stay 0.2 s
+    and 2 s; 0 still disables."""
+    slow = Controller(resolve("controller", {"sample_time": 1.0}), 0)
+    assert (slow.warmup_samples, slow.warmup_max_samples) == (200, 200)
+    fast = Controller(resolve("controller", {"sample_time": 1e-3}), 0)
+    assert (fast.warmup_samples, fast.warmup_max_samples) == (200, 2000)
+    assert Sensitivity(resolve("sensitivity", {"sample_time": 1.0,
+                                               "gate_error_ratio": 0.5})).gate_timeout == 200
+    assert Sensitivity(resolve("sensitivity", {"sample_time": 1e-3})).gate_timeout == 2000
+    off = Controller(resolve("controller", {"sample_time": 1.0, "warmup_max": 0.0}), 0)
+    assert off.warmup_max_samples == off.warmup_samples
+
+
+def test_output_range_sets_remark2_and_excitation_sits_mid_actuator():
+    """y_min/y_max give y's and r's offset and scale; a pump range [0, 10] V is excited
+    about 5 V (not clipped at 0)."""
+    p = {"sample_time": 0.1, "u_min": 0.0, "u_max": 10.0, "y_min": 0.0, "y_max": 20.0}
+    ctrl = Controller(resolve("controller", p), 0)
+    assert (ctrl.y_offset, ctrl.y_scale, ctrl.r_offset, ctrl.r_scale) == (10.0, 10.0, 10.0,
+                                                                          10.0)
+    ident = Identifier(resolve("identifier", {k: v for k, v in p.items() if k != "sample_time"}),
+                       0)
+    assert (ident.y_offset, ident.y_scale) == (10.0, 10.0)
+    u = [ctrl.step(k, 5.0, 8.0, 8.0, None, None) for k in range(100)]
+    assert 2.5 <= min(u) and max(u) <= 7.5 and np.mean(u) == pytest.approx(5.0, abs=0.5)
+
+
+def test_reexcitation_after_the_command_sat_at_a_limit():
+    """a Jacobian of the wrong sign drives u into a limit, where anti-windup freezes the
+    step: after 200 samples there the controller returns to its warm-up, logged."""
+    p = resolve("controller", {"sample_time": 0.01, "u_min": -1.0, "u_max": 1.0,
+                               "warmup": 0.0, "warmup_max": 0.0})
+    ctrl = Controller(p, 0)
+    y, k = 0.0, 0
+    while "reexcite1" not in ctrl.choices and k < 2000:
+        u = ctrl.step(k, y, 1.0, 1.0, 1.0, -0.5)     # the plant's true gain is +0.5
+        y = 0.5 * u
+        k += 1
+    assert "reexcite1" in ctrl.choices, "never re-excited"
+    assert ctrl.switch_k is None
+    assert "for 200 samples" in ctrl.choices["reexcite1"]
+
+
+def test_no_reexcitation_where_the_loop_tracks():
+    """Example 1 on seed 0 never sits at a limit for 2 s."""
+    got = run_loop(load_config(CONFIGS / "example1.yaml", {"duration": 10.0}),
+                   record_weights=False).choices
+    assert not any(k.startswith("controller.reexcite") for k in got), got
+
+
+def test_dead_time_jacobian_is_dy_k_plus_1_plus_d_du_k():
+    """with input_delay 1 on y(k+1) = 0.9 y(k) + 0.2 u(k-1) the identifier predicts
+    y(k+2) from u(k), so J(k) = dy_hat(k+2)/du(k) learns the true 0.2 (a one-step J of
+    this plant is 0: the paper's scheme has no gradient). While tracking, u changes
+    little from sample to sample, so NNI shares the gain among its 3 u taps: J is found
+    between a third of 0.2 and 0.2, never 0 or negative."""
+    tr = run_loop(load_config(CONFIGS / "suite" / "delay.yaml", {"duration": 10.0}),
+                  record_weights=False)
+    j = tr.signals["sensitivity"][:, 0]
+    assert 0.2 / 3 * 0.9 <= np.median(j[-200:]) <= 0.2 * 1.1
+    assert tr.summary()["rmse_last_third"] < 0.05
+
+
+def test_dead_time_identifier_scores_the_regressor_d_plus_1_back():
+    """on a noise-free linear dead-time plant the identifier's error falls to ~0: y(k) is
+    scored against the prediction made from x(k-1-d), which holds u(k-1-d)."""
+    ident = Identifier(resolve("identifier", {"u_min": -1.0, "u_max": 1.0, "input_delay": 2,
+                                              "increment_detection": False,
+                                              "learning_rate": 0.5}), 0)
+    rng = np.random.default_rng(0)
+    line, y, errs = [0.0, 0.0], 0.0, []
+    u = 0.0
+    for _ in range(6000):
+        y_hat = ident.observe(y, u)
+        if y_hat is not None and np.isfinite(y_hat):
+            errs.append(y - y_hat)
+        u = float(rng.uniform(-1.0, 1.0))
+        line.insert(0, u)
+        y = 0.5 * y + 0.4 * line.pop()
+    assert np.sqrt(np.mean(np.square(errs[-500:]))) < 0.02
+    assert len(ident.x) == ident.ny + ident.nu == 3 + 2 + 2
