@@ -1,8 +1,9 @@
-"""A plant none of the shipped configs was tuned on, for the generality test.
+"""Plants none of the shipped configs was tuned on, for the generality tests.
 
-A first-order plant with a saturating, input-dependent gain:
-``y(k+1) = 0.6 y(k) + 0.3 sin(y(k)) + 0.5 tanh(u(k)) + 0.1 u(k)``.
-Named in a config as ``model: "user_plant:SaturatingPlant"`` (``test/`` on the path).
+First-order plants ``y(k+1) = f(y(k), u(k))``: a saturating, input-dependent gain
+(``SaturatingPlant``), an odd periodic input map (``PeriodicInputPlant``) and a cubic
+input gain (``CubicGainPlant``). Named in a config as ``model: "user_plant:SaturatingPlant"``
+(``test/`` on the path); ``test/data/user/`` runs each at a 1 s sample time.
 """
 
 from __future__ import annotations
@@ -11,25 +12,6 @@ import math
 from typing import Any
 
 import numpy as np
-
-
-class SaturatingPlant:
-    """``y(k+1) = 0.6 y + 0.3 sin y + 0.5 tanh u + 0.1 u``: dy/du in [0.1, 0.6]."""
-
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        self.y = self.y0
-
-    def reset(self) -> float:
-        """Rest at y0."""
-        self.y = self.y0
-        return self.y
-
-    def step(self, u: float) -> float:
-        """One sample."""
-        y = self.y
-        self.y = 0.6 * y + 0.3 * math.sin(y) + 0.5 * math.tanh(u) + 0.1 * u
-        return self.y
 
 
 class _FirstOrder:
@@ -48,6 +30,15 @@ class _FirstOrder:
         """One sample."""
         self.y = self.f(self.y, u)
         return self.y
+
+
+class SaturatingPlant(_FirstOrder):
+    """``y(k+1) = 0.6 y + 0.3 sin y + 0.5 tanh u + 0.1 u``: dy/du in [0.1, 0.6]."""
+
+    @staticmethod
+    def f(y: float, u: float) -> float:
+        """The map."""
+        return 0.6 * y + 0.3 * math.sin(y) + 0.5 * math.tanh(u) + 0.1 * u
 
 
 class PeriodicInputPlant(_FirstOrder):

@@ -58,8 +58,8 @@ class Example1:
         return y_next
 
 
-class Example2:
-    """Eq 23: ``y(k+1) = y(k) / (1 + y(k)^2) + (0.2 u(k))^3`` (input enters non-linearly)."""
+class FirstOrder:
+    """A plant whose state is its output y, resting at ``y0``; subclasses define ``step``."""
 
     def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
         self.y0 = float(params.get("y0", 0.0))
@@ -69,6 +69,10 @@ class Example2:
         """Rest at y0."""
         self.y = self.y0
         return self.y
+
+
+class Example2(FirstOrder):
+    """Eq 23: ``y(k+1) = y(k) / (1 + y(k)^2) + (0.2 u(k))^3`` (input enters non-linearly)."""
 
     def step(self, u: float) -> float:
         """One sample of eq 23."""
@@ -335,17 +339,8 @@ def dead_zone(u: float, width: float = 0.3) -> float:
     return math.copysign(max(abs(u) - width, 0.0), u)
 
 
-class DeadZone:
+class DeadZone(FirstOrder):
     """``y(k+1) = 0.8 y(k) + 0.4 dz(u(k))``, dz a dead zone of half-width 0.3."""
-
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        self.reset()
-
-    def reset(self) -> float:
-        """Rest at y0."""
-        self.y = self.y0
-        return self.y
 
     def step(self, u: float) -> float:
         """One sample."""
