@@ -78,7 +78,8 @@ def test_divergence_guard_gives_safe_output_and_reports_failure():
     """a controller forced to diverge: safe output, no NaN, failure named, no warnings."""
     cfg = raw("example1")
     c = cfg["controller"]["ros__parameters"]
-    c.update(rate_normalisation=False, rate_a0=100.0, stability_check=False, anti_windup=False)
+    c.update(rate_normalisation=False, rate_a0=100.0, stability_check=False, anti_windup=False,
+             step_rule="gradient")
     with warnings.catch_warnings():
         warnings.simplefilter("error")          # no RuntimeWarning flood either
         traj = run(cfg, duration=1.0)
@@ -117,8 +118,9 @@ def test_nlms_step_corrects_a_fixed_fraction_whatever_the_scale():
 
 
 def controller(**kw) -> Controller:
-    p = resolve("controller", {"u_min": -2.0, "u_max": 2.0, "warmup": 0.01,
-                               "warmup_max": 0.05, **kw})
+    # 250 and 300 samples at 1 ms: above the warm-up's 200-sample floor.
+    p = resolve("controller", {"u_min": -2.0, "u_max": 2.0, "warmup": 0.25,
+                               "warmup_max": 0.3, **kw})
     return Controller(p, 0)
 
 
@@ -140,19 +142,19 @@ def test_init_output_scale_zero_starts_at_u_offset():
 def test_warmup_extends_until_the_jacobian_is_sane():
     """J = 0 (gate closed) keeps the excitation on up to warmup_max; a steady J ends it."""
     c = controller()
-    for k in range(60):
+    for k in range(320):
         c.step(k, 0.0, 0.0, 0.0, 0.0, 0.0)
-    assert c.switch_k == 50                        # warmup_max / Ts
+    assert c.switch_k == 300                       # warmup_max / Ts
     c = controller()
-    for k in range(60):
+    for k in range(320):
         c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
-    assert c.switch_k == 10                        # warmup / Ts
+    assert c.switch_k == 250                       # warmup / Ts
 
 
 def test_jacobian_floor_keeps_the_learned_sign():
     """after switch-in a wrong-signed or tiny J is replaced by sign * floor."""
     c = controller(jacobian_floor=0.1)
-    for k in range(20):
+    for k in range(260):
         c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
     assert c._sane_jacobian(-0.5) == pytest.approx(0.1 * c.j_floor / 0.1)
     assert c._sane_jacobian(0.6) == 0.6
@@ -168,9 +170,9 @@ def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
         for k, j in enumerate(js):
             c.step(k, 0.0, 0.0, 0.0, None, j)
         return c
-    js = [0.0] * 30 + [0.8] * 30                   # gate closed for 30 samples, then J = 0.8
+    js = [0.0] * 260 + [0.8] * 30                  # gate closed for 260 samples, then J = 0.8
     plain, slow = fed(js), fed(js, jacobian_floor_window=1.0)
-    assert plain.switch_k == slow.switch_k == 30    # consistent at the first non-zero J
+    assert plain.switch_k == slow.switch_k == 260   # consistent at the first non-zero J
     assert plain._sane_jacobian(0.01) < 0.05        # 0.5 x a mean diluted by the zeros
     assert slow._sane_jacobian(0.01) == pytest.approx(0.4)
     assert slow._sane_jacobian(-0.3) == pytest.approx(0.4)     # the learned sign is kept

@@ -140,7 +140,8 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
 def test_diverging_controller_goes_safe_and_fails_the_run(safety_domain, tmp_path):
     cfg = rig_config(tmp_path, "diverge",
                      controller={"rate_normalisation": False, "rate_a0": 100.0,
-                                 "rate_a1": 100.0, "warmup_max": 0.2, "jacobian_floor": 0.0},
+                                 "rate_a1": 100.0, "warmup_max": 0.2, "jacobian_floor": 0.0,
+                                 "step_rule": "gradient"},
                      sensitivity={"gate_error_ratio": 0.0})
     o = Orchestrator([cfg, "--duration", 1.0], safety_domain, tmp_path)
     rc = o.wait(90)
