@@ -29,6 +29,7 @@ augmented_output:
     B: [0.05]
 identifier:
   ros__parameters:
+    increment_detection: false   # the printed scheme predicts y(k+1) whole
     hidden: 5
     y_taps: 3
     u_taps: 2
@@ -50,6 +51,8 @@ sensitivity:
     gate_error_ratio: 0.0    # Jacobian sanity gate off
 controller:
   ros__parameters:
+    limit_reexcite: 0.0          # no return to the warm-up at a limit
+    step_rule: gradient          # eq 8 with the eq 11 gradient, as printed
     hidden: 5
     y_taps: 2
     u_taps: 4

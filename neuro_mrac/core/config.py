@@ -64,10 +64,60 @@ SHARED: dict[str, Param] = {
     "u_max": Param(1e3, "actuator upper limit", -1e9, 1e9, shared=True),
     "safe_command": Param(0.0, "command applied when the controller or the link fails",
                           -1e9, 1e9, shared=True),
+    "y_min": Param(0.0, "expected lower end of the plant output (Remark 2 normalisation "
+                   "of y and r when y_max > y_min; equal: not given)", -1e9, 1e9, shared=True),
+    "y_max": Param(0.0, "expected upper end of the plant output (see y_min)", -1e9, 1e9,
+                   shared=True),
+    "input_delay": Param(0, "known dead time in whole samples d: u(k) first reaches "
+                         "y(k+1+d)", 0, 1000, shared=True),
 }
 
+# What a config under config/ (other than config/paper/) may state: facts about the plant
+# and the experiment, never a learning option (those stay at their defaults, or are
+# chosen from measurements by the blocks themselves). None: every key of the section.
+CONFIG_FACTS: dict[str, frozenset[str] | None] = {
+    "/**": frozenset(("sample_time", "duration", "seed", "mode", "u_min", "u_max",
+                      "safe_command", "y_min", "y_max", "input_delay")),
+    "plant_sim": None,
+    "reference_model": None,
+    "augmented_output": frozenset(("A", "B")),
+    "identifier": frozenset(("hidden", "y_taps", "u_taps")),
+    "controller": frozenset(("hidden", "y_taps", "u_taps", "r_taps", "warmup")),
+    "orchestrator": None,
+}
+
+
+def non_fact_keys(raw: dict[str, Any]) -> list[str]:
+    """``section.key`` of every key of a parsed params file outside ``CONFIG_FACTS``."""
+    bad = []
+    for section, body in (raw or {}).items():
+        name = section if section == "/**" else section.lstrip("/")
+        allowed = CONFIG_FACTS.get(name, frozenset())
+        values = (body or {}).get("ros__parameters", {}) if isinstance(body, dict) else {}
+        if allowed is None:
+            continue
+        bad += [f"{name}.{k}" for k in values if k not in allowed]
+    return bad
+
+
+def samples_of_seconds(seconds: float, sample_time: float, floor: int) -> int:
+    """``seconds`` as whole samples of ``sample_time``, at least ``floor`` (0 stays 0).
+
+    Durations of the learning blocks are given in seconds sized for 1 ms sampling;
+    the floor keeps them meaningful at a slow sample time (0.2 s at Ts = 1 s is no
+    sample at all).
+    """
+    if seconds <= 0.0:
+        return 0
+    return max(int(floor), int(round(seconds / sample_time)))
+
+# Floors (in samples) of the learning blocks' durations given in seconds.
+WARMUP_MIN_SAMPLES = 200
+TIMEOUT_MIN_SAMPLES = 200
+WINDOW_MIN_SAMPLES = 100
+
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
-                "two_tank_rig")
+                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")
 
 _NETWORK_NORMALISATION = {
     "y_offset": _p(0.0, "plant output normalisation offset (Remark 2)", -1e9, 1e9),
@@ -160,7 +210,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                           "(neuro_mrac.hardware.driver.parse_fields)"),
         **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
-                                  "safe_command")},
+                                  "safe_command", "input_delay")},
     },
     "reference_model": {
         "signal": _p("sin", "reference input r(t)", choices=("sin", "example3", "example4",
@@ -209,7 +259,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 " u-dependent part is a small fraction of y)"),
         "increment_scale": _p(1.0, "predict_increment: scale of y(k+1) - y(k) (e.g. its largest"
                               " magnitude per sample)", 1e-12, 1e9),
-        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max")},
+        "increment_detection": _p(True, "choose predict_increment from the first 100 samples "
+                                  "(the warm-up's): on, with increment_scale the largest "
+                                  "|y(k+1) - y(k)| seen, when a least-squares ARX(2, 2) fit's "
+                                  "a1 + a2 >= 0.8 (a pole near or past 1: the plant "
+                                  "integrates, is slow or unstable); logged"),
+        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
+                                  "input_delay")},
     },
     "sensitivity": {
         "gate_error_ratio": _p(0.5, "Jacobian sanity (section 2.6): publish J = 0 until the "
@@ -218,10 +274,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                "(RMS over gate_window); latched open once passed (0: off)",
                                0.0, 1e3),
         "gate_window": _p(100, "samples of the RMS the gate compares", 1, 10**7),
-        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (must equal "
-                           "the controller's warmup_max, checked at load; 0: never)",
-                           0.0, 1e6),
-        **{k: SHARED[k] for k in ("sample_time", "mode")},
+        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless, at least "
+                           "TIMEOUT_MIN_SAMPLES samples (must equal the controller's "
+                           "warmup_max, checked at load; 0: never)", 0.0, 1e6),
+        **{k: SHARED[k] for k in ("sample_time", "mode", "input_delay")},
     },
     "controller": {
         "hidden": _p(8, "hidden tanh units of NNC", 1, 1000),
@@ -232,13 +288,14 @@ SCHEMA: dict[str, dict[str, Param]] = {
                       "rate_normalisation: the NLMS step size)", 0.0, 100.0),
         "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
         "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999),
-        "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)",
-                     0.0, 1e6),
+        "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)"
+                     ", at least WARMUP_MIN_SAMPLES samples", 0.0, 1e6),
         "excitation": _p("uniform", "warm-up excitation: uniform (new value every hold) or "
                          "prbs (+-amplitude)", choices=("uniform", "prbs")),
         "excitation_amplitude": _p(1.0, "warm-up excitation amplitude around "
                                    "excitation_center", 0.0, 1e9),
-        "excitation_center": _p(0.0, "warm-up excitation centre", -1e9, 1e9),
+        "excitation_center": _p(0.0, "warm-up excitation centre (0 with u normalised from the "
+                                "actuator range: the range's centre)", -1e9, 1e9),
         "excitation_hold": _p(1, "samples each excitation value is held", 1, 1000000),
         "r_offset": _p(0.0, "reference normalisation offset (Remark 2)", -1e9, 1e9),
         "r_scale": _p(1.0, "reference normalisation scale (Remark 2)", 1e-12, 1e9),
@@ -254,10 +311,14 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                         "actuator half-range (u_max - u_min)/2, clipped to "
                                         "the range (0: use excitation_amplitude)", 0.0, 1.0),
         "warmup_max": _p(2.0, "Jacobian sanity: keep exciting past warmup until J(k-1) is "
-                         "non-zero with a consistent sign, for at most this many seconds "
-                         "(<= warmup: no extension)", 0.0, 1e6),
+                         "non-zero with a consistent sign, for at most this many seconds, "
+                         "at least TIMEOUT_MIN_SAMPLES samples (0: no extension)", 0.0, 1e6),
         "jacobian_window": _p(0.1, "seconds of the running means of J and |J| behind the "
-                              "sign check and the floor", 1e-6, 1e6),
+                              "sign check and the floor, at least WINDOW_MIN_SAMPLES samples",
+                              1e-6, 1e6),
+        "limit_reexcite": _p(2.0, "seconds (at least WARMUP_MIN_SAMPLES samples) NNC's command "
+                             "may sit at an actuator limit before the loop returns to the "
+                             "warm-up to re-identify the plant (0: never); logged", 0.0, 1e6),
         "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
                                    0.0, 1.0),
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"
@@ -268,7 +329,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                     "seconds (a plain mean from the first non-zero J until "
                                     "the window is full) instead of the switch-in means "
                                     "(0: switch-in)", 0.0, 1e6),
-        "step_rule": _p("gradient", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
+        "step_rule": _p("gauss_newton", "gradient: eq 8 with the eq 11 gradient -2 eps J; "
                         "gauss_newton: NNC's output at x_c(k-1) is moved (one unit NLMS step)"
                         " toward u(k-1) + alpha_c eps(k) / J(k-1), |J| floored at "
                         "jacobian_min with its sign kept, clipped to [u_min, u_max]",
@@ -283,12 +344,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                  "last one, u(k)", 1, 1000),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
-        "stability_check": _p(True, "a heuristic, not in the paper (eq 13-15 prescribe no "
+        "stability_check": _p(False, "a heuristic, not in the paper (eq 13-15 prescribe no "
                               "rate rule): when |e| grew (e(k)^2 > e(k-1)^2) with |e(k)| "
                               "above stability_dead_zone, the rate is multiplied by "
                               "stability_shrink; it recovers by stability_recover per sample "
-                              "|e| did not grow (eq 15 itself is reported in "
-                              "controller/status)"),
+                              "|e| did not grow (off by default: on every config of config/ "
+                              "and config/suite/ it only slowed learning, doc/results.md; "
+                              "eq 15 itself is reported in controller/status)"),
         "stability_dead_zone": _p(0.01, "|e| (in y_scale units) below which Delta V > 0 is "
                                   "not counted", 0.0, 1e9),
         "stability_shrink": _p(0.8, "rate factor applied when the check fails", 0.0, 1.0),
@@ -297,7 +359,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "stability_min_factor": _p(0.1, "lowest rate factor (0: learning may pause)",
                                    0.0, 1.0),
         **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "pipelined", "u_min", "u_max",
-                                  "safe_command")},
+                                  "safe_command", "y_min", "y_max", "input_delay")},
     },
     "orchestrator": {
         "plant": _p("sim", "sim: start plant_sim; hardware: start plant_hw (its driver in the "
@@ -418,6 +480,9 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
     """The constraints between one node's own parameters (a node checks them too)."""
     if "u_min" in p and p["u_min"] >= p["u_max"]:
         raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
+    if "y_min" in p and p["y_min"] > p["y_max"]:
+        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
+                          f"{p['y_max']}")
     if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
         raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
                           f"[u_min, u_max]")

@@ -49,13 +49,25 @@ using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import seeds
 from neuro_mrac.core.augmented import eq15_margin
-from neuro_mrac.core.identifier import NORM_CHECK_EVERY, actuator_normalisation
+from neuro_mrac.core.config import (
+    TIMEOUT_MIN_SAMPLES,
+    WARMUP_MIN_SAMPLES,
+    WINDOW_MIN_SAMPLES,
+    samples_of_seconds,
+)
+from neuro_mrac.core.identifier import (
+    NORM_CHECK_EVERY,
+    actuator_normalisation,
+    output_normalisation,
+    uses_actuator_range,
+)
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
@@ -91,22 +103,34 @@ class Controller:
     def __init__(self, params: dict[str, Any], seed: int) -> None:
         g = params.get
         self.ny, self.nu, self.nr = (int(params[k]) for k in ("y_taps", "u_taps", "r_taps"))
-        self.y_offset, self.y_scale = float(params["y_offset"]), float(params["y_scale"])
+        self.y_offset, self.y_scale = output_normalisation(params)
         self.u_min, self.u_max = float(params["u_min"]), float(params["u_max"])
         self.u_offset, self.u_scale = actuator_normalisation(params)
-        self.r_offset, self.r_scale = float(params["r_offset"]), float(params["r_scale"])
+        # r is the reference of y: with a stated output range it is normalised as y is.
+        ranged = float(g("y_max", 0.0)) > float(g("y_min", 0.0))
+        self.r_offset, self.r_scale = ((self.y_offset, self.y_scale) if ranged else
+                                       (float(params["r_offset"]), float(params["r_scale"])))
         self.safe_command = float(params["safe_command"])
         self.rate_a0, self.rate_a1 = float(params["rate_a0"]), float(params["rate_a1"])
         self.momentum = float(params["momentum"])
         ts = float(params["sample_time"])
-        self.warmup_samples = int(round(float(params["warmup"]) / ts))
-        self.warmup_max_samples = max(self.warmup_samples,
-                                      int(round(float(g("warmup_max", 0.0)) / ts)))
+        self.warmup_samples = samples_of_seconds(float(params["warmup"]), ts,
+                                                 WARMUP_MIN_SAMPLES)
+        self.warmup_max_samples = max(self.warmup_samples, samples_of_seconds(
+            float(g("warmup_max", 0.0)), ts, TIMEOUT_MIN_SAMPLES))
         self.normalised = bool(g("rate_normalisation", False))
         self.rate_delta = float(g("rate_delta", 1e-3))
         self.rate_max = float(g("rate_max", 1.0))
         self.weight_limit = float(g("weight_limit", 0.0))
-        self.j_forget = min(1.0, ts / float(g("jacobian_window", 0.1)))
+        self.j_forget = 1.0 / max(1, samples_of_seconds(float(g("jacobian_window", 0.1)), ts,
+                                                        WINDOW_MIN_SAMPLES))
+        # Re-excitation: NNC's command held at an actuator limit this many samples in a
+        # row (0: never) sends the loop back to the warm-up (Remark 1) to re-identify.
+        stuck = float(g("limit_reexcite", 0.0))
+        self.stuck_samples = samples_of_seconds(stuck, ts, WARMUP_MIN_SAMPLES)
+        self._at_limit = 0
+        self._warmup_start = 0
+        self.choices: dict[str, str] = {}
         self.j_consistency = float(g("jacobian_consistency", 0.9))
         self.j_floor_fraction = float(g("jacobian_floor", 0.0))
         # jacobian_floor_window > 0: the floor's reference and the sign follow slow running
@@ -136,10 +160,23 @@ class Controller:
         fraction = float(g("excitation_range_fraction", 0.0))
         if fraction > 0.0:
             amplitude = fraction * 0.5 * (self.u_max - self.u_min)
-        self.excitation = Excitation(params["excitation"], float(params["excitation_center"]),
+        # Remark 1 around the middle of the actuator range when Remark 2 takes u from it
+        # (a pump that only fills, u in [0, 10], is excited about 5 V, not clipped at 0).
+        center = float(params["excitation_center"])
+        if center == 0.0 and uses_actuator_range(params):
+            center = self.u_offset
+        self.excitation = Excitation(params["excitation"], center,
                                      amplitude, int(params["excitation_hold"]),
                                      seeds.generator(seed, seeds.EXCITATION))
-        self.x = self.net.x      # x_c(k), built in the network's input buffer (no copy)
+        # Dead time d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
+        # = dy_hat(k)/du(k-1-d) and back-propagates at x_c(k-1-d), both kept here.
+        self.delay = int(g("input_delay", 0))
+        self._past: deque[tuple[np.ndarray, float, float]] = deque(maxlen=self.delay + 1)
+        self._j_past: deque[float] = deque(maxlen=self.delay + 1)
+        self._u_cause = 0.0      # the command eps(k) is paired with: u(k-1-d)
+        # x_c(k), built in the network's input buffer (no copy) unless a delayed regressor
+        # must be replayed through the network.
+        self.x = self.net.x if not self.delay else np.zeros(self.ny + self.nu + self.nr)
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0
@@ -219,14 +256,32 @@ class Controller:
 
     def _maybe_switch_in(self, k: int) -> None:
         """Remark 1's switch-in, delayed (up to warmup_max) until J is sane."""
-        if k < self.warmup_samples:
+        if k - self._warmup_start < self.warmup_samples:
             return
-        if k < self.warmup_max_samples and not self._jacobian_consistent():
+        if (k - self._warmup_start < self.warmup_max_samples
+                and not self._jacobian_consistent()):
             return
         self.switch_k = k
         if self.j_mean != 0.0:
             self.j_sign = 1.0 if self.j_mean > 0.0 else -1.0
         self.j_floor = self.j_floor_fraction * abs(self.j_mean)
+
+    def _reexcite(self, k: int, u: float) -> None:
+        """Back to the warm-up from sample k+1: the command sat at a limit too long.
+
+        A command held at a limit excites nothing, so the identifier cannot correct a
+        Jacobian that points the wrong way (the usual cause: the step then pushes into
+        the limit, which anti-windup refuses); the warm-up's excitation re-identifies it
+        and the sign is taken afresh at the next switch-in.
+        """
+        self.switch_k = None
+        self._warmup_start = k + 1
+        self._at_limit = 0
+        self._clipped = 0.0
+        n = len([c for c in self.choices if c.startswith("reexcite")])
+        self.choices[f"reexcite{n + 1}"] = (
+            f"at sample {k}: u held at {u:g} for {self.stuck_samples} samples; "
+            "warm-up restarted")
 
     def _sane_jacobian(self, jacobian: float) -> float:
         """J with its learned sign and at least the floor's magnitude."""
@@ -279,7 +334,7 @@ class Controller:
             return
         # u(k-1) is the command the plant saw (clipped); NNC's raw output may lie past it.
         target = min(self.u_max, max(self.u_min,
-                                     self.u_prev + self.learning_rate * eps / j))
+                                     self._u_cause + self.learning_rate * eps / j))
         out = float(self.net.out[0])          # NNC(x_c(k-1)): the last forward pass
         err = (target - self.u_offset) / self.u_scale - out
         # Unit NLMS step on F = err^2: the output moves by ~err |g|^2 / (delta + |g|^2).
@@ -328,9 +383,18 @@ class Controller:
         if self.switch_k is None:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None
+        self._u_cause = self.u_prev
+        if self.delay:
+            if jacobian is not None:
+                self._j_past.append(jacobian)
+            jacobian = self._j_past[0] if len(self._j_past) > self.delay else None
         learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k and k >= self.learn_from
+                    and switched and k > self.switch_k + self.delay and k >= self.learn_from
                     and (u_applied is None or u_applied == self.u_prev))
+        if learning and self.delay:
+            # Replay x_c(k-1-d) through NNC: the step below is taken at that input.
+            x_old, self._u_cause, self._clipped = self._past[0]
+            self.net.forward1(x_old)
         if learning:
             if self.stability:
                 self._check_stability(v)
@@ -356,6 +420,12 @@ class Controller:
         if self.anti_windup and not self.safe and switched:
             self._clipped = 1.0 if out > self.u_max else (-1.0 if out < self.u_min else 0.0)
         u = min(self.u_max, max(self.u_min, u))
+        if self.stuck_samples and switched and not self.safe:
+            self._at_limit = self._at_limit + 1 if u in (self.u_min, self.u_max) else 0
+            if self._at_limit >= self.stuck_samples:
+                self._reexcite(k, u)
         self.u_prev = u
+        if self.delay:
+            self._past.append((self.x.copy(), u, self._clipped))
         self.k += 1
         return u

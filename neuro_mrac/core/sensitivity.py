@@ -8,11 +8,13 @@ regressor x(k) that produced the prediction y_hat(k+1) (eq 11, Fig. 8).
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import kernel
+from neuro_mrac.core.config import TIMEOUT_MIN_SAMPLES, samples_of_seconds
 
 
 def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
@@ -54,14 +56,18 @@ class Sensitivity:
         params = params or {}
         self.gate_ratio = float(params.get("gate_error_ratio", 0.0))
         window = int(params.get("gate_window", 100))
-        self.gate_timeout = int(round(float(params.get("gate_timeout", 0.0))
-                                      / float(params.get("sample_time", 1e-3))))
+        self.gate_timeout = samples_of_seconds(float(params.get("gate_timeout", 0.0)),
+                                               float(params.get("sample_time", 1e-3)),
+                                               TIMEOUT_MIN_SAMPLES)
         self.gate_open = self.gate_ratio <= 0.0
         self._forget = 1.0 / max(1, window)
         self._count = 0
         self._min_count = window
         self._err2 = self._dy2 = 0.0
-        self._pred = self._y_prev = float("nan")
+        # Dead time d: the prediction made at k-1 is of y(k+d); y(k) scores the one made
+        # d+1 samples earlier, against the output's change over those d+1 samples.
+        self._past: deque[tuple[float, float]] = deque(
+            [(float("nan"), float("nan"))] * (int(params.get("input_delay", 0)) + 1))
 
     def _parse(self, payload: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> tuple:
         # Views into the payload, cached while the caller reuses one buffer (the
@@ -127,15 +133,15 @@ class Sensitivity:
         ``yn`` is y(k) normalised (the regressor's first entry), ``pred_next`` this
         sample's prediction of y(k+1).
         """
+        pred, y_prev = self._past.popleft()
         if self._count > 0:
             f = self._forget
-            err, dy = yn - self._pred, yn - self._y_prev
+            err, dy = yn - pred, yn - y_prev
             if math.isfinite(err):
                 self._err2 += f * (err * err - self._err2)
                 self._dy2 += f * (dy * dy - self._dy2)
         self._count += 1
-        self._pred = pred_next
-        self._y_prev = yn
+        self._past.append((pred_next, yn))
         if ((self._count > self._min_count
              and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
                 or 0 < self.gate_timeout <= self._count):

@@ -64,6 +64,7 @@ class ControllerNode(LoopNode):
                                                       (float(aug[1]), float(aug[2])))
         jac = None if inputs[S] is None else float(inputs[S][0])
         u = self.ctrl.step(k, y, r, yd, ym, jac, terms, float(inputs[OUT][1]))
+        self.log_choices(k, self.ctrl.choices)
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
         u = min(self.u_max, max(self.u_min, u))

@@ -36,6 +36,7 @@ class IdentifierNode(LoopNode):
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
         y, u_applied = (float(v) for v in inputs[OUT])
         y_hat = self.ident.observe(y, u_applied)
+        self.log_choices(k, self.ident.choices)
         if self.ident.failure and not self._reported_failure:
             self._reported_failure = True
             self.log.error(f"sample {k}: {self.ident.failure}; learning stopped at the last "
