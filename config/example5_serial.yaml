@@ -13,6 +13,8 @@
     u_min: -10.0          # V: any negative u runs the AC (drain) pump at full power
     u_max: 10.0           # V: DC (fill) pump
     safe_command: 0.0     # V: inside the DC dead band and not negative: both pumps off
+    y_min: 0.0            # gal: the 0-10 gal tank
+    y_max: 10.0
 plant_sim:
   ros__parameters:
     model: two_tank_rig
@@ -38,25 +40,13 @@ identifier:
     hidden: 6
     y_taps: 3
     u_taps: 2
-    learning_rate: 0.1
-    momentum: 0.1
-    y_offset: 5.0
-    y_scale: 5.0
 controller:
   ros__parameters:
     hidden: 5
     y_taps: 2
     u_taps: 4
     r_taps: 2
-    rate_a0: 0.3
-    rate_a1: 0.0
-    momentum: 0.01
     warmup: 0.2
-    y_offset: 5.0
-    y_scale: 5.0
-    r_offset: 5.0
-    r_scale: 5.0
-    stability_check: false
 plant_hw:
   ros__parameters:
     driver: serial

@@ -79,6 +79,7 @@ CONFIG_FACTS: dict[str, frozenset[str] | None] = {
     "/**": frozenset(("sample_time", "duration", "seed", "mode", "u_min", "u_max",
                       "safe_command", "y_min", "y_max", "input_delay")),
     "plant_sim": None,
+    "plant_hw": None,          # the device: driver, link, register map, safe state
     "reference_model": None,
     "augmented_output": frozenset(("A", "B")),
     "identifier": frozenset(("hidden", "y_taps", "u_taps")),
@@ -172,7 +173,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "dead_band": _p(1.0, "two_tank_rig: DC pump dead band (V)", 0.0, 10.0),
         **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
-                                  "safe_command")},
+                                  "safe_command", "input_delay")},
     },
     "plant_hw": {
         "driver": _p("modbus", "device driver: modbus, serial (built in) or a user driver "
@@ -210,7 +211,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                           "(neuro_mrac.hardware.driver.parse_fields)"),
         **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
-                                  "safe_command", "input_delay")},
+                                  "safe_command")},
     },
     "reference_model": {
         "signal": _p("sin", "reference input r(t)", choices=("sin", "example3", "example4",

@@ -39,7 +39,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from neuro_mrac.core import seeds
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.plants import make_plant
 from neuro_mrac.errors import UsageError
+from neuro_mrac.hardware.registers import command_of, parse_map
+from neuro_mrac.hardware.serial_line import request, response_pattern
 
 FAULTS = ("mute", "nan", "range", "garbage", "drop", "clear")
 STATE_PERIOD_S = 0.05
@@ -82,8 +89,6 @@ class Rig:
 
     def __init__(self, config: Any, actuators: dict[str, float], safe: dict[str, float],
                  to_u: Any, comm_watchdog: float, state_path: str | None) -> None:
-        from neuro_mrac.core import seeds
-        from neuro_mrac.core.plants import make_plant
         p = config.params("plant_sim")
         self.model = p["model"]
         self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
@@ -243,8 +248,6 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
     from pymodbus.exceptions import NoSuchIdException
     from pymodbus.server import ModbusTcpServer
 
-    from neuro_mrac.hardware.registers import command_of, parse_map
-
     p = config.params("plant_hw")
     outs, ins = parse_map(p["outputs"], p["inputs"], (p["u_min"], p["u_max"]))
     unit = int(p["modbus_unit"])
@@ -353,10 +356,6 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
 
 def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
     """Serve the rig over the ASCII line protocol until stopped."""
-    import numpy as np
-
-    from neuro_mrac.hardware.serial_line import request, response_pattern
-
     p = config.params("plant_hw")
     term = str(p["line_terminator"]).encode().decode("unicode_escape").encode()
     read_req = request(str(p["read_request"]), np.zeros(1)).encode()
@@ -453,8 +452,6 @@ def run_rig(rig: Rig, args: argparse.Namespace) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run the rig simulator."""
-    from neuro_mrac.core.config import load_config
-
     config = load_config(args.config)
     if args.rt_priority > 0:
         with contextlib.suppress(OSError):   # not permitted: normal scheduling
