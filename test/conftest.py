@@ -243,6 +243,9 @@ def inject_main() -> None:
         good = (Codec.of(t.fields, shapes) if name == topics.IDENTIFIER_WEIGHTS.name
                 else Codec.of(t.fields))
         n = good.payload_size
+        valid = [0.5] * n
+        if name == topics.IDENTIFIER_WEIGHTS.name:
+            valid[-4:] = [0, 0.0, 1.0, 1.0]   # u_slot: u is x[0], unscaled
         if kind == "length":
             raw = _bare(5, [0.5] * (n + 1))
         elif kind == "nan":
@@ -251,7 +254,7 @@ def inject_main() -> None:
             raw = Codec.of(tuple(f"bogus{i}" for i in range(len(t.fields))),
                            good.shapes).encode(5, [0.5] * n)
         elif kind == "stale":
-            raw = good.encode(0, [0.5] * n)
+            raw = good.encode(0, valid)
         elif kind == "index":
             raw = _bare(-3, [0.5] * n)
         else:

@@ -29,6 +29,47 @@ def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.nd
     return out_scale / in_scale * float(np.dot(W2[0] * (1.0 - a1 * a1), W1[:, slot]))
 
 
+Shapes = tuple[tuple[int, ...], ...]
+
+
+def weights_shapes_error(shapes: Shapes) -> str | None:
+    """What is wrong with a weights payload's block shapes, or None.
+
+    The blocks are W1 (h, n), b1 (h,), W2 (1, h), b2 (1,), the regressor (n,) and
+    u_slot (4,): a single-output identifier (the plant is SISO) whose regressor
+    feeds W1.
+    """
+    if len(shapes) != 6:
+        return f"{len(shapes)} blocks, expected 6 (W1, b1, W2, b2, regressor, u_slot)"
+    w1, b1, w2, b2, x, meta = (tuple(int(v) for v in s) for s in shapes)
+    if len(w1) != 2 or min(w1) < 1:
+        return f"W1 has shape {w1}, expected (hidden, inputs)"
+    h, n = w1
+    want = {"b1": ((h,), b1), "W2": ((1, h), w2), "b2": ((1,), b2), "regressor": ((n,), x),
+            "u_slot": ((4,), meta)}
+    for name, (expect, got) in want.items():
+        if got != expect:
+            return f"{name} has shape {got}, expected {expect} with W1 {w1}"
+    return None
+
+
+def u_slot_error(meta: np.ndarray | list[float], n: int) -> str | None:
+    """What is wrong with ``u_slot = (index of u in x, u offset, u scale, y scale)``, or None.
+
+    The index must be an integer entry of the ``n``-long regressor (a negative one
+    would wrap in numpy and address another entry), the scales positive and every
+    value finite (Remark 2's normalisation divides by u scale).
+    """
+    slot, u_offset, u_scale, y_scale = (float(v) for v in meta)
+    if not all(math.isfinite(v) for v in (slot, u_offset, u_scale, y_scale)):
+        return f"u_slot {list(map(float, meta))} is not finite"
+    if slot != int(slot) or not 0 <= slot < n:
+        return f"u_slot index {slot!r} is not an index into the {n}-entry regressor"
+    if u_scale <= 0.0 or y_scale <= 0.0:
+        return f"u_slot scales (u {u_scale!r}, y {y_scale!r}) must be positive"
+    return None
+
+
 def controller_error_gradient(eps: float, jacobian: float) -> float:
     """``dF_c/du(k)`` for ``F_c = eps(k+1)^2`` (eq 7, 11): ``-2 eps(k+1) dy_hat(k+1)/du(k)``."""
     return -2.0 * eps * jacobian
@@ -63,12 +104,19 @@ class Sensitivity:
         self._err2 = self._dy2 = 0.0
         self._pred = self._y_prev = float("nan")
 
-    def _parse(self, payload: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> tuple:
+    def _parse(self, payload: np.ndarray, shapes: Shapes) -> tuple:
         # Views into the payload, cached while the caller reuses one buffer (the
         # in-process loop does; a node decodes a fresh buffer per message).
         if payload is self._buf and self._views:
             return self._views
-        (h, n), _, (m, _), _, _, _ = shapes
+        problem = weights_shapes_error(shapes)
+        (h, n), _, (m, _), _, _, _ = shapes if problem is None else ((1, 1),) * 6
+        if problem is None and payload.shape != (h * (n + 2) + 1 + n + 4,):
+            problem = f"payload of shape {payload.shape} for blocks {shapes}"
+        if problem is None:
+            problem = u_slot_error(payload[-4:], n)
+        if problem is not None:
+            raise ValueError(f"identifier weights: {problem}")
         i = h * n
         W1 = payload[:i].reshape(h, n)
         b1 = payload[i:i + h]
@@ -79,22 +127,28 @@ class Sensitivity:
         x_src = payload[i:i + n]
         meta = payload[i + n:i + n + 4]
         self._buf = payload
-        self._views = (W1, b1, w2, x_src, meta.tolist(), np.empty(n), np.empty(h))
+        slot, u_offset, u_scale, y_scale = meta.tolist()
+        self._views = (W1, b1, w2, x_src, (int(slot), u_offset, u_scale, y_scale), np.empty(n),
+                       np.empty(h))
         self._compiled = _mlp_kernel is not None and m == 1
         return self._views
 
-    def jacobian(self, weights_payload: np.ndarray, u: float,
-                 shapes: tuple[tuple[int, ...], ...]) -> float:
+    def jacobian(self, weights_payload: np.ndarray, u: float, shapes: Shapes) -> float:
         """dy_hat(k+1)/du(k) from one identifier weights payload and u(k).
 
         ``shapes`` are the payload's block shapes (W1, b1, W2, b2, x, u_slot), as
         the weights message's layout carries them.
+
+        Raises
+        ------
+        ValueError
+            if the shapes are inconsistent or u_slot is out of its domain
+            (:func:`weights_shapes_error`, :func:`u_slot_error`).
         """
         W1, b1, w2, x_src, meta, x, a1 = self._parse(weights_payload, shapes)
         # The loop reuses one payload buffer whose u_slot entries never change, so they
-        # are read once with the views.
+        # are read (and checked) once with the views.
         slot, u_offset, u_scale, y_scale = meta
-        slot = int(slot)
         if self._compiled:
             # The same sums in one compiled call (see the kernel note of core/mlp.py).
             h, n = len(a1), len(x)

@@ -63,6 +63,14 @@ ACK_WAIT_S = 0.5
 _SERVICE_POLL_S = 0.2
 
 
+def _start_error(data: dict[str, Any]) -> str | None:
+    return None if data.get("start") is True else f"{sorted(data)} has no \"start\": true"
+
+
+# What a supervisory message must say to be acted on (the JSON object is checked first).
+CONTROL_CHECKS: dict[str, Callable[[dict[str, Any]], str | None]] = {GRAPH_START: _start_error}
+
+
 # --------------------------------------------------------------------------- QoS
 
 def qos_profile(spec: dict[str, Any]):  # -> rclpy.qos.QoSProfile (rclpy imported lazily)
@@ -110,40 +118,75 @@ def discovered_subscribers(node: Any, topic: str) -> tuple[int, set[str]]:
 # --------------------------------------------------------------------------- codecs
 
 class LayoutCodec:
-    """A codec whose field shapes are learned from the first valid message.
+    """A codec whose field shapes travel in the message layout (the identifier's weights).
 
-    The identifier's weight shapes depend on its configuration; a consumer that
-    is not told them fixes them from the first message whose labels match, and
-    holds every later message to exactly that layout.
+    The shapes depend on the identifier's configuration: a consumer that is not
+    told them reads them from each message's layout, checks them with
+    ``check_shapes`` (a consistent set of blocks) and every payload with
+    ``check_payload`` (cause ``value``), and once a message was taken for a
+    sample (:meth:`accept`) holds every later one to exactly that layout.
+    A stray message with another layout before that is judged on its own and
+    cannot fix the topic's layout.
     """
 
-    def __init__(self, fields: Sequence[str], matrices: Sequence[str] = ()) -> None:
+    _MAX_LAYOUTS = 8   # layouts remembered before the first accepted message
+
+    def __init__(self, fields: Sequence[str], matrices: Sequence[str] = (),
+                 check_shapes: Callable[[tuple[tuple[int, ...], ...]], str | None] | None = None,
+                 check_payload: Callable[[Codec, np.ndarray], str | None] | None = None
+                 ) -> None:
         self.fields = tuple(fields)
         self.matrices = frozenset(matrices)  # always 2-D, even with a single row
-        self.codec: Codec | None = None
+        self.check_shapes = check_shapes
+        self.check_payload = check_payload
+        self.codec: Codec | None = None      # the topic's layout, once accepted
+        self._last: Codec | None = None
+        self._seen: dict[tuple, Codec] = {}
+
+    def _codec_for(self, dims: list[tuple[str, int, int]], n_data: int) -> Codec:
+        key = tuple(dims)
+        codec = self._seen.get(key)
+        if codec is not None:
+            return codec
+        labels = tuple(d[0] for d in dims)
+        if labels != ("k",) + self.fields:
+            raise WireError("layout", f"fields {list(labels)}, expected {['k', *self.fields]}")
+        shapes = []
+        for label, size, stride in dims[1:]:
+            if stride and size % stride == 0 and (label in self.matrices or stride < size):
+                shapes.append((size // stride, stride))
+            else:
+                shapes.append((size,))
+        # the length first: a layout that claims more than the message holds is never built
+        if n_data != 1 + sum(size for _, size, _ in dims[1:]):
+            raise WireError("length", f"{n_data} values, layout says "
+                            f"{1 + sum(size for _, size, _ in dims[1:])}")
+        problem = self.check_shapes(tuple(shapes)) if self.check_shapes else None
+        if problem is not None:
+            raise WireError("shape", problem)
+        codec = Codec.of(self.fields, shapes)
+        if len(self._seen) < self._MAX_LAYOUTS:
+            self._seen[key] = codec
+        return codec
 
     def decode(self, raw: bytes) -> tuple[int, np.ndarray]:
-        """Validate like :meth:`Codec.decode`, learning the shapes on first use."""
-        if self.codec is None:
+        """Validate like :meth:`Codec.decode`, plus the shapes and the payload's values."""
+        codec = self.codec
+        if codec is None:
             dims, data = parse(raw)
-            labels = tuple(d[0] for d in dims)
-            if labels != ("k",) + self.fields:
-                raise WireError("layout", f"fields {list(labels)}, expected "
-                                f"{['k', *self.fields]}")
-            shapes = []
-            for label, size, stride in dims[1:]:
-                if stride and size % stride == 0 and (label in self.matrices or stride < size):
-                    shapes.append((size // stride, stride))
-                else:
-                    shapes.append((size,))
-            codec = Codec.of(self.fields, shapes)
-            if len(data) != 1 + codec.payload_size:
-                raise WireError("length", f"{len(data)} values, layout says "
-                                f"{1 + codec.payload_size}")
-            out = codec.decode(raw)
-            self.codec = codec
-            return out
-        return self.codec.decode(raw)
+            codec = self._codec_for(dims, len(data))
+        k, payload = codec.decode(raw)
+        if self.check_payload is not None:
+            problem = self.check_payload(codec, payload)
+            if problem is not None:
+                raise WireError("value", problem)
+        self._last = codec
+        return k, payload
+
+    def accept(self) -> None:
+        """The last decoded message was taken for a sample: its layout is the topic's."""
+        if self.codec is None:
+            self.codec = self._last
 
 
 AnyCodec = Codec | LayoutCodec
@@ -345,7 +388,7 @@ class LoopNode:
         self.inputs: list[Input] = []
         self._subs: dict[str, Any] = {}
         self._pubs: dict[str, tuple[Any, AnyCodec | None]] = {}
-        self._control_subs: list[tuple[Any, Callable[[Any], None]]] = []
+        self._control_subs: list[tuple[Any, Callable[[Any], None], str]] = []
         self._periodic: list[list[Any]] = []  # [next_t, period, fn]
         self._stop = False
         # > 0: at most one wake-up per this many seconds; inputs queue meanwhile (for a
@@ -423,16 +466,25 @@ class LoopNode:
 
     def add_control(self, name: str, callback: Callable[[dict[str, Any]], None]) -> Any:
         """Subscribe to a JSON String supervisory topic (transient_local)."""
+        check = CONTROL_CHECKS.get(name)
+
         def on_msg(msg: Any) -> None:
+            self.received[name] = self.received.get(name, 0) + 1
             try:
                 data = json.loads(msg.data)
-            except (ValueError, TypeError):
-                self.drops.add(name, "malformed")
+            except (ValueError, TypeError) as exc:
+                self.drop(name, "malformed", f"not JSON: {exc}")
                 return
-            if isinstance(data, dict):
-                callback(data)
+            if not isinstance(data, dict):
+                self.drop(name, "malformed", f"a JSON {type(data).__name__}, not an object")
+                return
+            problem = check(data) if check else None
+            if problem is not None:
+                self.drop(name, "value", problem)
+                return
+            callback(data)
         sub = self.node.create_subscription(self._string, name, on_msg, self.ready_qos)
-        self._control_subs.append((sub, on_msg))
+        self._control_subs.append((sub, on_msg, name))
         return sub
 
     def every(self, period: float, fn: Callable[[], None], start: float | None = None
@@ -479,6 +531,9 @@ class LoopNode:
         except StaleError as exc:
             self.drop(name, exc.cause, str(exc))
             return
+        codec = self._codecs[name]
+        if isinstance(codec, LayoutCodec) and codec.codec is None:
+            codec.accept()
         for kk, values in ready:
             self.on_sample(kk, values)
             if self._stop:
@@ -604,7 +659,7 @@ class LoopNode:
         always = {name for name in self._subs if name not in aligned}
         if self.mode == "realtime":
             always |= clocks   # a newer sample must wake the node even while it waits
-        control = [(s.handle, cb) for s, cb in self._control_subs]
+        control = [(s.handle, cb, name) for s, cb, name in self._control_subs]
         ctx = self.node.context
         ws = _rclpy.WaitSet(len(data) + len(control), 0, 0, 0, 0, 0, ctx.handle)
         msg_type, string = self._msg_type, self._string
@@ -644,7 +699,7 @@ class LoopNode:
             for h, _, name in data:
                 if name in waiting:
                     ws.add_subscription(h)
-            for h, _ in control:
+            for h, _, _ in control:
                 ws.add_subscription(h)
             ws.wait(max(0, int(timeout * 1e9)))
             woke = time.monotonic()
@@ -657,9 +712,13 @@ class LoopNode:
                         if got is None:
                             break
                         handler(name, got[0])
-                for h, cb in control:
+                for h, cb, name in control:
                     if h.pointer in ready:
-                        got = h.take_message(string, False)
+                        try:
+                            got = h.take_message(string, False)
+                        except Exception as exc:  # noqa: BLE001 - bytes that are no String
+                            self.drop(name, "malformed", f"not a String: {exc}")
+                            continue
                         if got is not None:
                             cb(got[0])
             if self.wake_period > 0.0 and not self._stop:

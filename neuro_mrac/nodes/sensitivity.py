@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from neuro_mrac import topics
-from neuro_mrac.core.sensitivity import Sensitivity
+from neuro_mrac.core.sensitivity import Sensitivity, u_slot_error, weights_shapes_error
 from neuro_mrac.nodes.common import LayoutCodec, LoopNode, main_for
+from neuro_mrac.wire import Codec
 
 W, C = topics.IDENTIFIER_WEIGHTS.name, topics.PLANT_COMMAND.name
 
@@ -23,7 +24,9 @@ class SensitivityNode(LoopNode):
     def setup(self) -> None:
         """Build the block; the weight shapes are taken from the first weights message."""
         self.sens = Sensitivity(self.params)
-        self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"))
+        self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"),
+                                         check_shapes=weights_shapes_error,
+                                         check_payload=check_u_slot)
         self.add_input(topics.IDENTIFIER_WEIGHTS, self.weights_codec, clock=True)
         self.add_input(topics.PLANT_COMMAND)
         self.add_output(topics.SENSITIVITY)
@@ -36,6 +39,11 @@ class SensitivityNode(LoopNode):
         weights = np.array(inputs[W], dtype=float)
         jac = self.sens.jacobian(weights, float(inputs[C][0]), shapes)
         self.publish(topics.SENSITIVITY.name, k, (jac,))
+
+
+def check_u_slot(codec: Codec, payload: np.ndarray) -> str | None:
+    """The weights message's u_slot checked against its own regressor's length."""
+    return u_slot_error(payload[-4:], codec.shapes[4][0])
 
 
 def main(args: list[str] | None = None) -> None:
