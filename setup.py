@@ -13,6 +13,7 @@ tree (``PYTHONPATH``), so the build also leaves the compiled kernel beside its
 source, as ``build_ext --inplace`` would.
 """
 
+import hashlib
 import os
 import shutil
 import stat
@@ -71,11 +72,20 @@ class BuildExtAlsoInSource(build_ext):
                 shutil.copyfile(built, source)
 
 
+KERNEL_SOURCE = 'neuro_mrac/core/_mlp_kernel.c'
+# The module carries the hash of the file it was compiled from: core/mlp.py checks it
+# against the source installed beside it and refuses a stale build.
+with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), KERNEL_SOURCE), 'rb') as f:
+    KERNEL_SHA256 = hashlib.sha256(f.read()).hexdigest()
+
 setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench']),
-    ext_modules=[Extension('neuro_mrac.core._mlp_kernel', ['neuro_mrac/core/_mlp_kernel.c'],
+    package_data={'neuro_mrac.core': ['_mlp_kernel.c']},
+    ext_modules=[Extension('neuro_mrac.core._mlp_kernel', [KERNEL_SOURCE],
+                           define_macros=[('NEURO_MRAC_KERNEL_SOURCE_SHA256',
+                                           f'"{KERNEL_SHA256}"')],
                            extra_compile_args=['-O3'], optional=True)],
     cmdclass={'build_ext': BuildExtAlsoInSource},
     data_files=[

@@ -1,9 +1,16 @@
-"""The compiled per-sample kernel computes what the numpy reference computes."""
+"""The compiled per-sample kernel computes what the numpy reference computes.
+
+The kernel is optional (the install goes on without a C compiler): where it is
+absent these tests skip and say why, except on CI (``CI=true``) with the kernel
+not deselected, whose set-up has a compiler, so there a missing kernel fails.
+"""
 
 import io
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +23,9 @@ from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import Sensitivity, identifier_jacobian
 
 SIZES = [(1, 1), (5, 5), (6, 5), (9, 12)]
+REQUIRED = os.environ.get("CI") == "true" and os.environ.get("NEURO_MRAC_KERNEL") != "numpy"
+pytestmark = pytest.mark.skipif(mlp._mlp_kernel is None and not REQUIRED,
+                                reason=f"no compiled kernel: {mlp.KERNEL_REASON}")
 
 
 def pair(n: int, h: int, seed: int = 0) -> tuple[MLP, MLP]:
@@ -25,10 +35,60 @@ def pair(n: int, h: int, seed: int = 0) -> tuple[MLP, MLP]:
 
 def test_the_kernel_is_built():
     """the set-up compiled the kernel, so the loop runs on it (not the numpy reference)."""
-    assert os.environ.get("NEURO_MRAC_KERNEL") != "numpy"
-    assert mlp.KERNEL == "c", ("neuro_mrac/core/_mlp_kernel.c was not compiled: "
-                               "pip install . builds it (needs a C compiler)")
+    assert mlp.KERNEL == "c", f"no compiled kernel: {mlp.KERNEL_REASON}"
+    assert mlp.KERNEL_REASON is None and mlp.kernel_problem(mlp._mlp_kernel) is None
     assert MLP(2, 3, 1, np.random.default_rng(0))._k is not None
+
+
+def test_a_stale_kernel_is_refused_with_a_reason(tmp_path):
+    """a .so built from another _mlp_kernel.c is not used: one line says so, numpy runs."""
+    pkg = Path(mlp.__file__).resolve().parent.parent
+    copy = tmp_path / "neuro_mrac"
+    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    source = copy / "core" / "_mlp_kernel.c"
+    source.write_text(source.read_text() + "/* edited after the build */\n")
+    code = "from neuro_mrac.core import mlp; print(mlp.KERNEL)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(tmp_path)))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "numpy"
+    assert "is stale: built from a _mlp_kernel.c with SHA-256" in out.stderr
+    assert "running the numpy reference instead" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_methods_of_an_uninitialised_net_raise():
+    """Net() whose __init__ failed or never ran refuses every method (no NULL dereference)."""
+    net = mlp._mlp_kernel.Net.__new__(mlp._mlp_kernel.Net)
+    for call in (net.forward, lambda: net.backward(1.0), lambda: net.train_step(1.0, 0.1),
+                 lambda: net.normalised_step(1.0, 1.0, 0.5, 0.1, 0.0),
+                 lambda: net.write_weights(np.zeros(40))):
+        with pytest.raises(RuntimeError, match="not initialised"):
+            call()
+    half = mlp._mlp_kernel.Net.__new__(mlp._mlp_kernel.Net)
+    with pytest.raises(ValueError, match="velocity"):
+        half.__init__(np.zeros(31), np.zeros(3), *(np.zeros(s) for s in (31, 5, 6, 5, 1, 5)),
+                      4, 5)
+    with pytest.raises(RuntimeError, match="not initialised"):
+        half.forward()
+
+
+def test_conversions_are_checked():
+    """wrong argument types are TypeErrors, an out-of-range u_slot a ValueError naming it."""
+    payload, x = np.zeros(6 * 7 + 1 + 5), np.zeros(5)
+    jac = mlp._mlp_kernel.payload_jacobian
+    for bad in (("6", 5, 0, 0.1), (6, 5.5, 0, 0.1), (6, 5, None, 0.1), (6, 5, 0, "u"),
+                (6, 5, 2**80, 0.1)):
+        with pytest.raises((TypeError, OverflowError)):
+            jac(payload, *bad, x)
+    for slot in (-1, 5):
+        with pytest.raises(ValueError, match="u_slot index"):
+            jac(payload, 6, 5, slot, 0.1, x)
+    net = MLP(4, 5, 1, np.random.default_rng(0))._k
+    with pytest.raises(TypeError):
+        net.backward("s2")
+    with pytest.raises(TypeError):
+        net.train_step(1.0)
 
 
 @pytest.mark.parametrize("n,h", SIZES)

@@ -8,6 +8,9 @@
  *
  * Layout (mlp.py): params = [W1 | b1] (h x (n+1), row-major) then [W2 | b2]
  * (1 x (h+1)); grad and velocity alike; xa = [x; 1], aa = [a1; 1].
+ *
+ * SOURCE_SHA256 is the SHA-256 of this file as it was compiled (setup.py passes it):
+ * mlp.py refuses a module built from another version of this file.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -18,10 +21,15 @@ enum { B_PARAMS, B_VELOCITY, B_GRAD, B_XA, B_AA, B_D1, B_OUT, B_S1, N_BUFFERS };
 static const char *BUFFER_NAMES[N_BUFFERS] = {
     "params", "velocity", "grad", "xa", "aa", "d1", "out", "s1"};
 
+#ifndef NEURO_MRAC_KERNEL_SOURCE_SHA256
+#define NEURO_MRAC_KERNEL_SOURCE_SHA256 ""
+#endif
+
 typedef struct {
     PyObject_HEAD
     Py_buffer views[N_BUFFERS];
     int held;
+    int ready;   /* every view held and checked: the methods may use the pointers */
     Py_ssize_t n, h;
     double *p, *v, *g, *xa, *aa, *d1, *out, *s1;
 } Net;
@@ -31,12 +39,24 @@ static void Net_dealloc(Net *self) {
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+/* 0 if the object is usable; else a RuntimeError (never initialised, or init failed). */
+static int check_ready(Net *self) {
+    if (self->ready) return 0;
+    PyErr_SetString(PyExc_RuntimeError, "Net is not initialised (Net.__init__ failed or "
+                                        "was never called)");
+    return -1;
+}
+
 /* Net(params, velocity, grad, xa, aa, d1, out, s1, n_in, hidden): views of an MLP's buffers. */
 static int Net_init(Net *self, PyObject *args, PyObject *kwds) {
     PyObject *objs[N_BUFFERS];
     Py_ssize_t n, h;
     if (self->held) {
         PyErr_SetString(PyExc_RuntimeError, "Net is already initialised");
+        return -1;
+    }
+    if (kwds && PyDict_Size(kwds) > 0) {
+        PyErr_SetString(PyExc_TypeError, "Net takes no keyword arguments");
         return -1;
     }
     if (!PyArg_ParseTuple(args, "OOOOOOOOnn", &objs[0], &objs[1], &objs[2], &objs[3],
@@ -65,6 +85,7 @@ static int Net_init(Net *self, PyObject *args, PyObject *kwds) {
     for (int i = 0; i < N_BUFFERS; i++) *ptrs[i] = (double *)self->views[i].buf;
     self->n = n;
     self->h = h;
+    self->ready = 1;
     return 0;
 }
 
@@ -124,12 +145,14 @@ static int float_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want,
 }
 
 static PyObject *Net_forward(Net *self, PyObject *Py_UNUSED(ignored)) {
+    if (check_ready(self) < 0) return NULL;
     return PyFloat_FromDouble(forward(self));
 }
 
 /* backward(s2): the flat gradient for dF/d(out) = s2, into grad. */
 static PyObject *Net_backward(Net *self, PyObject *const *args, Py_ssize_t nargs) {
     double a[1];
+    if (check_ready(self) < 0) return NULL;
     if (float_args(args, nargs, 1, "backward", a) < 0) return NULL;
     backward(self, a[0]);
     Py_RETURN_NONE;
@@ -138,6 +161,7 @@ static PyObject *Net_backward(Net *self, PyObject *const *args, Py_ssize_t nargs
 /* train_step(s2, momentum): s2 already times (1 - momentum) alpha; MLP.train_step. */
 static PyObject *Net_train_step(Net *self, PyObject *const *args, Py_ssize_t nargs) {
     double a[2];
+    if (check_ready(self) < 0) return NULL;
     if (float_args(args, nargs, 2, "train_step", a) < 0) return NULL;
     backward(self, a[0]);
     momentum_update(self, a[1]);
@@ -147,6 +171,7 @@ static PyObject *Net_train_step(Net *self, PyObject *const *args, Py_ssize_t nar
 /* normalised_step(error, gain, step, delta, momentum): identifier.normalised_step. */
 static PyObject *Net_normalised_step(Net *self, PyObject *const *args, Py_ssize_t nargs) {
     double a[5];
+    if (check_ready(self) < 0) return NULL;
     if (float_args(args, nargs, 5, "normalised_step", a) < 0) return NULL;
     const double error = a[0], gain = a[1], step = a[2], delta = a[3], momentum = a[4];
     const Py_ssize_t size = self->h * (self->n + 1) + self->h + 1;
@@ -162,6 +187,7 @@ static PyObject *Net_normalised_step(Net *self, PyObject *const *args, Py_ssize_
 /* write_weights(out): W1, b1, W2, b2 row-major and concatenated (the wire layout). */
 static PyObject *Net_write_weights(Net *self, PyObject *arg) {
     Py_buffer b;
+    if (check_ready(self) < 0) return NULL;
     const Py_ssize_t n = self->n, h = self->h, size = h * (n + 1) + h + 1;
     if (PyObject_GetBuffer(arg, &b, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
         return NULL;
@@ -215,12 +241,21 @@ static PyObject *payload_jacobian(PyObject *Py_UNUSED(m), PyObject *const *args,
         PyErr_Format(PyExc_TypeError, "payload_jacobian takes 6 arguments, got %zd", nargs);
         return NULL;
     }
-    const Py_ssize_t h = PyLong_AsSsize_t(args[1]), n = PyLong_AsSsize_t(args[2]),
-                     slot = PyLong_AsSsize_t(args[3]);
+    Py_ssize_t ints[3];
+    for (int i = 0; i < 3; i++) {
+        ints[i] = PyLong_AsSsize_t(args[1 + i]);
+        if (ints[i] == -1 && PyErr_Occurred()) return NULL;
+    }
+    const Py_ssize_t h = ints[0], n = ints[1], slot = ints[2];
     const double u_n = PyFloat_AsDouble(args[4]);
-    if (PyErr_Occurred()) return NULL;
-    if (h < 1 || n < 1 || slot < 0 || slot >= n) {
-        PyErr_SetString(PyExc_ValueError, "payload_jacobian: bad h, n or slot");
+    if (u_n == -1.0 && PyErr_Occurred()) return NULL;
+    if (h < 1 || n < 1) {
+        PyErr_Format(PyExc_ValueError, "payload_jacobian: h = %zd and n = %zd must be >= 1", h, n);
+        return NULL;
+    }
+    if (slot < 0 || slot >= n) {
+        PyErr_Format(PyExc_ValueError, "payload_jacobian: u_slot index %zd is not an index "
+                     "into the %zd-entry regressor", slot, n);
         return NULL;
     }
     Py_buffer pb, xb;
@@ -230,8 +265,8 @@ static PyObject *payload_jacobian(PyObject *Py_UNUSED(m), PyObject *const *args,
         return NULL;
     }
     const Py_ssize_t need = h * (n + 2) + 1 + n;
-    if (pb.itemsize != 8 || strcmp(pb.format, "d") != 0 || pb.len < need * 8
-        || xb.itemsize != 8 || strcmp(xb.format, "d") != 0 || xb.len != n * 8) {
+    if (pb.itemsize != 8 || !pb.format || strcmp(pb.format, "d") != 0 || pb.len < need * 8
+        || xb.itemsize != 8 || !xb.format || strcmp(xb.format, "d") != 0 || xb.len != n * 8) {
         PyBuffer_Release(&pb);
         PyBuffer_Release(&xb);
         PyErr_SetString(PyExc_ValueError, "payload_jacobian: payload or x has the wrong size");
@@ -272,6 +307,10 @@ PyMODINIT_FUNC PyInit__mlp_kernel(void) {
     Py_INCREF(&NetType);
     if (PyModule_AddObject(m, "Net", (PyObject *)&NetType) < 0) {
         Py_DECREF(&NetType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (PyModule_AddStringConstant(m, "SOURCE_SHA256", NEURO_MRAC_KERNEL_SOURCE_SHA256) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -18,17 +18,51 @@ against (``NEURO_MRAC_KERNEL=numpy`` selects them); the two agree to rounding.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import sys
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-try:
-    if os.environ.get("NEURO_MRAC_KERNEL", "") == "numpy":
-        raise ImportError("numpy reference selected")
-    from neuro_mrac.core import _mlp_kernel
-except ImportError:
-    _mlp_kernel = None
+KERNEL_SOURCE = Path(__file__).with_name("_mlp_kernel.c")
 
+
+def kernel_problem(module: ModuleType, source: Path = KERNEL_SOURCE) -> str | None:
+    """Why a compiled kernel must not be used, or None: it was built from ``source`` as it is.
+
+    The module carries the SHA-256 of the C file it was compiled from; a module
+    left over from another version of the file (a stale ``.so``) does not match.
+    """
+    try:
+        want = hashlib.sha256(source.read_bytes()).hexdigest()
+    except OSError as exc:
+        return f"its source {source} cannot be read ({exc.strerror}) to check the build"
+    built = getattr(module, "SOURCE_SHA256", "") or "unknown"
+    if built != want:
+        return (f"{getattr(module, '__file__', module)} is stale: built from a "
+                f"_mlp_kernel.c with SHA-256 {built[:12]}, the source is {want[:12]}")
+    return None
+
+
+def _load_kernel() -> tuple[ModuleType | None, str | None]:
+    """The compiled kernel, or None and why (the numpy reference then runs)."""
+    if os.environ.get("NEURO_MRAC_KERNEL", "") == "numpy":
+        return None, "NEURO_MRAC_KERNEL=numpy selects the numpy reference"
+    try:
+        from neuro_mrac.core import _mlp_kernel as module
+    except ImportError as exc:
+        return None, f"the compiled kernel is not built ({exc})"
+    problem = kernel_problem(module)
+    if problem is not None:
+        print(f"neuro_mrac: {problem}; running the numpy reference instead "
+              "(rebuild: pip install .)", file=sys.stderr, flush=True)
+        return None, problem
+    return module, None
+
+
+_mlp_kernel, KERNEL_REASON = _load_kernel()
 KERNEL = "c" if _mlp_kernel is not None else "numpy"
 
 
