@@ -4,23 +4,24 @@
 ``<prefix>/lib/neuro_mrac/``. A wheel installs console scripts in ``bin/`` only,
 so each node also ships as a small POSIX-shell launcher installed as a data
 file into ``lib/neuro_mrac/``. The launcher runs the interpreter of its own
-prefix when there is one (a virtualenv), else ``python3`` (a colcon install).
+prefix when there is one (a virtualenv), else ``python3`` (a colcon install), with
+``-P``: the working directory is never put on ``sys.path``, so a node imports the
+installed package (or what ``PYTHONPATH`` names) even when started from the
+repository root, beside a ``neuro_mrac/`` source tree that may differ.
 
 The per-sample MLP kernel (``neuro_mrac/core/_mlp_kernel.c``) is an optional
 extension: where it cannot be compiled the package runs the numpy reference of
-the same equations. Child processes of the tests and benchmarks run the source
-tree (``PYTHONPATH``), so the build also leaves the compiled kernel beside its
-source, as ``build_ext --inplace`` would.
+the same equations. It is built into the install only; the tests and benchmarks
+run the installed package too (``test/conftest.py`` refuses an install that
+differs from the source tree), so nothing is copied back into the source tree.
 """
 
 import hashlib
 import os
-import shutil
 import stat
 from glob import glob
 
 from setuptools import Extension, find_packages, setup
-from setuptools.command.build_ext import build_ext
 
 package_name = 'neuro_mrac'
 
@@ -40,7 +41,7 @@ LAUNCHER = """#!/bin/sh
 # ros2 run launcher for {module}
 prefix="$(cd "$(dirname "$0")/../.." && pwd)"
 if [ -x "$prefix/bin/python3" ]; then py="$prefix/bin/python3"; else py=python3; fi
-exec "$py" -m {module} "$@"
+exec "$py" -P -m {module} "$@"
 """
 
 
@@ -55,21 +56,6 @@ def _write_launchers() -> list[str]:
         os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
         paths.append(path)
     return paths
-
-
-class BuildExtAlsoInSource(build_ext):
-    """build_ext that also copies each built extension into the source tree."""
-
-    def run(self):
-        super().run()
-        if self.inplace:
-            return
-        for ext in self.extensions:
-            built = self.get_ext_fullpath(ext.name)
-            source = os.path.join(os.path.dirname(os.path.abspath(__file__)),
-                                  self.get_ext_filename(ext.name))
-            if os.path.exists(built) and os.access(os.path.dirname(source), os.W_OK):
-                shutil.copyfile(built, source)
 
 
 KERNEL_SOURCE = 'neuro_mrac/core/_mlp_kernel.c'
@@ -87,7 +73,6 @@ setup(
                            define_macros=[('NEURO_MRAC_KERNEL_SOURCE_SHA256',
                                            f'"{KERNEL_SHA256}"')],
                            extra_compile_args=['-O3'], optional=True)],
-    cmdclass={'build_ext': BuildExtAlsoInSource},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

@@ -21,7 +21,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
-sys.path.insert(0, str(ROOT))
 
 from make_sample_bag import start_publisher, start_recorder, stats_of, stop  # noqa: E402
 

@@ -19,7 +19,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 from neuro_mrac.core import mlp  # noqa: E402
 from neuro_mrac.core.config import load_config  # noqa: E402

@@ -27,14 +27,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 BENCH_DOMAINS = (196, 197, 198, 199)
 
 
 def env_for(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1")
     return env
 
 

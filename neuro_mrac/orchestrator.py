@@ -603,8 +603,10 @@ class Run:
             cmd = self.node_command(prefix, name)
             out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
             out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
+            # cwd: the run's log directory, never the caller's (a source tree there must
+            # not stand in for the installed package; the launchers' -P ensures it too)
             proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
-                                    env=env, start_new_session=True,
+                                    env=env, cwd=logs, start_new_session=True,
                                     preexec_fn=_child_setup(
                                         niceness_of(name, bool(self.exp["pipelined"])),
                                         self.rt_priority if name in self.rt_nodes else 0))

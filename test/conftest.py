@@ -1,9 +1,15 @@
 """Helpers for the tests that start real ROS 2 processes.
 
-Every such test gets its own ROS domain (140-199, claimed with a lock file so
-two pytest sessions never share one), discovery limited to localhost, and
-``PYTHONPATH`` pointing at the source tree so child processes run this code.
-A fixture kills anything a test leaves running on its domain.
+The tests run the installed package, as every process of a run does: the test
+process and its children alike (the source tree is taken off ``sys.path`` here,
+and ``PYTHONSAFEPATH`` keeps every child from putting its working directory or
+script directory there). An install that differs from this source tree is
+refused with one line: reinstall after an edit (``pip install --no-deps .``), or
+install editable (``pip install -e .``).
+
+Every ROS test gets its own ROS domain (140-199, claimed with a lock file so
+two pytest sessions never share one), discovery limited to localhost. A fixture
+kills anything a test leaves running on its domain.
 """
 
 from __future__ import annotations
@@ -23,6 +29,43 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+SOURCE = ROOT / "neuro_mrac"
+
+
+def _off_the_source_tree() -> None:
+    """Take the repository root off ``sys.path`` (``python -m pytest`` puts the cwd there)."""
+    here = os.path.realpath(os.getcwd())
+    sys.path[:] = [p for p in sys.path
+                   if os.path.realpath(p or here) != os.path.realpath(ROOT)]
+    for name in [m for m in sys.modules if m == "neuro_mrac" or m.startswith("neuro_mrac.")]:
+        del sys.modules[name]
+    os.environ["PYTHONSAFEPATH"] = "1"   # the children: no cwd or script dir on sys.path
+
+
+def installed_differs() -> str | None:
+    """The first source file the installed package lacks or holds otherwise, or None."""
+    import importlib.util
+    spec = importlib.util.find_spec("neuro_mrac")
+    if spec is None or spec.origin is None:
+        return "neuro_mrac is not installed (pip install '.[ros,test]')"
+    installed = Path(spec.origin).resolve().parent
+    if installed == SOURCE.resolve():
+        return None   # an editable install: the source tree is the package
+    for src in sorted(SOURCE.rglob("*")):
+        if src.suffix not in (".py", ".c") or "__pycache__" in src.parts:
+            continue
+        dst = installed / src.relative_to(SOURCE)
+        if not dst.is_file() or dst.read_bytes() != src.read_bytes():
+            return (f"the installed neuro_mrac ({installed}) differs from the source tree at "
+                    f"{src.relative_to(ROOT)}: reinstall (pip install --no-deps .) or "
+                    "install editable (pip install -e .)")
+    return None
+
+
+_off_the_source_tree()
+_STALE = installed_differs()
+if _STALE:
+    pytest.exit(_STALE, returncode=2)
 PYTHON = sys.executable
 CONFIGS = ROOT / "config"
 TEST_DOMAINS = range(140, 200)
@@ -47,10 +90,10 @@ def claim_domain(domains: range = TEST_DOMAINS) -> int:
 
 
 def ros_env(domain: int, **extra: str) -> dict[str, str]:
-    """Environment for a child process on ``domain`` running the source tree."""
+    """Environment for a child process on ``domain`` (running the installed package)."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1", PYTHONSAFEPATH="1")
     env.update(extra)
     return env
 

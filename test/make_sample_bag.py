@@ -38,11 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from neuro_mrac import topics
+from neuro_mrac.wire import Codec
 
-from neuro_mrac import topics  # noqa: E402
-from neuro_mrac.wire import Codec  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 SAMPLE_TIME = 0.01
 SAMPLE_BAG = ROOT / "test" / "data" / "sample_example1.bag"
@@ -345,7 +344,7 @@ def stub_identifier_main(argv: list[str]) -> int:
 
 def child_env(domain: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1")
     return env
 
 

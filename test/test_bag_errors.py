@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from make_sample_bag import ROOT, SAMPLE_BAG, child_env, ros_domain
+from make_sample_bag import SAMPLE_BAG, child_env, ros_domain
 
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+ENV = dict(os.environ)
 
 
 def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import yaml
 from make_sample_bag import (
-    ROOT,
     SAMPLE_BAG,
     expected_messages,
     ros_domain,
@@ -82,7 +81,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     # The command-line tool, as a user runs it.
     res = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "bag", "recover", str(bag)],
                          capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                         env=dict(os.environ))
     assert res.returncode == 0, res.stderr
     recovered = read_bag(bag)
     total = sum(recovered.counts.values())

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from make_sample_bag import ROOT, SAMPLE_BAG
+from make_sample_bag import SAMPLE_BAG
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -72,7 +72,7 @@ def test_report_cli_writes_json_and_plot(tmp_path: Path) -> None:
     js, png = tmp_path / "m.json", tmp_path / "fig.png"
     res = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "report", str(SAMPLE_BAG),
                           "--json", str(js), "--plot", str(png)], capture_output=True,
-                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                         text=True, timeout=60, env=dict(os.environ))
     assert res.returncode == 0, res.stderr
     data = json.loads(js.read_text())
     assert f"{data['samples']} samples" in res.stdout and "rmse" in res.stdout

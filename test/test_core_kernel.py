@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS
 
 from neuro_mrac.core import mlp
 from neuro_mrac.core.config import load_config
@@ -161,7 +161,7 @@ def test_a_whole_run_matches_the_numpy_reference():
             "from neuro_mrac.core.loop import run_loop; "
             "cfg = load_config(sys.argv[1], {'duration': 5.0}); "
             "np.save(sys.stdout.buffer, run_loop(cfg, record_weights=False).y)")
-    env = dict(os.environ, NEURO_MRAC_KERNEL="numpy", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, NEURO_MRAC_KERNEL="numpy")
     out = subprocess.run([sys.executable, "-c", code, str(CONFIGS / "example3.yaml")],
                          capture_output=True, env=env, check=True, timeout=120)
     y_ref = np.load(io.BytesIO(out.stdout))

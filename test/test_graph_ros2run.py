@@ -33,7 +33,7 @@ def prefix():
 def installed_env(domain):
     """No PYTHONPATH: the launcher must find the installed package on its own."""
     env = ros_env(domain)
-    env.pop("PYTHONPATH")
+    env.pop("PYTHONPATH", None)
     return env
 
 

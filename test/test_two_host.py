@@ -18,11 +18,12 @@ import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS, ROOT, ros_env
+from conftest import CONFIGS, ros_env
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.orchestrator import shm_files_of
@@ -30,7 +31,7 @@ from neuro_mrac.orchestrator import shm_files_of
 pytestmark = pytest.mark.ros
 
 ADDR_A, ADDR_B = "10.231.0.1", "10.231.0.2"
-PLANT = ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_sim"
+PLANT = Path(sys.prefix) / "lib" / "neuro_mrac" / "plant_sim"   # the installed launcher
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
@@ -114,8 +115,6 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):
         for t in ("plant/output", "plant/command", "reference", "augmented_output",
                   "identifier/weights", "sensitivity", "controller/status"):
             assert np.array_equal(np.sort(bag.topic(t).k), np.arange(500)), t
-        from pathlib import Path
-
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
         with AnyReader([Path(s["bag"])],
