@@ -23,7 +23,13 @@ from neuro_mrac import topics
 from neuro_mrac.core import seeds
 from neuro_mrac.core.loop import RUNAWAY_LIMIT
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.nodes.common import GRAPH_START, LoopNode, main_for, samples_of
+from neuro_mrac.nodes.common import (
+    GRAPH_START,
+    LoopNode,
+    discovered_subscribers,
+    main_for,
+    samples_of,
+)
 
 STATUS_PERIOD_S = 0.2
 WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
@@ -81,14 +87,42 @@ class PlantSimNode(LoopNode):
         self.last_progress_t = time.monotonic()
         self._stall_logged = -1
         self.every(0.5, self._check_command_stall)
+        self._reports: dict[str, dict[str, Any]] = {}
         if p["autostart"]:
+            self.add_control(topics.GRAPH_READY, self._on_ready_report)
             self.every(0.1, self._autostart)
 
     # ------------------------------------------------------------ start / end
     def _autostart(self) -> None:
-        if not self.started and self.is_ready(*self.match_counts()):
+        if not self.started and self.is_ready(*self.match_counts()) and self._graph_matched():
             self.log.info("autostart: every link matched")
             self._begin()
+
+    def _graph_matched(self) -> bool:
+        """Every link of the whole graph matched, from both ends (what the orchestrator checks).
+
+        Each loop node reports its match counts on graph/ready; a publisher has reached
+        its readers only when its count covers every subscription discovery shows on the
+        topic and those include every graph node by name (a count alone can be made up by
+        a foreign subscriber, ``ros2 topic echo`` or a probe, and a graph node not matched
+        yet would never get sample 0).
+        """
+        reports = dict(self._reports, **{self.NAME: {"ready": True,
+                                                     "pubs": self.match_counts()[0]}})
+        for t in topics.DATA_TOPICS:
+            count, seen = discovered_subscribers(self.node, t.name)
+            graph = {n for n in t.subscribers if n != "recorder"}
+            rep = reports.get(t.publisher)
+            if not graph <= seen or rep is None or not rep.get("ready") \
+                    or rep.get("pubs", {}).get(t.name, 0) < count:
+                return False
+        return all(reports.get(n, {}).get("ready") for t in topics.DATA_TOPICS
+                   for n in t.subscribers if n != "recorder")
+
+    def _on_ready_report(self, data: dict[str, Any]) -> None:
+        name = data.get("node")
+        if isinstance(name, str):
+            self._reports[name.rsplit("/", 1)[-1]] = data
 
     def _on_start(self, data: dict[str, Any]) -> None:
         if not self.started:
