@@ -14,6 +14,7 @@ kills anything a test leaves running on its domain.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -70,23 +71,52 @@ PYTHON = sys.executable
 CONFIGS = ROOT / "config"
 TEST_DOMAINS = range(140, 200)
 SAFETY_DOMAINS = range(200, 230)
+BAG_DOMAINS = range(100, 131)
 _LOCK_DIR = Path(tempfile.gettempdir()) / "neuro_mrac-test-domains"
-_held: list[int] = []
+_held: dict[int, int] = {}          # domain -> lock fd
+_claimed_in_test: list[int] = []    # claimed by locked_domain() inside a test: released after it
+_EXIT_WAIT_S = 5.0                  # how long processes on a domain get to exit by themselves
 
 
 def claim_domain(domains: range = TEST_DOMAINS) -> int:
-    """A ROS domain in ``domains`` nobody else (in any process) is using."""
+    """A ROS domain in ``domains`` nobody else (in any process) is using; see release_domain."""
     _LOCK_DIR.mkdir(parents=True, exist_ok=True)
     for d in domains:
+        if d in _held:
+            continue
         fd = os.open(_LOCK_DIR / f"{d}.lock", os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
             continue
-        _held.append(fd)   # held until the pytest process ends
+        _held[d] = fd
         return d
     raise RuntimeError(f"no free test ROS domain in {domains.start}-{domains.stop - 1}")
+
+
+def release_domain(domain: int) -> None:
+    """Give a claimed domain back (its lock file stays, unlocked)."""
+    fd = _held.pop(domain, None)
+    if fd is not None:
+        os.close(fd)
+
+
+def locked_domain(domains: range = BAG_DOMAINS) -> int:
+    """A locked domain for the rest of the current test (released, leftovers killed, after it)."""
+    d = claim_domain(domains)
+    _claimed_in_test.append(d)
+    return d
+
+
+@pytest.fixture(autouse=True)
+def _release_test_domains():
+    yield
+    while _claimed_in_test:
+        d = _claimed_in_test.pop()
+        wait_domain_empty(d)
+        kill_domain(d)
+        release_domain(d)
 
 
 def ros_env(domain: int, **extra: str) -> dict[str, str]:
@@ -210,23 +240,132 @@ def run_orchestrator(args: list[str], domain: int, cwd: Path, timeout: float = 9
     return rc, summary, o.stderr
 
 
+def sigkill(pid: int, timeout: float = 5.0) -> None:
+    """SIGKILL ``pid`` and remove the Fast DDS shared-memory segments only it held.
+
+    A killed participant never unlinks its segments; they are taken from its own
+    maps before the kill, and ``orchestrator.clean_shm`` removes only those whose
+    owner lock is free once it is dead (a peer's segment it mapped is left alone).
+    """
+    from neuro_mrac.orchestrator import clean_shm, shm_files_of
+    shm = shm_files_of(pid)
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and _alive(pid):
+        time.sleep(0.01)
+    clean_shm(shm)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+class PlantWatch:
+    """A probe process on ``domain`` reporting the plant's progress and its graph/status.
+
+    What a test waits for instead of sleeping: ``wait_k`` (the plant published
+    sample k), ``wait_status`` (a graph/status report satisfying a predicate).
+    """
+
+    SCRIPT = (
+        "import json, sys\n"
+        "from neuro_mrac.plant_contract import Probe\n"
+        "p = Probe(int(sys.argv[1]))\n"
+        "print('WATCHING', flush=True)\n"
+        "last, n = -1, 0\n"
+        "while True:\n"
+        "    p.spin(0.02)\n"
+        "    if p.outputs and p.outputs[-1].k >= last + 10:\n"
+        "        last = p.outputs[-1].k\n"
+        "        print('K', last, flush=True)\n"
+        "    for _, st in p.statuses[n:]:\n"
+        "        print('STATUS', json.dumps(st), flush=True)\n"
+        "    n = len(p.statuses)\n")
+
+    def __init__(self, domain: int) -> None:
+        self.proc = subprocess.Popen([PYTHON, "-c", self.SCRIPT, str(domain)],
+                                     env=ros_env(domain), stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True,
+                                     start_new_session=True)
+        self.k = -1
+        self.statuses: list[dict] = []
+        self._started = threading.Event()
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+        if not self._started.wait(30):
+            raise AssertionError("the plant watcher did not start")
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            if line.startswith("WATCHING"):
+                self._started.set()
+            elif line.startswith("K "):
+                self.k = int(line.split()[1])
+            elif line.startswith("STATUS "):
+                self.statuses.append(json.loads(line[7:]))
+
+    def _wait(self, pred: Any, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"waited {timeout:g} s for {what}")
+            time.sleep(0.01)
+
+    def wait_k(self, k: int, timeout: float = 30.0) -> None:
+        """Until the plant published sample ``k`` (seen within 10 samples)."""
+        self._wait(lambda: self.k >= k, timeout, f"plant sample {k} (last {self.k})")
+
+    def wait_status(self, pred: Any, timeout: float = 30.0, what: str = "a status") -> dict:
+        """Until a graph/status report satisfies ``pred``; return it."""
+        found: list[dict] = []
+        self._wait(lambda: bool(found.extend(s for s in self.statuses if pred(s)) or found),
+                   timeout, what)
+        return found[0]
+
+    def close(self) -> None:
+        """Stop the probe."""
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sigkill(self.proc.pid)
+
+
 def kill_domain(domain: int) -> list[int]:
-    """SIGKILL every process left on ``domain``; return their pids."""
+    """SIGKILL every process left on ``domain`` (cleaning their segments); return their pids."""
     left = pids_on_domain(domain)
     for pid in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        sigkill(pid)
     return left
+
+
+def wait_domain_empty(domain: int, timeout: float = _EXIT_WAIT_S) -> bool:
+    """Until no process runs on ``domain`` (a test's processes exiting on their own)."""
+    deadline = time.monotonic() + timeout
+    while pids_on_domain(domain):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 def _private_domain(domains: range = TEST_DOMAINS):
     d = claim_domain(domains)
-    yield d
-    time.sleep(0.2)
-    left = kill_domain(d)
-    assert not left, f"processes outlived the test on domain {d}: {left}"
+    try:
+        yield d
+        wait_domain_empty(d)
+        left = kill_domain(d)
+        assert not left, f"processes outlived the test on domain {d}: {left}"
+    finally:
+        release_domain(d)
 
 
 @pytest.fixture
@@ -261,7 +400,7 @@ def inject_main() -> None:
     from std_msgs.msg import Float64MultiArray
 
     from neuro_mrac import topics
-    from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+    from neuro_mrac.nodes.common import qos_profile
     from neuro_mrac.wire import Codec
 
     plan = json.loads(sys.argv[1])
@@ -269,15 +408,8 @@ def inject_main() -> None:
     node = rclpy.create_node("injector")
     qos = qos_profile(topics.LOOP_QOS)
     pubs = {t: node.create_publisher(Float64MultiArray, t, qos) for t in {p[0] for p in plan}}
-    def matched(t: str, p: Any) -> bool:
-        count, seen = discovered_subscribers(node, t)
-        graph = {s for s in topics.TOPICS_BY_NAME[t].subscribers if s != "recorder"}
-        return graph <= seen and p.get_subscription_count() >= count
-
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and not all(matched(t, p) for t, p in pubs.items()):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    time.sleep(0.3)
+    if not wait_links(node, pubs, 15):
+        sys.exit("the injector's publishers never matched every graph node")
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
     shapes = Identifier(load_config(sys.argv[2]).params("identifier"), 0).weights_shapes
@@ -305,10 +437,55 @@ def inject_main() -> None:
         pubs[name].publish(raw)
     for p in pubs.values():
         p.wait_for_all_acked(rclpy.duration.Duration(seconds=2))
-    time.sleep(0.3)
     print("INJECTED", len(plan), flush=True)
     node.destroy_node()
     rclpy.shutdown()
+
+
+def wait_links(node: Any, pubs: dict[str, Any], timeout: float,
+               until: Any = None) -> bool:
+    """Spin ``node`` until each of its publishers matched every graph node, from both ends.
+
+    Our end: every subscription discovery shows on the topic, the contract's
+    non-recorder subscribers among them (``nodes.common.discovered_subscribers``).
+    Their end: each of those nodes reports on ``graph/ready`` as many matched
+    publishers on the topic as discovery shows (ours included). ``until`` (a
+    callable) must hold too.
+    """
+    import rclpy
+    from std_msgs.msg import String
+
+    from neuro_mrac import topics
+    from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+
+    reports: dict[str, dict] = {}
+
+    def on_ready(msg: Any) -> None:
+        with contextlib.suppress(ValueError, TypeError):
+            data = json.loads(msg.data)
+            if isinstance(data, dict) and isinstance(data.get("node"), str):
+                reports[data["node"].rsplit("/", 1)[-1]] = data
+
+    sub = node.create_subscription(String, topics.GRAPH_READY, on_ready,
+                                   qos_profile(topics.READY_QOS))
+
+    def matched(t: str, p: Any) -> bool:
+        count, seen = discovered_subscribers(node, t)
+        graph = {s for s in topics.TOPICS_BY_NAME[t].subscribers if s != "recorder"} \
+            if t in topics.TOPICS_BY_NAME else set()
+        writers = node.count_publishers(t)
+        return (graph <= seen and p.get_subscription_count() >= count
+                and all(reports.get(s, {}).get("subs", {}).get(t, 0) >= writers for s in graph))
+
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            if all(matched(t, p) for t, p in pubs.items()) and (until is None or until()):
+                return True
+            rclpy.spin_once(node, timeout_sec=0.05)
+        return False
+    finally:
+        node.destroy_subscription(sub)
 
 
 def _bare(k: float, values: list[float]) -> bytes:

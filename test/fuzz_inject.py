@@ -29,6 +29,7 @@ sample it saw once every message was acknowledged.
 from __future__ import annotations
 
 import json
+import os
 import struct
 import sys
 import threading
@@ -270,8 +271,11 @@ def main() -> None:
     from neuro_mrac import topics
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
-    from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+    from neuro_mrac.nodes.common import qos_profile
     from neuro_mrac.wire import Codec, WireError
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from conftest import wait_links
 
     seed, config = int(sys.argv[1]), sys.argv[2]
     shapes = Identifier(load_config(config).params("identifier"), 0).weights_shapes
@@ -297,20 +301,10 @@ def main() -> None:
 
     node.create_subscription(Float64MultiArray, "plant/output", on_output, loop_qos, raw=True)
 
-    def matched() -> bool:
-        for t, p in pubs.items():
-            count, seen = discovered_subscribers(node, t)
-            want = {s for s in topics.TOPICS_BY_NAME[t].subscribers} if t in DATA_TOPICS \
-                else set()
-            if not (want - {"recorder"}) <= seen or p.get_subscription_count() < count:
-                return False
-        return True
-
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (matched() and last_k[0] >= START_K):
-        rclpy.spin_once(node, timeout_sec=0.02)
-    if last_k[0] < START_K:
-        sys.exit(f"the graph never ran (last plant sample {last_k[0]})")
+    if not wait_links(node, pubs, 30, until=lambda: last_k[0] >= START_K):
+        sys.exit(f"the graph never ran with every fuzz link matched (last plant sample "
+                 f"{last_k[0]})")
+    t_ready = time.monotonic()
     sent, first_k, t0 = 0, last_k[0], time.monotonic()
     for burst in plan:
         for f in burst:
@@ -320,7 +314,7 @@ def main() -> None:
         # sample, so a burst is gone from the readers' keep-last histories (depth 100)
         # a few samples later and no real message is ever pushed out by the fuzz.
         since = last_k[0]
-        while last_k[0] < since + PACE_SAMPLES and time.monotonic() < deadline + 30:
+        while last_k[0] < since + PACE_SAMPLES and time.monotonic() < t_ready + 30:
             rclpy.spin_once(node, timeout_sec=0.01)
     acked = []   # every reader has every message (the waits overlap: each takes ~0.2 s)
     waits = [threading.Thread(target=lambda p=p: acked.append(

@@ -349,10 +349,9 @@ def child_env(domain: int) -> dict[str, str]:
 
 
 def ros_domain(offset: int) -> int:
-    """A ROS_DOMAIN_ID in 100..130 unique per test and pytest-xdist worker."""
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    index = int(worker[2:]) if worker[2:].isdigit() else 0
-    return 100 + (offset + 8 * index) % 31
+    """A locked ROS domain in 100..130 for the rest of the current test (conftest)."""
+    from conftest import locked_domain
+    return locked_domain()
 
 
 def start_recorder(bag: Path, domain: int, *params: str) -> subprocess.Popen:

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS, ROOT, Orchestrator, node_pid, ros_env
+from conftest import CONFIGS, ROOT, Orchestrator, PlantWatch, node_pid, ros_env
 
 from neuro_mrac.bag.reader import read_bag
 
@@ -26,6 +26,7 @@ pytestmark = pytest.mark.ros
 RIG = CONFIGS / "example5_rig.yaml"
 SAFE = 0.0          # the rig config's safe_command (both pumps off)
 WATCHDOG = 0.2      # and its watchdog_timeout
+STOP_S = 0.6        # how long the stalled controller stays stopped (the fault, not a wait)
 
 
 def rig_config(tmp_path, name: str, **sections: dict) -> str:
@@ -52,24 +53,38 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
     # late, and late commands rightly do not feed the watchdog)
     cfg = rig_config(tmp_path, "stall", **{"/**": {"sample_time": 0.01}}) \
         if mode == "realtime" else RIG
-    o = Orchestrator([cfg, "--duration", 4.0 if mode == "realtime" else 60, "--mode", mode],
-                     safety_domain, tmp_path)
-    o.wait_started()
-    time.sleep(1.0)
-    ctrl = node_pid(safety_domain, "controller")
-    os.kill(ctrl, signal.SIGSTOP)          # the controller hangs: no more commands
-    time.sleep(0.6)
-    os.kill(ctrl, signal.SIGCONT)
-    if mode == "lockstep":                 # resumed: let it run a little, then stop it
-        time.sleep(1.0)
-        os.killpg(o.proc.pid, signal.SIGINT)
-    rc = o.wait(60)
+    watch = PlantWatch(safety_domain)
+    try:
+        o = Orchestrator([cfg, "--duration", 4.0 if mode == "realtime" else 60, "--mode",
+                          mode], safety_domain, tmp_path)
+        o.wait_started()
+        watch.wait_k(100)                      # running, past the start-up
+        ctrl = node_pid(safety_domain, "controller")
+        before = max((st.get("watchdog_engagements", 0) for st in watch.statuses), default=0)
+        os.kill(ctrl, signal.SIGSTOP)          # the controller hangs: no more commands
+        t_stop = time.monotonic()
+        engaged = watch.wait_status(lambda st: st.get("watchdog")
+                                    and st.get("watchdog_engagements", 0) > before, 10,
+                                    "the watchdog engaged")
+        ours = int(engaged["watchdog_engagements"]) - 1   # the engagement the stop caused
+        # the hang lasts STOP_S at least (the gap the bag must show), and until engaged
+        time.sleep(max(0.0, STOP_S - (time.monotonic() - t_stop)))
+        os.kill(ctrl, signal.SIGCONT)
+        if mode == "lockstep":                 # resumed: let it run a little, then stop it
+            resumed = watch.wait_status(lambda st: st.get("watchdog") is False
+                                        and st.get("watchdog_engagements", 0) >= 1, 10,
+                                        "commands resumed")
+            watch.wait_k(int(resumed["k"]) + 300)
+            os.killpg(o.proc.pid, signal.SIGINT)
+        rc = o.wait(60)
+    finally:
+        watch.close()
     assert rc == (130 if mode == "lockstep" else 0), o.stderr
     s = o.summary()
     plant = s["node_stats"]["plant_sim"]
     wd = plant["watchdog"]
     assert wd["engagements"] >= 1, wd
-    first = wd["latency_s"][0]
+    first = wd["latency_s"][ours]
     print(f"{mode}: last command -> watchdog engaged (plant clock): {first:.3f} s")
     assert WATCHDOG <= first <= WATCHDOG + 0.05, wd
     assert plant["safe_stop"]["u_applied"] == SAFE
@@ -98,6 +113,7 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
         "import sys, time\n"
         "from neuro_mrac.plant_contract import Probe, nan_command\n"
         "p = Probe(int(sys.argv[1]))\n"
+        "print('READY', flush=True)\n"
         "p.spin_until(lambda: len(p.outputs) > 5, 20)\n"
         "# every subscription matched, the recorder's too: it must see the injected ones\n"
         "from neuro_mrac.nodes.common import discovered_subscribers as found\n"
@@ -115,7 +131,7 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
     inj = subprocess.Popen([sys.executable, "-c", inject, str(safety_domain)], cwd=ROOT,
                            env=ros_env(safety_domain), stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)
+    assert inj.stdout.readline().strip() == "READY"   # its start-up is over
     o = Orchestrator([RIG, "--duration", 3.0], safety_domain, tmp_path)
     out, err = inj.communicate(timeout=60)
     assert "INJECTED" in out, err
@@ -159,11 +175,15 @@ def test_diverging_controller_goes_safe_and_fails_the_run(safety_domain, tmp_pat
 
 
 def test_killed_plant_stops_the_graph_and_is_named(safety_domain, tmp_path):
-    o = Orchestrator([RIG, "--duration", 60], safety_domain, tmp_path)
-    o.wait_started()
-    time.sleep(0.5)
+    watch = PlantWatch(safety_domain)
+    try:
+        o = Orchestrator([RIG, "--duration", 60], safety_domain, tmp_path)
+        o.wait_started()
+        watch.wait_k(100)
+    finally:
+        watch.close()
     plant = node_pid(safety_domain, "plant_sim")
-    os.kill(plant, signal.SIGKILL)
+    os.kill(plant, signal.SIGKILL)   # the orchestrator removes its segments (a child of it)
     t0 = time.monotonic()
     rc = o.wait(30)
     assert rc == 1 and time.monotonic() - t0 < 3.0, o.stderr

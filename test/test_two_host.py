@@ -38,6 +38,14 @@ def ip(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
 
 
+def link_settled(ns: str, dev: str) -> bool:
+    """The link is up with carrier and none of its addresses is tentative."""
+    link = ip("-n", ns, "-o", "link", "show", "dev", dev).stdout
+    addrs = ip("-n", ns, "-o", "addr", "show", "dev", dev).stdout
+    return "LOWER_UP" in link and "state UP" in link and "tentative" not in addrs \
+        and "inet " in addrs
+
+
 @pytest.fixture
 def netns():
     """Two namespaces joined by a veth pair; removed afterwards whatever happens."""
@@ -65,7 +73,13 @@ def netns():
                               capture_output=True, text=True, timeout=10)
         if ping.returncode != 0 and shutil.which("ping"):
             pytest.skip(f"the veth link does not carry traffic: {ping.stdout}{ping.stderr}")
-        time.sleep(1.5)   # nodes started < ~1 s after link-up never discovered each other
+        # Nodes started while a veth end was still coming up never discovered each other:
+        # wait until both ends have carrier and their addresses are no longer tentative.
+        deadline = time.monotonic() + 10
+        while not all(link_settled(ns, dev) for ns, dev in ((a, va), (b, vb))):
+            if time.monotonic() > deadline:
+                pytest.skip("the veth pair never came up")
+            time.sleep(0.05)
         yield a, b
     finally:
         ip("netns", "del", a)
