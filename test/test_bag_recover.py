@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import sigkill
 from make_sample_bag import (
     SAMPLE_BAG,
     expected_messages,
@@ -65,7 +65,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     wait_line(pub, "PUBLISHING")
     time.sleep(1.5)
     t_kill = time.time_ns()
-    os.killpg(rec.pid, signal.SIGKILL)
+    sigkill(rec.pid)   # and its own shared-memory segments removed
     rec.wait(timeout=10)
     assert pub.wait(timeout=30) == 0
     sent_log = json.loads(log.read_text())

@@ -7,7 +7,15 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, Orchestrator, find_config, node_pid, pids_on_domain, ros_env
+from conftest import (
+    ROOT,
+    Orchestrator,
+    find_config,
+    node_pid,
+    pids_on_domain,
+    ros_env,
+    sigkill,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -89,7 +97,7 @@ def test_children_die_with_a_killed_orchestrator(domain, tmp_path):
     o.wait_started()
     nodes = [p for p in pids_on_domain(domain) if p != o.proc.pid]
     assert len(nodes) >= 6, nodes
-    os.kill(o.proc.pid, signal.SIGKILL)
+    sigkill(o.proc.pid)   # and its own shared-memory segments removed
     o.wait(10)
     deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline and [p for p in nodes if alive(p)]:
