@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import faulthandler
 import fcntl
 import json
 import math
@@ -35,7 +36,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -52,6 +53,7 @@ LOCK_DIR = Path("/tmp/neuro_mrac-domains")  # fixed: every run on the host must 
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
 NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
 ROS_SHUTDOWN_S = 5.0            # the orchestrator's own node and context
+TEARDOWN_GUARD_S = 20.0         # the interpreter's teardown after the summary
 DEFAULT_RT_PRIORITY = 10
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 # Topics the orchestrator subscribes to itself when it captures the trajectory.
@@ -146,8 +148,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "permitted, 0 = normal scheduling")
 
 
-def main(args: argparse.Namespace) -> NoReturn:
-    """Run one experiment as a node graph, then end the process with the run's exit code.
+def main(args: argparse.Namespace) -> int:
+    """Run one experiment as a node graph; return the run's exit code.
 
     Raises UsageError (before anything starts) for bad arguments.
     """
@@ -162,14 +164,20 @@ def main(args: argparse.Namespace) -> NoReturn:
     for p in args.param:
         if ":=" not in p:
             raise UsageError(f"--param {p!r}: expected NAME:=VALUE")
-    code = Run(config, args, overrides).execute()
-    # The run is over and reported: children stopped, files written, lock released.
-    # Leave without the interpreter's teardown: a finished orchestrator was seen to hang
-    # there or in the middleware's shutdown (every node had exited), and nothing is left
-    # for it to do.
+    run = Run(config, args, overrides)
+    code = run.execute()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code)
+    if run.shutdown_stuck:
+        # The middleware is still shutting down in its thread: the interpreter's teardown
+        # would wait on it. Everything else is done and reported.
+        print("neuro-mrac run: leaving without interpreter teardown", file=sys.stderr,
+              flush=True)
+        os._exit(code)
+    # Guard: should the interpreter's own teardown ever hang, every thread's stack is
+    # dumped to stderr and the process ends (exit 1) after TEARDOWN_GUARD_S.
+    faulthandler.dump_traceback_later(TEARDOWN_GUARD_S, exit=True)
+    return code
 
 
 # --------------------------------------------------------------------------- environment
@@ -545,6 +553,7 @@ class Run:
     status: dict[str, Any] | None = None
     failure: str | None = None
     shm: dict[str, set[str]] = field(default_factory=dict)
+    shutdown_stuck: bool = False   # the bounded middleware shutdown timed out
 
     def __post_init__(self) -> None:
         exp = self.config.experiment
@@ -790,6 +799,7 @@ class Run:
     def _shutdown_ros(self) -> None:
         """Destroy the node and the context, waiting for it at most ROS_SHUTDOWN_S."""
         def shutdown() -> None:
+            self._ws = None   # the wait set first: it holds the context
             node = getattr(self, "node", None)
             if node is not None:
                 with contextlib.suppress(Exception):
@@ -803,8 +813,11 @@ class Run:
         worker.start()
         worker.join(ROS_SHUTDOWN_S)
         if worker.is_alive():
+            self.shutdown_stuck = True
             print(f"neuro-mrac run: the middleware did not shut down within {ROS_SHUTDOWN_S:g} "
-                  "s; going on without it", file=sys.stderr, flush=True)
+                  "s; going on without it (every thread's stack follows)", file=sys.stderr,
+                  flush=True)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
 
     def spin_for(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for messages and take everything ready."""
