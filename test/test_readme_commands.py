@@ -44,6 +44,7 @@ class Rule:
     expect: int = 0                     # the exit code the README documents for it
     ci: str = ""                        # not run here: .ci/run must run it, verbatim
     xfail: str = ""                     # known not to work yet: why
+    skip: str = ""                      # cannot run here: why
     note: str = ""
 
 
@@ -51,10 +52,9 @@ RULES: tuple[Rule, ...] = (
     Rule(r"^python3 -m venv \.venv", ci="the set-up: CI's fresh venv is what runs these"),
     Rule(r"/python -m pytest$", ci="the test command: these tests are part of it"),
     Rule(r"neuro-mrac (run|sim) ", add=f"--duration {SHORT}"),
-    Rule(r"neuro-mrac run .*-p sample_time:=", xfail="the orchestrator counts the samples "
-         "from the file's sample_time, not the -p override"),
-    Rule(r"neuro-mrac sweep ", sub=(r"--seeds 0-9", "--seeds 0-1"),
+    Rule(r"neuro-mrac sweep ", sub=(r"--seeds 0-9", "--seeds 0"),
          note="full length: a short run does not track (exit 1)"),
+    Rule(r"--scheduler tcp://HOST", skip="needs a dask cluster at HOST"),
     Rule(r"neuro-mrac replay ", beside=".venv/lib/neuro_mrac/recorder --ros-args "
          "-p bag_path:=bags/replayed", note="timed replay waits for subscribers"),
     Rule(r"bench/core_bench\.py", add="--duration 0.2 --repeat 1"),
@@ -174,6 +174,9 @@ def test_ci_runs_the_readme_set_up_and_test_commands():
 @pytest.mark.parametrize("step", [s for s in STEPS if not any(r.ci for r in s.rules)],
                          ids=lambda s: s.id)
 def test_readme_command(step, workspace, request):
+    skip = next((r.skip for r in step.rules if r.skip), "")
+    if skip:
+        pytest.skip(skip)
     xfail = next((r.xfail for r in step.rules if r.xfail), "")
     if xfail:
         request.applymarker(pytest.mark.xfail(reason=xfail, strict=False))

@@ -13,6 +13,7 @@ rejects unknown keys and out-of-range values with one line naming the key.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,8 +175,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                "(RMS over gate_window); latched open once passed (0: off)",
                                0.0, 1e3),
         "gate_window": _p(100, "samples of the RMS the gate compares", 1, 10**7),
-        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (keep equal "
-                           "to the controller's warmup_max; 0: never)", 0.0, 1e6),
+        "gate_timeout": _p(2.0, "seconds after which the gate opens regardless (must equal "
+                           "the controller's warmup_max, checked at load; 0: never)",
+                           0.0, 1e6),
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "controller": {
@@ -230,12 +232,20 @@ SCHEMA: dict[str, dict[str, Param]] = {
                         choices=("gradient", "gauss_newton")),
         "jacobian_min": _p(0.0, "gauss_newton: floor on |J| (output units per command unit)",
                            0.0, 1e9),
+        "updates_per_sample": _p(1, "controller steps per plant sample (a controller "
+                                 "sampled this many times faster than y, Example 1: 10): "
+                                 "y, r, ym and J hold over the sample, so each step is one "
+                                 "learning step on eps(k) with J(k-1) at x_c(k-1), redone "
+                                 "at the updated weights; the plant gets the command of the "
+                                 "last one, u(k)", 1, 1000),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
-        "stability_check": _p(True, "eq 13-15: when Delta V = e(k)^2 - e(k-1)^2 > 0 (eq 14 "
-                              "fails) with |e(k)| above stability_dead_zone, the rate is "
-                              "multiplied by stability_shrink; it recovers by "
-                              "stability_recover per passing sample"),
+        "stability_check": _p(True, "a heuristic, not in the paper (eq 13-15 prescribe no "
+                              "rate rule): when |e| grew (e(k)^2 > e(k-1)^2) with |e(k)| "
+                              "above stability_dead_zone, the rate is multiplied by "
+                              "stability_shrink; it recovers by stability_recover per sample "
+                              "|e| did not grow (eq 15 itself is reported in "
+                              "controller/status)"),
         "stability_dead_zone": _p(0.01, "|e| (in y_scale units) below which Delta V > 0 is "
                                   "not counted", 0.0, 1e9),
         "stability_shrink": _p(0.8, "rate factor applied when the check fails", 0.0, 1.0),
@@ -321,19 +331,72 @@ def resolve(node: str, given: dict[str, Any], where: str | None = None) -> dict[
            for k, p in schema.items()}
     for key, value in given.items():
         if key not in schema:
-            raise ConfigError(f"{where}: unknown parameter '{key}' (known: "
-                              f"{', '.join(sorted(schema))})")
+            raise ConfigError(f"{where}: unknown parameter '{key}'{did_you_mean(key, schema)}")
         out[key] = check_value(where, key, schema[key], value)
     _check_cross(where, out)
     return out
 
 
+def did_you_mean(name: str, known: Any) -> str:
+    """`` (did you mean 'x'?)`` for the nearest of ``known`` (all equally near), else all."""
+    score = {k: difflib.SequenceMatcher(None, name, k).ratio() for k in known}
+    best = max(score.values(), default=0.0)
+    if best >= 0.6:
+        close = sorted(k for k, v in score.items() if v == best)
+        return " (did you mean " + " or ".join(f"'{k}'" for k in close) + "?)"
+    return f" (known: {', '.join(sorted(known))})"
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """``NAME:=VALUE`` as ``ros2 run ... -p`` reads it: the value parsed as YAML.
+
+    Raises
+    ------
+    ConfigError
+        No ``:=``, an empty name, or a value that is not YAML.
+    """
+    name, sep, value = text.partition(":=")
+    if not sep or not name.strip():
+        raise ConfigError(f"-p {text!r}: expected NAME:=VALUE")
+    try:
+        return name.strip(), yaml.safe_load(value)
+    except yaml.YAMLError:
+        raise ConfigError(f"-p {text!r}: the value is not valid YAML") from None
+
+
 def _check_cross(where: str, p: dict[str, Any]) -> None:
+    """The constraints between one node's own parameters (a node checks them too)."""
     if "u_min" in p and p["u_min"] >= p["u_max"]:
         raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
     if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
         raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
                           f"[u_min, u_max]")
+    if "lti_num" in p and p["model"] == "lti":
+        from neuro_mrac.core.plants import check_lti  # plants imports this module
+        try:
+            check_lti(p)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    if p.get("signal") == "steps" and not p["levels"]:
+        raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
+
+
+def _check_experiment(where: str, sections: dict[str, dict[str, Any]]) -> None:
+    """The constraints between sections, and each block's own, before anything runs."""
+    sens, ctrl = sections["sensitivity"], sections["controller"]
+    if sens["gate_error_ratio"] > 0.0 and sens["gate_timeout"] != ctrl["warmup_max"]:
+        # Until the gate opens J = 0, and the controller's warm-up waits for a non-zero J
+        # as long as warmup_max: the two bound the same wait, seen from both ends.
+        raise ConfigError(f"{where}: sensitivity 'gate_timeout' = {sens['gate_timeout']:g} "
+                          f"must equal controller 'warmup_max' = {ctrl['warmup_max']:g} "
+                          "(or turn the gate off: gate_error_ratio 0)")
+    from neuro_mrac.core.augmented import AugmentedOutput  # both import this module
+    from neuro_mrac.core.reference import ReferenceModel
+    try:
+        ReferenceModel(sections["reference_model"])
+        AugmentedOutput(sections["augmented_output"])
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 @dataclass
@@ -375,8 +438,8 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
     sections: dict[str, dict[str, Any]] = {}
     for section, body in raw.items():
         if section != "/**" and section.lstrip("/") not in SCHEMA:
-            raise ConfigError(f"{where_file}: unknown section '{section}' (known: /**, "
-                              f"{', '.join(SCHEMA)})")
+            raise ConfigError(f"{where_file}: unknown section '{section}'"
+                              f"{did_you_mean(section.lstrip('/'), ('/**', *SCHEMA))}")
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
                 body["ros__parameters"], dict):
             raise ConfigError(f"{where_file}: section '{section}' must hold exactly "
@@ -385,22 +448,40 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
         if section == "/**":
             for key, value in values.items():
                 if key not in SHARED:
-                    raise ConfigError(f"{where_file}: /**: '{key}' is not a shared parameter "
-                                      f"(shared: {', '.join(SHARED)}); put it in its node's "
-                                      "section")
+                    owners = [n for n, sch in SCHEMA.items() if key in sch]
+                    hint = (f"put it in the {' or '.join(owners)} section" if owners else
+                            f"unknown{did_you_mean(key, SHARED)}")
+                    raise ConfigError(f"{where_file}: /**: '{key}' is not a shared parameter; "
+                                      f"{hint}")
                 shared[key] = check_value(f"{where_file}: /**", key, SHARED[key], value)
         else:
             sections[section.lstrip("/")] = dict(values)
-    for key, value in (overrides or {}).items():
-        shared[key] = check_value("command line", key, SHARED[key], value)
+    for node, values in sections.items():
+        for key in set(values) & set(SHARED):
+            # Each node reads /** and its own section only (`ros2 run --params-file`):
+            # a shared value set in one section would reach that node alone.
+            value = check_value(f"{where_file}: {node}", key, SHARED[key], values[key])
+            common = shared.get(key, SHARED[key].default)
+            if value != common:
+                raise ConfigError(f"{where_file}: {node}: '{key}' = {value!r} differs from "
+                                  f"the experiment's {common!r}: a shared parameter has one "
+                                  "value for every node; set it in /**")
+    overrides = dict(overrides or {})
+    for key, value in overrides.items():
+        if key in SHARED:
+            shared[key] = check_value("command line", key, SHARED[key], value)
+        elif not any(key in schema for schema in SCHEMA.values()):
+            raise ConfigError(f"command line: unknown parameter '{key}'"
+                              f"{did_you_mean(key, {k for sch in SCHEMA.values() for k in sch})}")
     resolved = {}
     for node, schema in SCHEMA.items():
         given = {k: v for k, v in shared.items() if k in schema}
         given.update(sections.get(node, {}))
-        for key, value in (overrides or {}).items():
+        for key, value in overrides.items():
             if key in schema:
                 given[key] = value  # the command line wins over a node section too
         resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
+    _check_experiment(where_file, resolved)
     return Config(path, resolved, text)
 
 
@@ -412,7 +493,8 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Co
     path : str or Path
         The params file.
     overrides : dict, optional
-        Shared values that win over the file (``seed``, ``duration``, ``mode``, ...).
+        Values that win over the file: a shared one (``seed``, ``duration``, ``mode``,
+        ...) everywhere, any other in every section that declares it.
 
     Raises
     ------
