@@ -42,6 +42,7 @@ import numpy as np
 HEADER = b"\x00\x01\x00\x00"
 START_K = 20
 PACE_SAMPLES = 3
+JSON_BURST = 6
 WEIGHTS = "identifier/weights"
 DATA_TOPICS = {   # topic -> fields after k (scalars, except the weights' blocks)
     "plant/output": ("y", "u_applied"),
@@ -242,7 +243,8 @@ def fuzz_plan(seed: int, weight_shapes: tuple[tuple[int, ...], ...], bursts: int
                 rng.integers(len(KINDS) + (topic == WEIGHTS)))]
         order.append((topic, kind))
     for topic, kind in order:
-        size = int(rng.integers(1, max_burst + 1))
+        # a reader of a JSON topic queues 20 (READY_QOS): its bursts stay well below that
+        size = int(rng.integers(1, (max_burst if kind != "json" else JSON_BURST) + 1))
         burst = [gen.make_json(topic) if kind == "json" else gen.make(topic, kind)
                  for _ in range(size)]
         plan.append(burst)
@@ -282,7 +284,10 @@ def main() -> None:
     plan = fuzz_plan(seed, shapes)
     rclpy.init()
     node = rclpy.create_node("fuzzer")
-    loop_qos, json_qos = qos_profile(topics.LOOP_QOS), qos_profile(topics.READY_QOS)
+    loop_qos = qos_profile(topics.LOOP_QOS)
+    # the JSON topics keep the last 20 (transient_local): a writer that keeps only those
+    # would forget the oldest of a burst before a slow reader acknowledged them
+    json_qos = qos_profile(dict(topics.READY_QOS, depth=topics.WRITER_DEPTH))
     # the writers keep every message until it is acknowledged (as the graph's writers do)
     deep = qos_profile(dict(topics.LOOP_QOS, depth=topics.WRITER_DEPTH))
     pubs = {t: node.create_publisher(Float64MultiArray, t, deep) for t in DATA_TOPICS}
@@ -314,7 +319,8 @@ def main() -> None:
         # sample, so a burst is gone from the readers' keep-last histories (depth 100)
         # a few samples later and no real message is ever pushed out by the fuzz.
         since = last_k[0]
-        while last_k[0] < since + PACE_SAMPLES and time.monotonic() < t_ready + 30:
+        pace = PACE_SAMPLES * (3 if burst[0].string else 1)   # the reference wakes every 4 ms
+        while last_k[0] < since + pace and time.monotonic() < t_ready + 30:
             rclpy.spin_once(node, timeout_sec=0.01)
     acked = []   # every reader has every message (the waits overlap: each takes ~0.2 s)
     waits = [threading.Thread(target=lambda p=p: acked.append(

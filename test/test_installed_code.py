@@ -60,9 +60,9 @@ def test_run_from_a_shadowing_source_tree_runs_the_installed_code(shadow_tree, d
     env = {k: v for k, v in ros_env(domain).items() if k != "PYTHONSAFEPATH"}
     exe = Path(sys.prefix) / "bin" / "neuro-mrac"
     run = subprocess.run([str(exe), "run", "config/example1.yaml", "--duration", "0.2",
-                          "--domain-id", str(domain), "--quiet", "--json", "-"],
+                          "--no-bag", "--domain-id", str(domain), "--quiet", "--json", "-"],
                          cwd=shadow_tree, env=env, capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 0, run.stderr + run.stdout[-3000:]
     assert '"ok": true' in run.stdout
     assert markers(shadow_tree) == [], "a process of the run imported the source copy"
     # and each node, started by hand from there as ros2 run would, too
