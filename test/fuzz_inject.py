@@ -39,19 +39,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from neuro_mrac import topics
+
 HEADER = b"\x00\x01\x00\x00"
 START_K = 20
 PACE_SAMPLES = 3
 JSON_BURST = 6
-WEIGHTS = "identifier/weights"
-DATA_TOPICS = {   # topic -> fields after k (scalars, except the weights' blocks)
-    "plant/output": ("y", "u_applied"),
-    "plant/command": ("u",),
-    "reference": ("r", "yd", "yd_next"),
-    "augmented_output": ("ym_next",),
-    WEIGHTS: ("W1", "b1", "W2", "b2", "regressor", "u_slot"),
-    "sensitivity": ("dyhat_du",),
-}
+WEIGHTS = topics.IDENTIFIER_WEIGHTS.name
+# every loop topic some graph node (not only the recorder) reads -> its fields after k
+DATA_TOPICS = {t.name: t.fields for t in topics.DATA_TOPICS
+               if any(s != "recorder" for s in t.subscribers)}
 JSON_TOPICS = ("graph/start", "graph/status")
 KINDS = ("malformed", "layout", "shape", "length", "non_finite", "index", "stale", "future")
 
@@ -270,7 +267,6 @@ def main() -> None:
     from rclpy.duration import Duration
     from std_msgs.msg import Float64MultiArray, String
 
-    from neuro_mrac import topics
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
     from neuro_mrac.nodes.common import qos_profile

@@ -56,7 +56,7 @@ RULES: tuple[Rule, ...] = (
          note="full length: a short run does not track (exit 1)"),
     Rule(r"--scheduler tcp://HOST", skip="needs a dask cluster at HOST"),
     Rule(r"neuro-mrac replay ", beside=".venv/lib/neuro_mrac/recorder --ros-args "
-         "-p bag_path:=bags/replayed", note="timed replay waits for subscribers"),
+         "-p bag_path:=bags/replayed-<n>", note="a listener on every topic"),
     Rule(r"bench/core_bench\.py", add="--duration 0.2 --repeat 1"),
     Rule(r"bench/bag_bench\.py", add="--seconds 0.5 --rates 1000"),
     Rule(r"bench/graph_bench\.py", add="--help", note="~30 s even at --duration 0.3"),
@@ -193,7 +193,9 @@ def test_readme_command(step, workspace, request):
         for cmd, (rc, _, err) in zip(cmds, results, strict=True):
             assert rc == expect, f"{cmd}: exit {rc}\n{err[-2000:]}"
     else:
-        beside = next((r.beside for r in step.rules if r.beside), "")
+        workspace["n"] = workspace.get("n", 0) + 1
+        beside = next((r.beside for r in step.rules if r.beside), "").replace(
+            "<n>", str(workspace["n"]))
         companion = start(beside, workspace) if beside else None
         proc = subprocess.run(["bash", "-c", cmds[0]], cwd=workspace["dir"],
                               env=workspace["env"], capture_output=True, text=True, timeout=120)
