@@ -23,7 +23,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- Also needed at run time, with no rosdep key: the pip package mcap (the bag writer
        and reader); setup.py's install_requires names it with the others, so
-       `pip install .` brings it. -->
+       `pip install .` brings it. Only for a sweep on a dask cluster: the
+       pip package distributed (dask; the `cluster` extra, imported only then). -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- The tests' independent bag readers, with no rosdep key: the pip packages
