@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 BENCH_DOMAINS = (196, 197, 198, 199)
 REALTIME_SET = ((0.0015, 10_000), (0.001, 10_000))   # (Ts, samples)
 # (figure, target, whether the figure meets it)
@@ -47,7 +46,7 @@ TARGETS = (
 def env_for(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1")
     return env
 
 

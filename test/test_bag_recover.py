@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -14,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import sigkill
 from make_sample_bag import (
-    ROOT,
     SAMPLE_BAG,
     expected_messages,
     ros_domain,
@@ -66,7 +65,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     wait_line(pub, "PUBLISHING")
     time.sleep(1.5)
     t_kill = time.time_ns()
-    os.killpg(rec.pid, signal.SIGKILL)
+    sigkill(rec.pid)   # and its own shared-memory segments removed
     rec.wait(timeout=10)
     assert pub.wait(timeout=30) == 0
     sent_log = json.loads(log.read_text())
@@ -82,7 +81,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     # The command-line tool, as a user runs it.
     res = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "bag", "recover", str(bag)],
                          capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                         env=dict(os.environ))
     assert res.returncode == 0, res.stderr
     recovered = read_bag(bag)
     total = sum(recovered.counts.values())

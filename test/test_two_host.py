@@ -18,11 +18,12 @@ import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS, ROOT, ros_env
+from conftest import CONFIGS, ros_env
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.orchestrator import shm_files_of
@@ -30,11 +31,19 @@ from neuro_mrac.orchestrator import shm_files_of
 pytestmark = pytest.mark.ros
 
 ADDR_A, ADDR_B = "10.231.0.1", "10.231.0.2"
-PLANT = ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_sim"
+PLANT = Path(sys.prefix) / "lib" / "neuro_mrac" / "plant_sim"   # the installed launcher
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+
+
+def link_settled(ns: str, dev: str) -> bool:
+    """The link is up with carrier and none of its addresses is tentative."""
+    link = ip("-n", ns, "-o", "link", "show", "dev", dev).stdout
+    addrs = ip("-n", ns, "-o", "addr", "show", "dev", dev).stdout
+    return "LOWER_UP" in link and "state UP" in link and "tentative" not in addrs \
+        and "inet " in addrs
 
 
 @pytest.fixture
@@ -64,7 +73,13 @@ def netns():
                               capture_output=True, text=True, timeout=10)
         if ping.returncode != 0 and shutil.which("ping"):
             pytest.skip(f"the veth link does not carry traffic: {ping.stdout}{ping.stderr}")
-        time.sleep(1.5)   # nodes started < ~1 s after link-up never discovered each other
+        # Nodes started while a veth end was still coming up never discovered each other:
+        # wait until both ends have carrier and their addresses are no longer tentative.
+        deadline = time.monotonic() + 10
+        while not all(link_settled(ns, dev) for ns, dev in ((a, va), (b, vb))):
+            if time.monotonic() > deadline:
+                pytest.skip("the veth pair never came up")
+            time.sleep(0.05)
         yield a, b
     finally:
         ip("netns", "del", a)
@@ -114,8 +129,6 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):
         for t in ("plant/output", "plant/command", "reference", "augmented_output",
                   "identifier/weights", "sensitivity", "controller/status"):
             assert np.array_equal(np.sort(bag.topic(t).k), np.arange(500)), t
-        from pathlib import Path
-
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
         with AnyReader([Path(s["bag"])],
