@@ -21,6 +21,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- plant_hw's built-in drivers (Modbus, serial line) -->
+  <exec_depend>python3-pymodbus</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
   <!-- Also needed at run time, with no rosdep key: the pip package mcap (the bag writer
        and reader); setup.py's install_requires names it with the others, so
        `pip install .` brings it. Only for a sweep on a dask cluster: the

@@ -1218,7 +1218,9 @@ class Run:
             why.append(f"{node} resynchronised {r['count']} time(s), skipping {r['skipped']} "
                        f"samples (largest gap {largest})")
         wd = out["watchdog"]
-        if wd and wd["engagements"]:
+        # Lockstep: the plant steps only on a command, so a pause of the loop longer than
+        # the watchdog (a loaded machine) changes no sample; it is reported, not a failure.
+        if wd and wd["engagements"] and self.exp["mode"] == "realtime":
             why.append(f"watchdog engaged {wd['engagements']} time(s), safe_command applied "
                        f"for {wd['engaged_s']:.2f} s"
                        + (", still engaged at the end" if wd["engaged_at_end"] else ""))

@@ -53,7 +53,7 @@ SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
 
 
 @pytest.mark.parametrize("pipelined", [False, True], ids=["lockstep", "pipelined"])
-@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.6)])
+@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.9)])
 def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, domain,
                                                       tmp_path):
     """graph == loop, every signal and the summary figures, 2 s into learning."""
@@ -68,10 +68,11 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
                                        "    mode: lockstep\n    pipelined: true"))
     cfg = load_config(config, {"duration": duration})
     assert cfg.params("controller")["pipelined"] is pipelined
+    ref = run_loop(cfg, record_weights=False)
     if stem == "example5":
         assert cfg.params("controller")["step_rule"] == "gauss_newton"
-        assert cfg.params("identifier")["predict_increment"]
-    ref = run_loop(cfg, record_weights=False)
+        # chosen by the identifier from its warm-up, not set in the config
+        assert ref.choices.get("identifier.predict_increment", "").startswith("on"), ref.choices
     learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
     assert learning.size and (cfg.samples - learning[0]) * cfg.experiment["sample_time"] \
         >= PAST_SWITCH_IN_S, learning[:1]

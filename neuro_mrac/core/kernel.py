@@ -55,5 +55,7 @@ def _load() -> tuple[ModuleType | None, str | None]:
     return module, None
 
 
-compiled, REASON = _load()
+_LOADED = _load()
+compiled: ModuleType | None = _LOADED[0]
+REASON: str | None = _LOADED[1]
 NAME = "c" if compiled is not None else "numpy"
