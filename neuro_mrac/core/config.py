@@ -320,6 +320,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "limit_reexcite": _p(2.0, "seconds (at least WARMUP_MIN_SAMPLES samples) NNC's command "
                              "may sit at an actuator limit before the loop returns to the "
                              "warm-up to re-identify the plant (0: never); logged", 0.0, 1e6),
+        "feedback_detection": _p(True, "choose NNC's initial feedback paths from the first "
+                                 "100 samples (the warm-up's): when a least-squares ARX(2, 2) "
+                                 "fit of y on u has a spectral radius >= 1 (an unstable plant),"
+                                 " NNC's first-layer weights on its y and u taps start 0.1 "
+                                 "times as large; logged"),
         "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
                                    0.0, 1.0),
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"

@@ -64,12 +64,19 @@ from neuro_mrac.core.config import (
 )
 from neuro_mrac.core.identifier import (
     NORM_CHECK_EVERY,
+    PROBE_SAMPLES,
     actuator_normalisation,
+    arx_poles,
     output_normalisation,
     uses_actuator_range,
 )
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import controller_error_gradient
+
+# feedback_detection: NNC's first-layer weights on its y and u taps are multiplied by this
+# when the warm-up shows an unstable plant, and the spectral radius from which it is.
+FEEDBACK_INIT_SCALE = 0.1
+UNSTABLE_RADIUS = 1.0
 
 
 class Excitation:
@@ -156,6 +163,10 @@ class Controller:
                        seeds.generator(seed, seeds.CONTROLLER_WEIGHTS),
                        float(params["init_scale"]))
         self.net.W2 *= float(g("init_output_scale", 1.0))
+        # Automatic choice of weak initial feedback paths from the first PROBE_SAMPLES
+        # samples of the warm-up (y(k) and this block's own u(k-1)).
+        self.detect_feedback = bool(g("feedback_detection", False))
+        self._probe: list[tuple[float, float]] = []
         amplitude = float(params["excitation_amplitude"])
         fraction = float(g("excitation_range_fraction", 0.0))
         if fraction > 0.0:
@@ -265,6 +276,31 @@ class Controller:
         if self.j_mean != 0.0:
             self.j_sign = 1.0 if self.j_mean > 0.0 else -1.0
         self.j_floor = self.j_floor_fraction * abs(self.j_mean)
+
+    def _decide_feedback(self) -> None:
+        """Weak initial feedback paths for an unstable plant, chosen from the warm-up.
+
+        The same ARX(2, 2) fit as the identifier's increment choice, over y(k) and this
+        block's own commands. With its spectral radius at UNSTABLE_RADIUS or above (the
+        plant does not forget u, Example 4), the loop's stability rests on NNC's
+        dependence on its y and u taps, and the random first layer would hand it an
+        arbitrary feedback gain from the first output-layer step on: those columns of W1
+        start FEEDBACK_INIT_SCALE times as large, so that gain is learned, not inherited.
+        NNC has not learned yet (it learns from switch-in), so this is its initial state.
+        """
+        self.detect_feedback = False
+        ratio, radius = arx_poles(self._probe, self.delay)
+        n = len(self._probe)
+        if radius >= UNSTABLE_RADIUS:
+            self.net.W1[:, :self.ny + self.nu] *= FEEDBACK_INIT_SCALE
+            self.choices["feedback_init"] = (
+                f"y and u taps' first-layer weights x {FEEDBACK_INIT_SCALE:g}: ARX spectral "
+                f"radius {radius:.4g} >= {UNSTABLE_RADIUS:g} over the first {n} samples "
+                "(the plant is unstable)")
+        else:
+            self.choices["feedback_init"] = (
+                f"as drawn: ARX spectral radius {radius:.4g} < {UNSTABLE_RADIUS:g} over the "
+                f"first {n} samples")
 
     def _reexcite(self, k: int, u: float) -> None:
         """Back to the warm-up from sample k+1: the command sat at a limit too long.
@@ -380,6 +416,10 @@ class Controller:
                 self._fail(f"non-finite Jacobian at sample {k}")
             else:
                 self._track_jacobian(jacobian)
+        if self.detect_feedback and self.switch_k is None and math.isfinite(y):
+            self._probe.append((y, self.u_prev))
+            if len(self._probe) >= PROBE_SAMPLES:
+                self._decide_feedback()
         if self.switch_k is None:
             self._maybe_switch_in(k)
         switched = self.switch_k is not None

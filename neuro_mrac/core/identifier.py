@@ -82,6 +82,30 @@ def output_normalisation(params: dict[str, Any]) -> tuple[float, float]:
     return float(params["y_offset"]), float(params["y_scale"])
 
 
+def arx_poles(probe: list[tuple[float, float]], delay: int) -> tuple[float, float]:
+    """``(a1 + a2, spectral radius)`` of a least-squares ARX(2, 2) fit over ``probe``.
+
+    ``probe[k] = (y(k), u(k-1))``; the fit is ``y(k+1) = a1 y(k) + a2 y(k-1) + b1 u(k-d)
+    + b2 u(k-d-1) + c``. ``a1 + a2`` is 1 for an integrator and the pole for a first-order
+    plant; the spectral radius, the largest modulus of the roots of ``z^2 - a1 z - a2``,
+    is 1 or more for a plant that does not forget its input (unstable, or integrating).
+    (0, 0) when the probe is too short.
+    """
+    y = np.asarray([p[0] for p in probe])
+    u = np.asarray([p[1] for p in probe])    # u[k] = u(k-1)
+    # Rows k = d+2 .. n-1: target y(k), regressors y(k-1), y(k-2), u(k-1-d), u(k-2-d).
+    k = np.arange(delay + 2, len(y))
+    if len(k) <= 5:
+        return 0.0, 0.0
+    rows = np.column_stack([y[k - 1], y[k - 2], u[k - delay], u[k - delay - 1],
+                            np.ones(len(k))])
+    coef = np.linalg.lstsq(rows, y[k], rcond=None)[0]
+    if not np.all(np.isfinite(coef)):
+        return float("nan"), float("nan")
+    roots = np.roots([1.0, -float(coef[0]), -float(coef[1])])
+    return float(coef[0] + coef[1]), float(np.max(np.abs(roots)))
+
+
 class Identifier:
     """The online identifier of one SISO plant.
 
@@ -167,15 +191,10 @@ class Identifier:
         dead time) and is restarted.
         """
         y = np.asarray([p[0] for p in self._probe])
-        u = np.asarray([p[1] for p in self._probe])    # u[k] = u(k-1)
         d = self.delay
         dy = np.diff(y)
         step = float(np.max(np.abs(dy))) * (d + 1) if len(dy) else 0.0
-        # Rows k = d+2 .. n-1: target y(k), regressors y(k-1), y(k-2), u(k-1-d), u(k-2-d).
-        k = np.arange(d + 2, len(y))
-        rows = np.column_stack([y[k - 1], y[k - 2], u[k - d], u[k - d - 1], np.ones(len(k))])
-        coef = np.linalg.lstsq(rows, y[k], rcond=None)[0] if len(k) > 5 else np.zeros(5)
-        ratio = float(coef[0] + coef[1])
+        ratio = arx_poles(self._probe, d)[0]
         if ratio >= INCREMENT_POLE and step > 0.0 and math.isfinite(ratio):
             self.increment = True
             self.out_scale = step
