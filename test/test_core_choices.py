@@ -152,3 +152,42 @@ def test_dead_time_identifier_scores_the_regressor_d_plus_1_back():
         y = 0.5 * y + 0.4 * line.pop()
     assert np.sqrt(np.mean(np.square(errs[-500:]))) < 0.02
     assert len(ident.x) == ident.ny + ident.nu == 3 + 2 + 2
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_weak_feedback_chosen_for_the_unstable_plant(seed):
+    """Example 4's G(s) = 2s/(s^2 - 1) has a pole at e^Ts = 1.01 at 10 ms: the controller's
+    own ARX fit of the warm-up finds the plant unstable and starts NNC's y and u paths weak."""
+    why = choices(CONFIGS / "example4.yaml", seed=seed)["controller.feedback_init"]
+    assert why.startswith("y and u taps' first-layer weights x 0.1"), why
+    assert "radius 1.01 " in why, why
+
+
+@pytest.mark.parametrize("path", ["example1.yaml", "example2.yaml", "example3.yaml",
+                                  "suite/gain_drop.yaml", "suite/tank.yaml",
+                                  "suite/oscillator.yaml", "suite/delay.yaml"])
+def test_weak_feedback_not_chosen_for_stable_or_integrating_plants(path):
+    """static-gain, stable and leaky-integrating plants (tank 0.998, oscillator 0.98)
+    keep NNC's first layer as drawn."""
+    why = choices(CONFIGS / path)["controller.feedback_init"]
+    assert why.startswith("as drawn"), why
+
+
+@pytest.mark.parametrize("pole, weak", [(1.05, True), (0.5, False)])
+def test_weak_feedback_choice_by_hand(pole, weak):
+    """y(k+1) = pole y(k) + 0.1 u(k) under the warm-up's excitation: the ARX radius is the
+    pole; at 1.05 the y and u columns of NNC's W1 are 0.1 x those of the same seed's
+    network as drawn and the r columns unchanged, at 0.5 all are as drawn."""
+    p = {"sample_time": 0.01, "u_min": -1.0, "u_max": 1.0}
+    ctrl = Controller(resolve("controller", p), 0)
+    drawn = Controller(resolve("controller", {**p, "feedback_detection": False}), 0)
+    w1 = drawn.net.W1.copy()
+    y = 0.0
+    for k in range(PROBE_SAMPLES):
+        u = ctrl.step(k, y, 0.0, 0.0, None, None)
+        y = pole * y + 0.1 * u
+    assert f"radius {pole:.4g} " in ctrl.choices["feedback_init"]
+    fb = ctrl.ny + ctrl.nu
+    assert np.array_equal(ctrl.net.W1[:, fb:], w1[:, fb:])
+    assert np.allclose(ctrl.net.W1[:, :fb], w1[:, :fb] * (0.1 if weak else 1.0), rtol=1e-12)
+    assert "feedback_init" not in drawn.choices

@@ -3,7 +3,7 @@ seeds run here (the full sweeps over seeds 0-9 are in doc/results.md); the paper
 score as measured.
 
 Targets: Examples 1-3 rmse_last_third <= 0.03; Example 5 (noise-free) <= 5 % of the
-commanded volume range; Example 4 bounded, within 5 % of yd's range; each suite plant
+commanded volume range; Example 4 bounded, within 5 % of yd's range, smooth; each suite plant
 tracks with u's total variation within its bound. Every run must also `track` in the
 sweep's sense (neuro_mrac.sweep.tracks).
 """
@@ -53,16 +53,17 @@ def test_example5_tracks_within_5_percent_of_the_volume_range(name):
     assert tracks(s)
 
 
-def test_example4_is_stabilised_and_tracks():
-    """the unstable G(s) = 2s/(s^2-1) with facts only: bounded and rmse_last_third <= 5 %
-    of yd's range on seed 0. Its command is not smooth: u = y'/2 - (1/2) int y dt needs
-    1.89 /s of total variation for this yd, seed 0 measures 35 /s (doc/results.md: above
-    the 9.45 /s bound on 8 of seeds 0-9, worst 47); 50 /s is asserted so that a worse
-    chatter fails."""
+def test_example4_is_stabilised_and_tracks_without_chattering():
+    """the unstable G(s) = 2s/(s^2-1) with facts only: bounded, rmse_last_third <= 5 % of
+    yd's range on seed 0, and u's total variation within its 9.45 /s bound (5 x the 1.89 /s
+    that u = y'/2 - (1/2) int y dt needs for this yd). The controller chose weak initial
+    feedback paths from its warm-up (the plant is unstable); with NNC's first layer as
+    drawn (feedback_detection off) seed 0 chatters at 35 /s."""
     s = summary(CONFIGS / "example4.yaml")
     assert not s["diverged"], s["failure"]
     assert s["rmse_last_third"] <= 0.05 * s["yd_peak_to_peak"], s
-    assert s["u_total_variation_per_s_last_third"] <= 50.0, s
+    assert s["u_total_variation_per_s_last_third"] <= 9.45, s
+    assert "controller.feedback_init y and u taps'" in s["choices"], s["choices"]
     assert tracks(s)
 
 

@@ -43,17 +43,19 @@ def check_run(config, domain, tmp_path, duration, extra=(), overrides=None):
     return summary
 
 
-# Past switch-in (the first sample NNC learns at: k = 335 for Example 1 and 525 for
+# Past switch-in (the first sample NNC learns at: k = 335 for Example 1 and 878 for
 # Example 5, seed 0) by at least 2 s, so the controller's learning path, with J(k-1) or
 # pipelined J(k-2), is compared across processes; Example 5 adds the Gauss-Newton step
-# and the increment identifier.
+# and the increment identifier (both chosen from the warm-up), Example 4 (switch-in at
+# k = 200, 10 ms) NNC's weak initial feedback paths, chosen by the controller node.
 PAST_SWITCH_IN_S = 2.0
 SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third")
 
 
 @pytest.mark.parametrize("pipelined", [False, True], ids=["lockstep", "pipelined"])
-@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.6)])
+@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.9),
+                                            ("example4", 4.5)])
 def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, domain,
                                                       tmp_path):
     """graph == loop, every signal and the summary figures, 2 s into learning."""
@@ -68,10 +70,12 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
                                        "    mode: lockstep\n    pipelined: true"))
     cfg = load_config(config, {"duration": duration})
     assert cfg.params("controller")["pipelined"] is pipelined
-    if stem == "example5":
-        assert cfg.params("controller")["step_rule"] == "gauss_newton"
-        assert cfg.params("identifier")["predict_increment"]
     ref = run_loop(cfg, record_weights=False)
+    if stem in ("example4", "example5"):
+        assert cfg.params("controller")["step_rule"] == "gauss_newton"
+        assert ref.choices["identifier.predict_increment"].startswith("on"), ref.choices
+    if stem == "example4":
+        assert ref.choices["controller.feedback_init"].startswith("y and u"), ref.choices
     learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
     assert learning.size and (cfg.samples - learning[0]) * cfg.experiment["sample_time"] \
         >= PAST_SWITCH_IN_S, learning[:1]
