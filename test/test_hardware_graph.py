@@ -167,7 +167,10 @@ def test_fault_simulator_stops_answering(domain, tmp_path):
                                                                         time.monotonic())[1],
                                      "mute")
     f = first_fault(s)
-    assert rc == 1 and "read failed" in s["failure"] and "No response" in s["failure"], err
+    # The first transaction after the mute fails: the read of y, or the write of u when the
+    # command changed (the driver writes only changed registers).
+    assert rc == 1 and ("read failed" in s["failure"] or "write failed" in s["failure"]) \
+        and "No response" in s["failure"], err
     detect = f["monotonic"] - t
     assert 0.2 <= detect < 0.6        # io_timeout 0.2 s
     bag_complete_up_to(tmp_path, s, f["k"])
