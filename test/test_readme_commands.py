@@ -52,6 +52,12 @@ RULES: tuple[Rule, ...] = (
     Rule(r"^python3 -m venv \.venv", ci="the set-up: CI's fresh venv is what runs these"),
     Rule(r"/python -m pytest$", ci="the test command: these tests are part of it"),
     Rule(r"neuro-mrac (run|sim) ", add=f"--duration {SHORT}"),
+    # A short realtime run is mostly its start-up, whose first samples can miss: the
+    # budget of test_graph_realtime (5 %) instead of the 1 % a full run is held to.
+    Rule(r"neuro-mrac run .*--mode realtime", add="-p deadline_miss_budget:=0.05"),
+    Rule(r"example5_modbus|example5_serial|rig-sim",
+         skip="needs the rig simulator serving the link: test/test_hardware_graph.py "
+              "starts one and runs the link configs, check-plant and plant_hw against it"),
     Rule(r"neuro-mrac sweep ", sub=(r"--seeds 0-9", "--seeds 0"),
          note="full length: a short run does not track (exit 1)"),
     Rule(r"--scheduler tcp://HOST", skip="needs a dask cluster at HOST"),

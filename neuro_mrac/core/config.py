@@ -239,7 +239,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "A": _p([0.01], "eq 4: A (n x n, row-major); roots of z^2 - A z - B inside the unit "
                 "disc"),
         "B": _p([0.001], "eq 4: B (n x n, row-major)"),
-        **{k: SHARED[k] for k in ("mode",)},
+        **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "identifier": {
         "hidden": _p(5, "hidden tanh units of NNI", 1, 1000),
@@ -265,8 +265,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                   "|y(k+1) - y(k)| seen, when a least-squares ARX(2, 2) fit's "
                                   "a1 + a2 >= 0.8 (a pole near or past 1: the plant "
                                   "integrates, is slow or unstable); logged"),
-        **{k: SHARED[k] for k in ("seed", "mode", "u_min", "u_max", "y_min", "y_max",
-                                  "input_delay")},
+        **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "u_min", "u_max", "y_min",
+                                  "y_max", "input_delay")},
     },
     "sensitivity": {
         "gate_error_ratio": _p(0.5, "Jacobian sanity (section 2.6): publish J = 0 until the "
