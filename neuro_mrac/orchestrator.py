@@ -175,9 +175,10 @@ def main(args: argparse.Namespace) -> int:
                          f"(mode is {config.experiment['mode']})")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
-    # an external plant is measured against its own hardware clock (check-plant), not here
+    # a plant of its own (external, hardware) is measured against its clock by check-plant;
+    # the calibration's lockstep run needs the simulated plant
     if config.experiment["mode"] == "realtime" and not args.force \
-            and config.experiment["plant"] != "external":
+            and config.experiment["plant"] == "sim":
         check_sustainable(config, args)
     run = Run(config, args, overrides)
     code = run.execute()
@@ -1183,7 +1184,8 @@ class Run:
         out["diverged"] = bool(node_failure or (metrics or {}).get("diverged"))
         out["resyncs"] = {n: s_["resynced"] for n, s_ in stats.items()
                           if s_ and (s_.get("resynced") or {}).get("count")}
-        out["watchdog"] = watchdog_summary((stats.get("plant_sim") or {}).get("watchdog"))
+        plant_stats = stats.get("plant_sim") or stats.get(HARDWARE_PLANT) or {}
+        out["watchdog"] = watchdog_summary(plant_stats.get("watchdog"))
         out["deadline_miss_budget"] = float(self.exp["deadline_miss_budget"])
         out["reasons"] = self.reasons(out, st, node_failure, interrupted, lost, metrics)
         out["ok"] = not out["reasons"]

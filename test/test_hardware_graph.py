@@ -273,7 +273,8 @@ def test_fault_controller_stalled_watchdog(domain, tmp_path):
         os.kill(pid, signal.SIGCONT)
         return t
     rc, s, state, t, err = fault_run(tmp_path, domain, inject, "controller_stop")
-    assert rc == 0, err
+    # the run goes on, but a watchdog engagement makes it not ok, and it says so
+    assert rc == 1 and any("watchdog engaged" in r for r in s["reasons"]), err
     wd = s["node_stats"]["plant_hw"]["watchdog"]
     mid = inject.state
     safe_after = mid["safe_since"] - t
