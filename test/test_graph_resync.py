@@ -34,7 +34,11 @@ RESYNC_WITHIN = 0.5       # s from the continue to the stopped node's resynchron
 # The last third starts 2.5 s after the continue: the plant drifted while the command was
 # held (or safe), and the loop's recovery transient measured here lasted 1 - 2 s (the
 # longer on a loaded machine and after the 10 s stall).
-CASES = [("controller", 2.0, 12.75), ("identifier", 2.0, 12.75), ("sensitivity", 2.0, 12.75),
+# One length for every case, 24.75 s: at 12.75 s an undisturbed realtime run was still in
+# its learning transient on a quiet machine (last third 0.097 against the in-process
+# loop's 0.0088; the warm-up and the Jacobian gate now last at least 200 samples, 0.8 s
+# at 4 ms), while over 16.5-24.75 s it tracks like the loop.
+CASES = [("controller", 2.0, 24.75), ("identifier", 2.0, 24.75), ("sensitivity", 2.0, 24.75),
          ("controller", 10.0, 24.75)]
 _undisturbed: dict[float, tuple[float, float]] = {}   # duration -> (realtime, in-process)
 
