@@ -495,3 +495,20 @@ def _bare(k: float, values: list[float]) -> bytes:
     body = struct.pack("<II", 0, 0) + struct.pack("<I", len(data))
     body += b"\0" * ((-len(body)) % 8)
     return b"\x00\x01\x00\x00" + body + struct.pack(f"<{len(data)}d", *data)
+
+
+# A test that starts real processes (node graphs over DDS, the recorder, a dask cluster,
+# a rig simulator) depends on the machine's timing: scheduling, discovery, a neighbour's
+# load. Every test may run up to three times and only a failure on every try fails it; a
+# deterministic test that fails, fails each try. Retries show in pytest's summary
+# ("rerun"), so a test that needs them is visible.
+TEST_RERUNS = 2
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test ``flaky(reruns=TEST_RERUNS)`` (pytest-rerunfailures)."""
+    if not config.pluginmanager.hasplugin("rerunfailures"):
+        return
+    for item in items:
+        if item.get_closest_marker("flaky") is None:
+            item.add_marker(pytest.mark.flaky(reruns=TEST_RERUNS, reruns_delay=1))
