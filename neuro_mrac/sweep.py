@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from neuro_mrac.core.config import from_dict, load_config
@@ -101,6 +102,32 @@ def run_jobs(work: list[Job], jobs: int | None = None,
         return list(pool.map(run_seed, work))
 
 
+def runtime() -> dict[str, str]:
+    """What a run's last bits depend on here: the package's place, its kernel, numpy."""
+    import neuro_mrac
+    from neuro_mrac.core import kernel
+    return {"neuro_mrac": str(Path(neuro_mrac.__file__).parent), "kernel": kernel.NAME,
+            "numpy": np.__version__}
+
+
+def _check_workers(workers: dict[str, dict[str, str]], here: dict[str, str]) -> None:
+    """Refuse a cluster whose workers would not compute this process's numbers bit for bit.
+
+    The compiled kernel and the numpy reference agree to rounding only, so a worker
+    without the kernel (or running another copy of the package) gives numbers that
+    differ in the last bits from a local run. The package's place may differ between
+    hosts; the kernel and numpy's version may not.
+    """
+    for address, there in sorted(workers.items()):
+        for key in ("kernel", "numpy"):
+            if there.get(key) != here[key]:
+                raise UsageError(
+                    f"--scheduler: worker {address} runs {key} {there.get(key)} "
+                    f"(neuro_mrac from {there.get('neuro_mrac')}), this process {here[key]}: "
+                    "its numbers would differ from a local run; install the same package "
+                    "on every worker")
+
+
 def _run_on_cluster(work: list[Job], scheduler: str) -> list[dict[str, Any]]:
     """Submit every job to the dask.distributed scheduler at ``scheduler``, gather them."""
     try:
@@ -113,6 +140,7 @@ def _run_on_cluster(work: list[Job], scheduler: str) -> list[dict[str, Any]]:
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
     with client:
+        _check_workers(client.run(runtime), runtime())
         # pure=False: two equal jobs are still two runs (dask would otherwise merge them).
         futures = client.map(run_seed, work, pure=False)
         return client.gather(futures)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from neuro_mrac.errors import UsageError
 from neuro_mrac.sweep import sweep, sweep_many
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,34 +80,9 @@ def test_an_unreachable_scheduler_is_one_line_exit_2():
     assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
 
 
-def close(a: list[dict], b: list[dict]) -> bool:
-    """Equal but for float rounding: every non-float field exactly, floats to 1e-12."""
-    if len(a) != len(b):
-        return False
-    for x, y in zip(a, b, strict=True):
-        if x.keys() != y.keys():
-            return False
-        for k in x:
-            if isinstance(x[k], float) and isinstance(y[k], float):
-                if not math.isclose(x[k], y[k], rel_tol=1e-12, abs_tol=1e-300):
-                    return False
-            elif x[k] != y[k]:
-                return False
-    return True
-
-
-@pytest.mark.xfail(strict=False, reason=(
-    "in the full suite on a fresh clone the cluster's runs differed from the local ones "
-    "beyond rounding (passes when run alone); cause not found yet"))
 def test_a_two_worker_local_cluster_gives_the_local_numbers():
     """runs sent to a LocalCluster of two worker processes on loopback equal local runs
-    (every summary number but the timings), and both workers ran some.
-
-    Bit for bit in the full sweeps of doc/results.md and in most runs of this test; one
-    full-suite run had floats differing in the last two digits (relative ~5e-15), every
-    discrete outcome (tracks, choices) equal. The workers dask starts are fresh
-    interpreters with single-threaded BLAS, the local pool forks this process: the cause
-    is not pinned down, so the comparison is to 1e-12, not to the bit."""
+    bit for bit (every summary number but the timings), and both workers ran some."""
     distributed = pytest.importorskip("distributed")
     seeds, duration = [0, 1], 1.0
     local = sweep_many(TWO, seeds, duration, jobs=2)
@@ -116,8 +92,28 @@ def test_a_two_worker_local_cluster_gives_the_local_numbers():
             distributed.get_task_stream(client) as stream:
         remote = sweep_many(TWO, seeds, duration, scheduler=cluster.scheduler_address)
         single = sweep(TWO[0], seeds, duration, scheduler=cluster.scheduler_address)
-    assert close(numbers(remote), numbers(local)), (numbers(remote), numbers(local))
-    assert close(numbers(single), numbers({"configs": local["configs"][:1]}))
-    assert close([remote["configs"][0]["median"]], [local["configs"][0]["median"]])
+    assert numbers(remote) == numbers(local)
+    assert numbers(single) == numbers({"configs": local["configs"][:1]})
+    assert remote["configs"][0]["median"] == local["configs"][0]["median"]
     workers = {t["worker"] for t in stream.data if str(t["key"]).startswith("run_seed")}
     assert len(workers) == 2
+
+
+def test_a_cluster_whose_workers_run_another_kernel_is_refused():
+    """a worker on the other kernel (compiled vs numpy reference) would differ in the last
+    bits: --scheduler refuses it in one line naming the worker, before any run."""
+    distributed = pytest.importorskip("distributed")
+    from neuro_mrac.core import kernel
+    try:
+        from neuro_mrac.core import _mlp_kernel  # noqa: F401  (is it built at all?)
+    except ImportError:
+        pytest.skip("the compiled kernel is not built: every worker runs the numpy reference")
+    other, env = ("numpy", "numpy") if kernel.NAME == "c" else ("c", "")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  env={"NEURO_MRAC_KERNEL": env}) as cluster:
+        with pytest.raises(UsageError) as err:
+            sweep(TWO[0], [0], 0.05, scheduler=cluster.scheduler_address)
+    msg = str(err.value)
+    assert f"runs kernel {other}" in msg and f"this process {kernel.NAME}" in msg
+    assert "\n" not in msg

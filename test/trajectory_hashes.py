@@ -40,14 +40,16 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+# The installed package, never the source tree: a ROOT on sys.path would also reach
+# every process spawned from the importing one (a dask worker then ran the source
+# tree, without the compiled kernel, and its numbers differed in the last bits).
+from neuro_mrac import topics
+from neuro_mrac.core import kernel
+from neuro_mrac.core.config import load_config, parse_param
+from neuro_mrac.core.loop import run_loop
+from neuro_mrac.errors import UsageError
 
-from neuro_mrac import topics  # noqa: E402
-from neuro_mrac.core import kernel  # noqa: E402
-from neuro_mrac.core.config import load_config, parse_param  # noqa: E402
-from neuro_mrac.core.loop import run_loop  # noqa: E402
-from neuro_mrac.errors import UsageError  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 FORMAT = "neuro_mrac trajectory sha256 v1"
 MAX_DURATION_S = 3.0
