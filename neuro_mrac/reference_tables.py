@@ -2,7 +2,7 @@
 
 ``python -m neuro_mrac.reference_tables`` rewrites the README's generated block; a
 test checks that the README carries exactly what ``topics.py``,
-``core.config.SCHEMA`` and the node plumbing say, so the documentation cannot
+``core.schema.SCHEMA`` and the node plumbing say, so the documentation cannot
 drift from the code.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from neuro_mrac import topics
-from neuro_mrac.core import config
+from neuro_mrac.core import schema
 from neuro_mrac.nodes import common
 
 BEGIN, END = "<!-- generated: tables -->", "<!-- end generated -->"
@@ -48,15 +48,15 @@ def render_tables() -> str:
             "samples, done, mode, deadline_misses, wall_s, samples_per_s}`; the last has "
             "`done: true`, `produced`, `jitter`, `failure` |", ""]
     out += ["## Node parameters", "",
-            "Declared by each node from `core.config.SCHEMA` (dynamic typing: an integer "
+            "Declared by each node from `core.schema.SCHEMA` (dynamic typing: an integer "
             "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
             "`/**`. Every node also has the plumbing parameter(s): "
             + ", ".join(f"`{k}` (default {_fmt(v[0])}: {v[1]})"
                         for k, v in common.PLUMBING_PARAMS.items()) + ".", ""]
-    for node in config.NODE_NAMES:
+    for node in schema.NODE_NAMES:
         out += [f"### `{node}`", "", "| parameter | default | range / choices | meaning |",
                 "|---|---|---|---|"]
-        for name, p in config.SCHEMA[node].items():
+        for name, p in schema.SCHEMA[node].items():
             rng = ", ".join(p.choices) if p.choices else (
                 f"{_fmt(p.minimum)} .. {_fmt(p.maximum)}"
                 if p.minimum is not None or p.maximum is not None else "")

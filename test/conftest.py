@@ -412,7 +412,8 @@ def inject_main() -> None:
         sys.exit("the injector's publishers never matched every graph node")
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
-    shapes = Identifier(load_config(sys.argv[2]).params("identifier"), 0).weights_shapes
+    params = load_config(sys.argv[2]).params("identifier")
+    shapes = Identifier.from_params(params, 0).weights_shapes
     for name, kind in plan:
         t = topics.TOPICS_BY_NAME[name]
         good = (Codec.of(t.fields, shapes) if name == topics.IDENTIFIER_WEIGHTS.name

@@ -276,7 +276,7 @@ def main() -> None:
     from conftest import wait_links
 
     seed, config = int(sys.argv[1]), sys.argv[2]
-    shapes = Identifier(load_config(config).params("identifier"), 0).weights_shapes
+    shapes = Identifier.from_params(load_config(config).params("identifier"), 0).weights_shapes
     plan = fuzz_plan(seed, shapes)
     rclpy.init()
     node = rclpy.create_node("fuzzer")

@@ -28,7 +28,6 @@ PRIVATE_IMPORTS = {
 # module -> why it imports a module of the package inside a function, not at its top.
 LOCAL_IMPORTS = {
     "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
-    "neuro_mrac.core.config": "plants, augmented and reference import config (a cycle in core/)",
     "neuro_mrac.nodes.common": "to be moved with the split",
     "neuro_mrac.orchestrator": "to be moved with the split",
     "neuro_mrac.plant_contract": "to be moved with the split",
@@ -39,7 +38,6 @@ LONG_MODULES = {
     "neuro_mrac/orchestrator.py": "to be split: CLI, domain locks, processes, capture, summary",
     "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
     "neuro_mrac/plant_contract.py": "to be split: the checks apart from their runner",
-    "neuro_mrac/core/config.py": "to be split: SCHEMA apart from loading and validation",
 }
 
 

@@ -8,8 +8,9 @@ import pytest
 from conftest import ROOT, find_config, run_orchestrator
 
 from neuro_mrac.cli import build_parser
-from neuro_mrac.core.config import ConfigError, load_config
+from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.simulate import overrides_from
 from neuro_mrac.sweep import sweep
 

@@ -2,10 +2,14 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core.augmented import AugmentedOutput, augmented_output, is_stable
-from neuro_mrac.core.config import ConfigError, resolve
+from neuro_mrac.core.config import resolve
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.reference import ReferenceModel
+from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.sensitivity import Sensitivity, controller_error_gradient
+
+# eq 11's Jacobian alone: the sensitivity block without its sanity gate.
+UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
 
 
 def test_augmented_output_eq4_and_error_dynamics():
@@ -19,7 +23,7 @@ def test_augmented_output_eq4_and_error_dynamics():
 
 def test_augmented_block_scalar_and_matrix_agree():
     """the SISO fast path equals the matrix form."""
-    blk = AugmentedOutput(resolve("augmented_output", {"A": [0.1], "B": [0.05]}))
+    blk = AugmentedOutput.from_params(resolve("augmented_output", {"A": [0.1], "B": [0.05]}))
     got = [blk.update(y, yd, ydn) for y, yd, ydn in [(0.1, 0.3, 0.4), (0.2, 0.5, 0.6)]]
     e0, e1 = 0.2, 0.3
     assert got[0] == pytest.approx(0.4 - 0.1 * e0, rel=1e-15)
@@ -30,7 +34,7 @@ def test_unstable_error_dynamics_rejected():
     """A, B whose z^2 - Az - B has a root outside the unit disc are refused."""
     assert not is_stable(np.array([[1.5]]), np.array([[0.0]]))
     with pytest.raises(ConfigError, match="unit disc"):
-        AugmentedOutput(resolve("augmented_output", {"A": [1.2], "B": [0.1]}))
+        AugmentedOutput.from_params(resolve("augmented_output", {"A": [1.2], "B": [0.1]}))
 
 
 def test_switching_reference_model_eq19_20():
@@ -38,7 +42,7 @@ def test_switching_reference_model_eq19_20():
     p = resolve("reference_model", {"sample_time": 1.0, "a": [0.2, 0.2], "b": [1.0],
                                     "switch_time": 2.0, "a_after": [0.5], "b_after": [0.5],
                                     "signal": "steps", "levels": [1.0], "step_period": 100.0})
-    ref = ReferenceModel(p)
+    ref = ReferenceModel.from_params(p)
     yd = [ref.sample(k)[2] for k in range(4)]
     assert yd[0] == 1.0                     # 0.2*0 + 0.2*0 + 1
     assert yd[1] == pytest.approx(0.2 * 1.0 + 1.0)
@@ -52,8 +56,8 @@ def test_switching_reference_model_eq19_20():
 ])
 def test_static_sin_models(signal, t, expected):
     """eq 27-28 and 31-32: yd = gain sin(r(t))."""
-    ref = ReferenceModel(resolve("reference_model", {"signal": signal, "model": "static_sin",
-                                                     "gain": 5.0, "sample_time": 1.0}))
+    ref = ReferenceModel.from_params(resolve("reference_model", {
+        "signal": signal, "model": "static_sin", "gain": 5.0, "sample_time": 1.0}))
     for k in range(int(t)):
         ref.sample(k)
     assert ref.sample(int(t))[1] == pytest.approx(5.0 * np.sin(expected), rel=1e-12)
@@ -61,14 +65,14 @@ def test_static_sin_models(signal, t, expected):
 
 def test_state_space_reference_eq6():
     """x(k+1) = A x + B r, yd = C x."""
-    ref = ReferenceModel(resolve("reference_model", {
+    ref = ReferenceModel.from_params(resolve("reference_model", {
         "model": "state_space", "ss_A": [0.5], "ss_B": [1.0], "ss_C": [2.0],
         "signal": "steps", "levels": [1.0], "sample_time": 1.0}))
     assert [ref.sample(k)[2] for k in range(3)] == pytest.approx([2.0, 3.0, 3.5])
 
 
 def identifier(**kw):
-    return Identifier(resolve("identifier", {"hidden": 4, **kw}), seed=5)
+    return Identifier.from_params(resolve("identifier", {"hidden": 4, **kw}), seed=5)
 
 
 def test_sensitivity_is_the_identifier_derivative():
@@ -78,7 +82,7 @@ def test_sensitivity_is_the_identifier_derivative():
         ident.observe(y, u)
     payload = ident.weights_payload().copy()
     u = 0.7
-    jac = Sensitivity().jacobian(payload, u, ident.weights_shapes)
+    jac = Sensitivity.from_params(UNGATED).jacobian(payload, u, ident.weights_shapes)
     slot = ident.ny
 
     def y_hat(uu):

@@ -15,6 +15,9 @@ from neuro_mrac.core.sensitivity import Sensitivity
 
 CONFIGS = Path(__file__).resolve().parent.parent / "config"
 
+# eq 11's Jacobian alone: the sensitivity block without its sanity gate.
+UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
+
 
 def choices(path: Path, samples: int = 2 * PROBE_SAMPLES, **overrides) -> dict:
     cfg = load_config(path, overrides)
@@ -46,7 +49,7 @@ def test_increment_choice_by_hand_on_an_integrator():
     """the ARX fit of a pure integrator y(k+1) = y(k) + 0.1 u(k) gives a1 + a2 = 1, and the
     increment scale is the largest |y(k+1) - y(k)| of the probe; the payload then
     predicts y(k) + increment exactly as the identifier does."""
-    ident = Identifier(resolve("identifier", {"u_min": -1.0, "u_max": 1.0}), 0)
+    ident = Identifier.from_params(resolve("identifier", {"u_min": -1.0, "u_max": 1.0}), 0)
     rng = np.random.default_rng(3)
     y, u, steps = 0.0, 0.0, []
     for _ in range(PROBE_SAMPLES + 1):
@@ -58,7 +61,7 @@ def test_increment_choice_by_hand_on_an_integrator():
     why = ident.choices["predict_increment"]
     assert "a1 + a2 = 1 " in why
     assert ident.out_scale == pytest.approx(max(steps[:PROBE_SAMPLES - 1]))
-    sens = Sensitivity()
+    sens = Sensitivity.from_params(UNGATED)
     j = sens.jacobian(ident.weights_payload(), 0.3, ident.weights_shapes)
     x = ident.x.copy()
     x[ident.ny] = 0.3
@@ -73,14 +76,15 @@ def test_durations_floored_in_samples_at_a_slow_sample_time():
     """0.2 s of warm-up at Ts = 1 s would be no sample: the warm-up is 200 samples, and
     the warm-up extension and the Jacobian gate's timeout 200; at 1 ms they stay 0.2 s
     and 2 s; 0 still disables."""
-    slow = Controller(resolve("controller", {"sample_time": 1.0}), 0)
+    slow = Controller.from_params(resolve("controller", {"sample_time": 1.0}), 0)
     assert (slow.warmup_samples, slow.warmup_max_samples) == (200, 200)
-    fast = Controller(resolve("controller", {"sample_time": 1e-3}), 0)
+    fast = Controller.from_params(resolve("controller", {"sample_time": 1e-3}), 0)
     assert (fast.warmup_samples, fast.warmup_max_samples) == (200, 2000)
-    assert Sensitivity(resolve("sensitivity", {"sample_time": 1.0,
+    assert Sensitivity.from_params(resolve("sensitivity", {"sample_time": 1.0,
                                                "gate_error_ratio": 0.5})).gate_timeout == 200
-    assert Sensitivity(resolve("sensitivity", {"sample_time": 1e-3})).gate_timeout == 2000
-    off = Controller(resolve("controller", {"sample_time": 1.0, "warmup_max": 0.0}), 0)
+    fast_gate = Sensitivity.from_params(resolve("sensitivity", {"sample_time": 1e-3}))
+    assert fast_gate.gate_timeout == 2000
+    off = Controller.from_params(resolve("controller", {"sample_time": 1.0, "warmup_max": 0.0}), 0)
     assert off.warmup_max_samples == off.warmup_samples
 
 
@@ -88,11 +92,11 @@ def test_output_range_sets_remark2_and_excitation_sits_mid_actuator():
     """y_min/y_max give y's and r's offset and scale; a pump range [0, 10] V is excited
     about 5 V (not clipped at 0)."""
     p = {"sample_time": 0.1, "u_min": 0.0, "u_max": 10.0, "y_min": 0.0, "y_max": 20.0}
-    ctrl = Controller(resolve("controller", p), 0)
+    ctrl = Controller.from_params(resolve("controller", p), 0)
     assert (ctrl.y_offset, ctrl.y_scale, ctrl.r_offset, ctrl.r_scale) == (10.0, 10.0, 10.0,
                                                                           10.0)
-    ident = Identifier(resolve("identifier", {k: v for k, v in p.items() if k != "sample_time"}),
-                       0)
+    ident = Identifier.from_params(
+        resolve("identifier", {k: v for k, v in p.items() if k != "sample_time"}), 0)
     assert (ident.y_offset, ident.y_scale) == (10.0, 10.0)
     u = [ctrl.step(k, 5.0, 8.0, 8.0, None, None) for k in range(100)]
     assert 2.5 <= min(u) and max(u) <= 7.5 and np.mean(u) == pytest.approx(5.0, abs=0.5)
@@ -103,7 +107,7 @@ def test_reexcitation_after_the_command_sat_at_a_limit():
     step: after 200 samples there the controller returns to its warm-up, logged."""
     p = resolve("controller", {"sample_time": 0.01, "u_min": -1.0, "u_max": 1.0,
                                "warmup": 0.0, "warmup_max": 0.0})
-    ctrl = Controller(p, 0)
+    ctrl = Controller.from_params(p, 0)
     y, k = 0.0, 0
     while "reexcite1" not in ctrl.choices and k < 2000:
         u = ctrl.step(k, y, 1.0, 1.0, 1.0, -0.5)     # the plant's true gain is +0.5
@@ -137,9 +141,9 @@ def test_dead_time_jacobian_is_dy_k_plus_1_plus_d_du_k():
 def test_dead_time_identifier_scores_the_regressor_d_plus_1_back():
     """on a noise-free linear dead-time plant the identifier's error falls to ~0: y(k) is
     scored against the prediction made from x(k-1-d), which holds u(k-1-d)."""
-    ident = Identifier(resolve("identifier", {"u_min": -1.0, "u_max": 1.0, "input_delay": 2,
-                                              "increment_detection": False,
-                                              "learning_rate": 0.5}), 0)
+    ident = Identifier.from_params(resolve("identifier", {
+        "u_min": -1.0, "u_max": 1.0, "input_delay": 2, "increment_detection": False,
+        "learning_rate": 0.5}), 0)
     rng = np.random.default_rng(0)
     line, y, errs = [0.0, 0.0], 0.0, []
     u = 0.0
@@ -179,8 +183,8 @@ def test_weak_feedback_choice_by_hand(pole, weak):
     pole; at 1.05 the y and u columns of NNC's W1 are 0.1 x those of the same seed's
     network as drawn and the r columns unchanged, at 0.5 all are as drawn."""
     p = {"sample_time": 0.01, "u_min": -1.0, "u_max": 1.0}
-    ctrl = Controller(resolve("controller", p), 0)
-    drawn = Controller(resolve("controller", {**p, "feedback_detection": False}), 0)
+    ctrl = Controller.from_params(resolve("controller", p), 0)
+    drawn = Controller.from_params(resolve("controller", {**p, "feedback_detection": False}), 0)
     w1 = drawn.net.W1.copy()
     y = 0.0
     for k in range(PROBE_SAMPLES):

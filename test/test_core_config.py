@@ -3,14 +3,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from neuro_mrac.core.config import (
-    CONFIG_FACTS,
-    SCHEMA,
-    ConfigError,
-    from_dict,
-    load_config,
-    non_fact_keys,
-)
+from neuro_mrac.core.config import from_dict, load_config, non_fact_keys
+from neuro_mrac.core.schema import CONFIG_FACTS, SCHEMA, ConfigError
 
 CONFIGS = sorted(Path(__file__).resolve().parent.parent.joinpath("config").rglob("*.yaml"))
 

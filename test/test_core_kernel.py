@@ -17,7 +17,7 @@ import pytest
 from conftest import CONFIGS
 
 from neuro_mrac.core import kernel, mlp
-from neuro_mrac.core.config import load_config
+from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.sensitivity import Sensitivity, identifier_jacobian
@@ -26,6 +26,9 @@ SIZES = [(1, 1), (5, 5), (6, 5), (9, 12)]
 REQUIRED = os.environ.get("CI") == "true" and os.environ.get("NEURO_MRAC_KERNEL") != "numpy"
 pytestmark = pytest.mark.skipif(kernel.compiled is None and not REQUIRED,
                                 reason=f"no compiled kernel: {kernel.REASON}")
+
+# eq 11's Jacobian alone: the sensitivity block without its sanity gate.
+UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
 
 
 def pair(n: int, h: int, seed: int = 0) -> tuple[MLP, MLP]:
@@ -146,7 +149,7 @@ def test_payload_jacobian_matches_the_reference(slot):
                               [slot, u_offset, u_scale, y_scale]])
     shapes = ((h, n), (h,), (1, h), (1,), (n,), (4,))
     u = 1.7
-    j = Sensitivity().jacobian(payload, u, shapes)
+    j = Sensitivity.from_params(UNGATED).jacobian(payload, u, shapes)
     xu = x.copy()
     xu[slot] = (u - u_offset) / u_scale
     expect = identifier_jacobian(W1, b1, W2, xu, slot, u_scale, y_scale)

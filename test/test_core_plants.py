@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core import plants
-from neuro_mrac.core.config import ConfigError, resolve
+from neuro_mrac.core.config import resolve
+from neuro_mrac.core.params import PlantParams
+from neuro_mrac.core.schema import ConfigError
 
 
-def params(**kw):
-    return resolve("plant_sim", kw)
+def params(**kw) -> PlantParams:
+    return PlantParams.of(resolve("plant_sim", kw))
 
 
 def test_example1_by_hand():

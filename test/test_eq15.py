@@ -60,7 +60,7 @@ def controller_move(updates: int) -> float:
     no warm-up, no momentum)."""
     p = load_config(CONFIGS / "paper" / "example1.yaml").params("controller")
     p.update(updates_per_sample=updates, warmup=0.0, momentum=0.0)
-    ctrl = Controller(p, seed=0)
+    ctrl = Controller.from_params(p, seed=0)
     ctrl.step(0, 0.0, 0.5, 0.3, None, None)
     x0, out0 = ctrl.x.copy(), float(ctrl.net.out[0])
     ctrl.step(1, 0.1, 0.5, 0.3, 0.4, 0.8)          # eps(1) = 0.3, J(0) = 0.8

@@ -34,7 +34,7 @@ SUBSCRIBERS[topics.GRAPH_START] = ("plant_sim", "reference_model")
 
 
 def shapes_of(config) -> tuple:
-    return Identifier(load_config(config).params("identifier"), 0).weights_shapes
+    return Identifier.from_params(load_config(config).params("identifier"), 0).weights_shapes
 
 
 def test_each_fuzz_message_has_the_cause_it_is_made_for():
@@ -72,18 +72,21 @@ def test_each_fuzz_message_has_the_cause_it_is_made_for():
 
 def test_u_slot_is_checked_in_the_core():
     """a bad u_slot is a ValueError of the block (numpy and kernel alike), never a wrap."""
+    from neuro_mrac.core.config import resolve
     from neuro_mrac.core.sensitivity import Sensitivity
+    ungated = resolve("sensitivity", {"gate_error_ratio": 0.0})   # eq 11's Jacobian alone
     shapes = ((3, 4), (3,), (1, 3), (1,), (4,), (4,))
     base = np.r_[np.full(3 * 4 + 3 + 3 + 1 + 4, 0.1), 0, 0.0, 1.0, 1.0]
-    assert Sensitivity().jacobian(base.copy(), 0.5, shapes) != 0.0
+    assert Sensitivity.from_params(ungated).jacobian(base.copy(), 0.5, shapes) != 0.0
     for slot in (-1, 4, 2.5, np.nan):
         bad = base.copy()
         bad[-4] = slot
         assert u_slot_error(bad[-4:], 4)
         with pytest.raises(ValueError, match="u_slot"):
-            Sensitivity().jacobian(bad, 0.5, shapes)
+            Sensitivity.from_params(ungated).jacobian(bad, 0.5, shapes)
     with pytest.raises(ValueError, match="W2"):
-        Sensitivity().jacobian(base.copy(), 0.5, ((3, 4), (3,), (2, 3), (1,), (4,), (4,)))
+        Sensitivity.from_params(ungated).jacobian(base.copy(), 0.5,
+                                                  ((3, 4), (3,), (2, 3), (1,), (4,), (4,)))
 
 
 @pytest.mark.ros

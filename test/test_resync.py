@@ -162,7 +162,7 @@ def test_realtime_samples_long_past_are_not_served():
 
 def switched_in_controller() -> tuple[Controller, int]:
     """Example 1's controller past its switch-in (a constant J), and the next sample."""
-    ctrl = Controller(example1_params("controller"), 0)
+    ctrl = Controller.from_params(example1_params("controller"), 0)
     switch = ctrl.warmup_max_samples + 5
     for k in range(switch):
         ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
@@ -197,7 +197,7 @@ def test_controller_does_not_learn_from_a_command_the_plant_did_not_apply():
 
 def test_identifier_resync_neither_scores_nor_learns_across_the_gap():
     """the first observe after resync returns no prediction and leaves the weights."""
-    ident = Identifier(example1_params("identifier"), 0)
+    ident = Identifier.from_params(example1_params("identifier"), 0)
     for k in range(50):
         ident.observe(np.sin(k / 10), np.cos(k / 10))
     ident.resync()

@@ -20,6 +20,10 @@ from neuro_mrac.core.sensitivity import Sensitivity
 from neuro_mrac.errors import UsageError
 from neuro_mrac.sweep import parse_seeds, sweep, tracks
 
+# eq 11's Jacobian alone: the sensitivity block without its sanity gate.
+UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
+
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "config"
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # user_plant
@@ -93,7 +97,7 @@ def test_divergence_guard_gives_safe_output_and_reports_failure():
 
 def test_identifier_guard_keeps_weights_finite():
     """an identifier forced to diverge restores healthy weights, stops, reports failure."""
-    ident = Identifier(resolve("identifier", {"rate_normalisation": False,
+    ident = Identifier.from_params(resolve("identifier", {"rate_normalisation": False,
                                               "learning_rate": 100.0, "weight_limit": 1e4}), 0)
     rng = np.random.default_rng(0)
     y = 0.0
@@ -121,7 +125,7 @@ def controller(**kw) -> Controller:
     # 250 and 300 samples at 1 ms: above the warm-up's 200-sample floor.
     p = resolve("controller", {"u_min": -2.0, "u_max": 2.0, "warmup": 0.25,
                                "warmup_max": 0.3, **kw})
-    return Controller(p, 0)
+    return Controller.from_params(p, 0)
 
 
 def test_actuator_normalisation_and_excitation_from_range():
@@ -130,7 +134,7 @@ def test_actuator_normalisation_and_excitation_from_range():
     assert (c.u_offset, c.u_scale) == (0.0, 2.0)
     us = [c.step(k, 0.0, 0.0, 0.0, None, None) for k in range(10)]
     assert max(abs(u) for u in us) <= 1.0 and max(abs(u) for u in us) > 0.5
-    assert Controller(resolve("controller", {}), 0).u_scale == 1.0   # no range: manual
+    assert Controller.from_params(resolve("controller", {}), 0).u_scale == 1.0   # no range: manual
 
 
 def test_init_output_scale_zero_starts_at_u_offset():
@@ -184,9 +188,9 @@ def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
 def test_sensitivity_gate_publishes_zero_until_the_identifier_predicts():
     """the gate holds J = 0 while the identifier's error is large, opens once it is small."""
     p = resolve("identifier", {"learning_rate": 0.5})
-    ident = Identifier(p, 0)
-    sens = Sensitivity(resolve("sensitivity", {"gate_window": 50, "gate_error_ratio": 0.2,
-                                               "gate_timeout": 0.0}))
+    ident = Identifier.from_params(p, 0)
+    sens = Sensitivity.from_params(resolve("sensitivity", {
+        "gate_window": 50, "gate_error_ratio": 0.2, "gate_timeout": 0.0}))
     rng = np.random.default_rng(0)
     y, u, js, opened = 0.0, 0.0, [], None
     for k in range(4000):
@@ -245,7 +249,7 @@ def test_paper_configs_keep_every_option_off():
 
 
 def increment_identifier(**kw) -> Identifier:
-    return Identifier(resolve("identifier", {"hidden": 4, "predict_increment": True,
+    return Identifier.from_params(resolve("identifier", {"hidden": 4, "predict_increment": True,
                                              "increment_scale": 0.05, "y_offset": 5.0,
                                              "y_scale": 5.0, "u_min": -10.0, "u_max": 10.0,
                                              **kw}), 3)
@@ -268,7 +272,7 @@ def test_increment_identifier_sensitivity_matches_finite_difference():
     """predict_increment: J from the weights payload = d y_hat(k+1)/du(k) of the identifier."""
     ident = fed_increment_identifier()
     payload = ident.weights_payload().copy()
-    sens = Sensitivity()
+    sens = Sensitivity.from_params(UNGATED)
     for u in (-9.0, -0.3, -0.005, 0.0, 0.4, 6.0):
         jac = sens.jacobian(payload, u, ident.weights_shapes)
 
@@ -309,7 +313,7 @@ def test_increment_identifier_learns_the_pump_map():
     from neuro_mrac.core.plants import pump_flow
     errs = {}
     for increment in (False, True):
-        ident = Identifier(resolve("identifier", {
+        ident = Identifier.from_params(resolve("identifier", {
             "hidden": 6, "predict_increment": increment, "increment_scale": 0.05,
             "y_offset": 5.0, "y_scale": 5.0, "u_min": -10.0, "u_max": 10.0}), 0)
         rng = np.random.default_rng(0)

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core.config import ConfigError
+from neuro_mrac.core.params import AugmentedParams
+from neuro_mrac.core.schema import ConfigError
+
+__all__ = ["AugmentedOutput", "augmented_output", "eq15_margin", "is_stable", "square_matrix"]
 
 
 def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
@@ -73,7 +77,7 @@ def eq15_margin(eps_next: float | np.ndarray, e: float | np.ndarray,
     return lhs - rhs
 
 
-def square_matrix(where: str, values: list[float]) -> np.ndarray:
+def square_matrix(where: str, values: tuple[float, ...] | list[float]) -> np.ndarray:
     """A row-major flat list as an n x n matrix."""
     n = int(round(len(values) ** 0.5))
     if n * n != len(values) or n == 0:
@@ -92,9 +96,15 @@ def is_stable(A: np.ndarray, B: np.ndarray) -> bool:
 class AugmentedOutput:
     """Computes ym(k+1) once per sample, keeping e(k-1) between calls."""
 
-    def __init__(self, params: dict[str, Any]) -> None:
-        self.A = square_matrix("A", params["A"])
-        self.B = square_matrix("B", params["B"])
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> AugmentedOutput:
+        """The block of a resolved ``augmented_output`` section (``Config.params``)."""
+        return cls(AugmentedParams.of(params))
+
+    def __init__(self, params: AugmentedParams) -> None:
+        self.params = params
+        self.A = square_matrix("A", params.A)
+        self.B = square_matrix("B", params.B)
         if self.A.shape != self.B.shape:
             raise ConfigError("augmented_output: 'A' and 'B' must have the same size")
         if not is_stable(self.A, self.B):

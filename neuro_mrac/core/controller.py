@@ -14,7 +14,7 @@ through the identifier's Jacobian (eq 11), at the adaptive rate
 ``alpha_c = a0 exp(a1 |e(k)|)``. For the first ``warmup`` seconds it outputs
 seeded random excitation instead and does not learn (Remark 1).
 
-Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``), each
+Robustness options (``core.schema.SCHEMA``; all off in ``config/paper/``), each
 using only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 
 - ``excitation_range_fraction``: warm-up amplitude from the actuator range.
@@ -50,18 +50,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import seeds
+from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.augmented import eq15_margin
-from neuro_mrac.core.config import (
-    TIMEOUT_MIN_SAMPLES,
-    WARMUP_MIN_SAMPLES,
-    WINDOW_MIN_SAMPLES,
-    samples_of_seconds,
-)
 from neuro_mrac.core.identifier import (
     NORM_CHECK_EVERY,
     PROBE_SAMPLES,
@@ -71,7 +67,16 @@ from neuro_mrac.core.identifier import (
     uses_actuator_range,
 )
 from neuro_mrac.core.mlp import MLP
+from neuro_mrac.core.params import ControllerParams
+from neuro_mrac.core.schema import (
+    TIMEOUT_MIN_SAMPLES,
+    WARMUP_MIN_SAMPLES,
+    WINDOW_MIN_SAMPLES,
+    samples_of_seconds,
+)
 from neuro_mrac.core.sensitivity import controller_error_gradient
+
+__all__ = ["FEEDBACK_INIT_SCALE", "UNSTABLE_RADIUS", "Controller", "Excitation"]
 
 # feedback_detection: NNC's first-layer weights on its y and u taps are multiplied by this
 # when the warm-up shows an unstable plant, and the spectral radius from which it is.
@@ -107,81 +112,82 @@ class Controller:
     back-propagated at x_c(k-1)), then returns the saturated command u(k).
     """
 
-    def __init__(self, params: dict[str, Any], seed: int) -> None:
-        g = params.get
-        self.ny, self.nu, self.nr = (int(params[k]) for k in ("y_taps", "u_taps", "r_taps"))
-        self.y_offset, self.y_scale = output_normalisation(params)
-        self.u_min, self.u_max = float(params["u_min"]), float(params["u_max"])
-        self.u_offset, self.u_scale = actuator_normalisation(params)
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], seed: int) -> Controller:
+        """The controller of a resolved ``controller`` section (``Config.params``)."""
+        return cls(ControllerParams.of(params), seed)
+
+    def __init__(self, params: ControllerParams, seed: int) -> None:
+        p = self.params = params
+        self.ny, self.nu, self.nr = p.y_taps, p.u_taps, p.r_taps
+        self.y_offset, self.y_scale = output_normalisation(p)
+        self.u_min, self.u_max = p.u_min, p.u_max
+        self.u_offset, self.u_scale = actuator_normalisation(p)
         # r is the reference of y: with a stated output range it is normalised as y is.
-        ranged = float(g("y_max", 0.0)) > float(g("y_min", 0.0))
+        ranged = p.y_max > p.y_min
         self.r_offset, self.r_scale = ((self.y_offset, self.y_scale) if ranged else
-                                       (float(params["r_offset"]), float(params["r_scale"])))
-        self.safe_command = float(params["safe_command"])
-        self.rate_a0, self.rate_a1 = float(params["rate_a0"]), float(params["rate_a1"])
-        self.momentum = float(params["momentum"])
-        ts = float(params["sample_time"])
-        self.warmup_samples = samples_of_seconds(float(params["warmup"]), ts,
-                                                 WARMUP_MIN_SAMPLES)
+                                       (p.r_offset, p.r_scale))
+        self.safe_command = p.safe_command
+        self.rate_a0, self.rate_a1 = p.rate_a0, p.rate_a1
+        self.momentum = p.momentum
+        ts = p.sample_time
+        self.warmup_samples = samples_of_seconds(p.warmup, ts, WARMUP_MIN_SAMPLES)
         self.warmup_max_samples = max(self.warmup_samples, samples_of_seconds(
-            float(g("warmup_max", 0.0)), ts, TIMEOUT_MIN_SAMPLES))
-        self.normalised = bool(g("rate_normalisation", False))
-        self.rate_delta = float(g("rate_delta", 1e-3))
-        self.rate_max = float(g("rate_max", 1.0))
-        self.weight_limit = float(g("weight_limit", 0.0))
-        self.j_forget = 1.0 / max(1, samples_of_seconds(float(g("jacobian_window", 0.1)), ts,
+            p.warmup_max, ts, TIMEOUT_MIN_SAMPLES))
+        self.normalised = p.rate_normalisation
+        self.rate_delta = p.rate_delta
+        self.rate_max = p.rate_max
+        self.weight_limit = p.weight_limit
+        self.j_forget = 1.0 / max(1, samples_of_seconds(p.jacobian_window, ts,
                                                         WINDOW_MIN_SAMPLES))
         # Re-excitation: NNC's command held at an actuator limit this many samples in a
         # row (0: never) sends the loop back to the warm-up (Remark 1) to re-identify.
-        stuck = float(g("limit_reexcite", 0.0))
-        self.stuck_samples = samples_of_seconds(stuck, ts, WARMUP_MIN_SAMPLES)
+        self.stuck_samples = samples_of_seconds(p.limit_reexcite, ts, WARMUP_MIN_SAMPLES)
         self._at_limit = 0
         self._warmup_start = 0
         self.choices: dict[str, str] = {}
-        self.j_consistency = float(g("jacobian_consistency", 0.9))
-        self.j_floor_fraction = float(g("jacobian_floor", 0.0))
+        self.j_consistency = p.jacobian_consistency
+        self.j_floor_fraction = p.jacobian_floor
         # jacobian_floor_window > 0: the floor's reference and the sign follow slow running
         # means of |J| and J (from the first non-zero J on), not the switch-in snapshot: the
         # 0.1 s mean at switch-in still holds the zeros the sensitivity gate published, and a
         # J that drifts low for a few seconds (weak excitation while tracking) would
         # otherwise drag the floor and the sign with it.
-        window = float(g("jacobian_floor_window", 0.0))
+        window = p.jacobian_floor_window
         self.j_slow_forget = min(1.0, ts / window) if window > 0.0 else 0.0
         self.j_slow = self.j_abs_slow = 0.0
         self._j_count = 0
-        self.stability = bool(g("stability_check", False))
-        self.dead_zone2 = (float(g("stability_dead_zone", 0.0)) * self.y_scale) ** 2
-        self.shrink = float(g("stability_shrink", 1.0))
-        self.recover = float(g("stability_recover", 1.0))
-        self.min_factor = float(g("stability_min_factor", 0.0))
-        self.anti_windup = bool(g("anti_windup", False))
-        self.updates = int(g("updates_per_sample", 1))
-        self.gauss_newton = g("step_rule", "gradient") == "gauss_newton"
-        self.j_min = float(g("jacobian_min", 0.0))
+        self.stability = p.stability_check
+        self.dead_zone2 = (p.stability_dead_zone * self.y_scale) ** 2
+        self.shrink = p.stability_shrink
+        self.recover = p.stability_recover
+        self.min_factor = p.stability_min_factor
+        self.anti_windup = p.anti_windup
+        self.updates = p.updates_per_sample
+        self.gauss_newton = p.step_rule == "gauss_newton"
+        self.j_min = p.jacobian_min
         self._clipped = 0.0     # +1 / -1: NNC's output at k-1 was above u_max / below u_min
-        self.net = MLP(self.ny + self.nu + self.nr, int(params["hidden"]), 1,
-                       seeds.generator(seed, seeds.CONTROLLER_WEIGHTS),
-                       float(params["init_scale"]))
-        self.net.W2 *= float(g("init_output_scale", 1.0))
+        self.net = MLP(self.ny + self.nu + self.nr, p.hidden, 1,
+                       seeds.generator(seed, seeds.CONTROLLER_WEIGHTS), p.init_scale)
+        self.net.W2 *= p.init_output_scale
         # Automatic choice of weak initial feedback paths from the first PROBE_SAMPLES
         # samples of the warm-up (y(k) and this block's own u(k-1)).
-        self.detect_feedback = bool(g("feedback_detection", False))
+        self.detect_feedback = p.feedback_detection
         self._probe: list[tuple[float, float]] = []
-        amplitude = float(params["excitation_amplitude"])
-        fraction = float(g("excitation_range_fraction", 0.0))
+        amplitude = p.excitation_amplitude
+        fraction = p.excitation_range_fraction
         if fraction > 0.0:
             amplitude = fraction * 0.5 * (self.u_max - self.u_min)
         # Remark 1 around the middle of the actuator range when Remark 2 takes u from it
         # (a pump that only fills, u in [0, 10], is excited about 5 V, not clipped at 0).
-        center = float(params["excitation_center"])
-        if center == 0.0 and uses_actuator_range(params):
+        center = p.excitation_center
+        if center == 0.0 and uses_actuator_range(p):
             center = self.u_offset
-        self.excitation = Excitation(params["excitation"], center,
-                                     amplitude, int(params["excitation_hold"]),
+        self.excitation = Excitation(p.excitation, center, amplitude, p.excitation_hold,
                                      seeds.generator(seed, seeds.EXCITATION))
         # Dead time d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
         # = dy_hat(k)/du(k-1-d) and back-propagates at x_c(k-1-d), both kept here.
-        self.delay = int(g("input_delay", 0))
+        self.delay = p.input_delay
         self._past: deque[tuple[np.ndarray, float, float]] = deque(maxlen=self.delay + 1)
         self._j_past: deque[float] = deque(maxlen=self.delay + 1)
         self._u_cause = 0.0      # the command eps(k) is paired with: u(k-1-d)
@@ -369,8 +375,7 @@ class Controller:
         if j == 0.0:
             return
         # u(k-1) is the command the plant saw (clipped); NNC's raw output may lie past it.
-        target = min(self.u_max, max(self.u_min,
-                                     self._u_cause + self.learning_rate * eps / j))
+        target = saturate(self._u_cause + self.learning_rate * eps / j, self.u_min, self.u_max)
         out = float(self.net.out[0])          # NNC(x_c(k-1)): the last forward pass
         err = (target - self.u_offset) / self.u_scale - out
         # Unit NLMS step on F = err^2: the output moves by ~err |g|^2 / (delta + |g|^2).
@@ -459,7 +464,7 @@ class Controller:
             u = out
         if self.anti_windup and not self.safe and switched:
             self._clipped = 1.0 if out > self.u_max else (-1.0 if out < self.u_min else 0.0)
-        u = min(self.u_max, max(self.u_min, u))
+        u = saturate(u, self.u_min, self.u_max)
         if self.stuck_samples and switched and not self.safe:
             self._at_limit = self._at_limit + 1 if u in (self.u_min, self.u_max) else 0
             if self._at_limit >= self.stuck_samples:

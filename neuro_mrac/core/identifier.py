@@ -5,7 +5,7 @@
 ``(s - offset) / scale`` (Remark 2), trained every sample by momentum
 back-propagation (eq 8) on ``F_i = ((y(k+1) - y_hat(k+1)) / y_scale)^2``.
 
-Robustness options (``core.config.SCHEMA``; all off in ``config/paper/``):
+Robustness options (``core.schema.SCHEMA``; all off in ``config/paper/``):
 
 - ``u_normalisation: auto|actuator``: Remark 2's command offset and scale taken
   from the actuator range (auto: when one was given), so the regressor is O(1)
@@ -28,12 +28,20 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import seeds
 from neuro_mrac.core.mlp import MLP
+from neuro_mrac.core.params import ControllerParams, IdentifierParams
+
+__all__ = [
+    "INCREMENT_POLE", "NORM_CHECK_EVERY", "PROBE_SAMPLES", "SKIP_GAIN", "SNAPSHOT_EVERY",
+    "UNBOUNDED", "Identifier", "actuator_normalisation", "arx_poles", "output_normalisation",
+    "uses_actuator_range",
+]
 
 # The shared default of |u_min|, |u_max|: no actuator range given.
 UNBOUNDED = 1e3
@@ -54,32 +62,35 @@ PROBE_SAMPLES = 100
 INCREMENT_POLE = 0.8
 
 
-def uses_actuator_range(params: dict[str, Any]) -> bool:
+# The two learning blocks, which normalise their signals alike (Remark 2).
+Network = IdentifierParams | ControllerParams
+
+
+def uses_actuator_range(params: Network) -> bool:
     """Whether Remark 2 for u comes from the actuator range (``u_normalisation``)."""
-    mode = params.get("u_normalisation", "manual")
-    lo, hi = float(params.get("u_min", -UNBOUNDED)), float(params.get("u_max", UNBOUNDED))
+    mode, lo, hi = params.u_normalisation, params.u_min, params.u_max
     return mode == "actuator" or (mode == "auto" and (lo > -UNBOUNDED or hi < UNBOUNDED))
 
 
-def actuator_normalisation(params: dict[str, Any]) -> tuple[float, float]:
+def actuator_normalisation(params: Network) -> tuple[float, float]:
     """Remark 2 for u: ``(u_offset, u_scale)``, from the actuator range or as given."""
     if uses_actuator_range(params):
-        lo, hi = float(params["u_min"]), float(params["u_max"])
+        lo, hi = params.u_min, params.u_max
         return 0.5 * (lo + hi), 0.5 * (hi - lo)
-    return float(params["u_offset"]), float(params["u_scale"])
+    return params.u_offset, params.u_scale
 
 
-def output_normalisation(params: dict[str, Any]) -> tuple[float, float]:
+def output_normalisation(params: Network) -> tuple[float, float]:
     """Remark 2 for y: ``(y_offset, y_scale)``, from the stated output range or as given.
 
     When the config states ``y_min < y_max`` (the output's expected operating range)
     the offset and scale are its centre and half-width, so the networks see O(1)
     signals; otherwise ``y_offset`` and ``y_scale`` as given (default 0 and 1).
     """
-    lo, hi = float(params.get("y_min", 0.0)), float(params.get("y_max", 0.0))
+    lo, hi = params.y_min, params.y_max
     if hi > lo:
         return 0.5 * (lo + hi), 0.5 * (hi - lo)
-    return float(params["y_offset"]), float(params["y_scale"])
+    return params.y_offset, params.y_scale
 
 
 def arx_poles(probe: list[tuple[float, float]], delay: int) -> tuple[float, float]:
@@ -114,33 +125,35 @@ class Identifier:
     holds W(k) and x(k) without u(k), which the sensitivity block completes.
     """
 
-    def __init__(self, params: dict[str, Any], seed: int) -> None:
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], seed: int) -> Identifier:
+        """The identifier of a resolved ``identifier`` section (``Config.params``)."""
+        return cls(IdentifierParams.of(params), seed)
+
+    def __init__(self, params: IdentifierParams, seed: int) -> None:
+        self.params = params
         # Dead time d: x(k) = [y(k) .., u(k) .. u(k-nu-d+1)] predicts y(k+1+d), and y(k)
         # scores the regressor completed d+1 samples earlier (kept here).
-        self.delay = int(params.get("input_delay", 0))
-        self.ny, self.nu = int(params["y_taps"]), int(params["u_taps"]) + self.delay
+        self.delay = params.input_delay
+        self.ny, self.nu = params.y_taps, params.u_taps + self.delay
         self.y_offset, self.y_scale = output_normalisation(params)
         self.u_offset, self.u_scale = actuator_normalisation(params)
-        self.learning_rate = float(params["learning_rate"])
-        self.momentum = float(params["momentum"])
-        self.normalised = bool(params.get("rate_normalisation", False))
-        self.rate_delta = float(params.get("rate_delta", 0.1))
-        self.weight_limit = float(params.get("weight_limit", 0.0))
-        self.net = MLP(self.ny + self.nu, int(params["hidden"]), 1,
-                       seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS),
-                       float(params["init_scale"]))
-        self.net.W2 *= float(params.get("init_output_scale", 1.0))
-        self.increment = bool(params.get("predict_increment", False))
+        self.learning_rate = params.learning_rate
+        self.momentum = params.momentum
+        self.normalised = params.rate_normalisation
+        self.rate_delta = params.rate_delta
+        self.weight_limit = params.weight_limit
+        self.net = MLP(self.ny + self.nu, params.hidden, 1,
+                       seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS), params.init_scale)
+        self.net.W2 *= params.init_output_scale
+        self.increment = params.predict_increment
         # Output normalisation: y_scale, or the increment's own scale (skip connection).
-        self.out_scale = (float(params.get("increment_scale", 1.0)) if self.increment
-                          else self.y_scale)
+        self.out_scale = params.increment_scale if self.increment else self.y_scale
         # Automatic choice of predict_increment from the first PROBE_SAMPLES outputs.
-        self.detect = bool(params.get("increment_detection", False)) and not self.increment
+        self.detect = params.increment_detection and not self.increment
         self._probe: list[tuple[float, float]] = []
         self.choices: dict[str, str] = {}
         self._seed = seed
-        self._init_scale = float(params["init_scale"])
-        self._init_output_scale = float(params.get("init_output_scale", 1.0))
         self._healthy = self.net.params.copy()
         self.learning = True
         self.failure: str | None = None
@@ -200,8 +213,8 @@ class Identifier:
             self.out_scale = step
             self.net = MLP(self.ny + self.nu, self.net.hidden, 1,
                            seeds.generator(self._seed, seeds.IDENTIFIER_WEIGHTS),
-                           self._init_scale)
-            self.net.W2 *= self._init_output_scale
+                           self.params.init_scale)
+            self.net.W2 *= self.params.init_output_scale
             if not self.delay:
                 self.net.x[:] = self.x
                 self.x = self.net.x

@@ -58,11 +58,11 @@ class Blocks:
         seed = config.experiment["seed"]
         return cls(
             plant=make_plant(p("plant_sim"), seeds.generator(seed, seeds.DISTURBANCE)),
-            reference=ReferenceModel(p("reference_model")),
-            augmented=AugmentedOutput(p("augmented_output")),
-            identifier=Identifier(p("identifier"), seed),
-            sensitivity=Sensitivity(p("sensitivity")),
-            controller=Controller(p("controller"), seed),
+            reference=ReferenceModel.from_params(p("reference_model")),
+            augmented=AugmentedOutput.from_params(p("augmented_output")),
+            identifier=Identifier.from_params(p("identifier"), seed),
+            sensitivity=Sensitivity.from_params(p("sensitivity")),
+            controller=Controller.from_params(p("controller"), seed),
         )
 
 
@@ -143,7 +143,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     b = Blocks.from_config(config)
     exp = config.experiment
     n = config.samples
-    pipelined = bool(config.params("controller")["pipelined"])   # the block that uses it
+    pipelined = b.controller.params.pipelined   # the block that uses it
     ident, ctrl, sens, aug, ref, plant = (b.identifier, b.controller, b.sensitivity,
                                           b.augmented, b.reference, b.plant)
     shapes = ident.weights_shapes

@@ -11,18 +11,28 @@ A plant is anything with this shape (see ``Plant``)::
 ``u_min``, ``u_max``, ...). ``rng`` is the plant's own disturbance generator,
 seeded from the experiment seed. Name it in a config as
 ``model: "package.module:MyPlant"``. The built-in plants below implement the
-same interface.
+same interface, built from the section as a typed record (``PlantParams``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from neuro_mrac.core.config import PLANT_MODELS, ConfigError
+from neuro_mrac.core.params import PlantParams
+from neuro_mrac.core.schema import PLANT_MODELS, SCHEMA, ConfigError
+
+__all__ = [
+    "BUILT_IN", "LTI", "BandLimitedNoise", "DeadZone", "Delay", "Example1", "Example2",
+    "Example3", "FirstOrder", "GainDrop", "Oscillator", "Plant", "Tank", "TwoTank",
+    "TwoTankRig", "check_lti", "dead_zone", "example3_f", "expm", "import_class",
+    "load_plant_class", "make_plant", "plant_params", "pump_flow", "zoh_discretize",
+]
 
 
 @runtime_checkable
@@ -41,8 +51,8 @@ class Plant(Protocol):
 class Example1:
     """Eq 17-18: ``y(k+1) = y(k) y(k-1) (y(k) + 2.5) / (1 + y(k)^2 + y(k-1)^2) + u(k)``."""
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        self.y0 = params.y0
         self.reset()
 
     def reset(self) -> float:
@@ -61,8 +71,8 @@ class Example1:
 class FirstOrder:
     """A plant whose state is its output y, resting at ``y0``; subclasses define ``step``."""
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        self.y0 = params.y0
         self.reset()
 
     def reset(self) -> float:
@@ -93,11 +103,10 @@ class Example3:
     a = 0.3, every 3 s), from the plant's own generator.
     """
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        self.amplitude = float(params.get("disturbance_amplitude", 0.0))
-        ts = float(params["sample_time"])
-        self.redraw_every = max(1, int(round(float(params.get("disturbance_period", 3.0)) / ts)))
+    def __init__(self, params: PlantParams, rng: np.random.Generator) -> None:
+        self.y0 = params.y0
+        self.amplitude = params.disturbance_amplitude
+        self.redraw_every = max(1, int(round(params.disturbance_period / params.sample_time)))
         self.rng = rng
         self.reset()
 
@@ -136,7 +145,7 @@ def expm(M: np.ndarray) -> np.ndarray:
     return E
 
 
-def zoh_discretize(num: list[float], den: list[float], sample_time: float
+def zoh_discretize(num: Sequence[float], den: Sequence[float], sample_time: float
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Zero-order-hold discretisation of a strictly proper or proper SISO ``G(s)``.
 
@@ -167,8 +176,8 @@ def zoh_discretize(num: list[float], den: list[float], sample_time: float
     return E[:n, :n], E[:n, n:], C, float(D)
 
 
-def check_lti(params: dict[str, Any]) -> None:
-    """Refuse an ``lti`` plant the loop cannot run.
+def check_lti(num: Sequence[float], den: Sequence[float], y0: float) -> None:
+    """Refuse an ``lti`` plant ``G(s) = num/den`` starting at ``y0`` the loop cannot run.
 
     Raises
     ------
@@ -178,19 +187,20 @@ def check_lti(params: dict[str, Any]) -> None:
         published, while the plant contract gives u(k) only after y(k)), or ``y0`` not 0
         (the plant starts at rest, where y(0) = 0).
     """
-    den = np.trim_zeros(np.asarray(params["lti_den"], dtype=float), "f")
-    num = np.trim_zeros(np.asarray(params["lti_num"], dtype=float), "f")
+    given = (list(num), list(den))
+    den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    num = np.trim_zeros(np.asarray(num, dtype=float), "f")
     if len(den) < 2:
         raise ConfigError("'lti_den' must have degree >= 1")
     if len(num) == 0:
         raise ConfigError("'lti_num' is zero: the output would never move")
     if len(num) >= len(den):
-        raise ConfigError(f"G(s) = {list(params['lti_num'])}/{list(params['lti_den'])} is not "
+        raise ConfigError(f"G(s) = {given[0]}/{given[1]} is not "
                           "strictly proper: y(k) would depend on u(k), which a plant only "
                           "receives after publishing y(k); lti_num needs a lower degree than "
                           "lti_den")
-    if float(params.get("y0", 0.0)) != 0.0:
-        raise ConfigError(f"'y0' = {params['y0']:g}: an lti plant starts at rest, y(0) = 0")
+    if y0 != 0.0:
+        raise ConfigError(f"'y0' = {y0:g}: an lti plant starts at rest, y(0) = 0")
 
 
 class LTI:
@@ -199,10 +209,10 @@ class LTI:
     Example 4 of the paper is ``G(s) = 2s / (s^2 - 1)``: unstable (pole at +1).
     """
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        check_lti(params)
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        check_lti(params.lti_num, params.lti_den, params.y0)
         self.Ad, self.Bd, self.C, self.D = zoh_discretize(
-            params["lti_num"], params["lti_den"], float(params["sample_time"]))
+            params.lti_num, params.lti_den, params.sample_time)
         self.Bd = self.Bd[:, 0]
         self.C = self.C[0]
         self.reset()
@@ -210,7 +220,6 @@ class LTI:
     def reset(self) -> float:
         """Zero state (y(0) = 0: the output of the canonical form at rest)."""
         self.x = np.zeros(len(self.Ad))
-        self.u_last = 0.0
         return float(self.C @ self.x)
 
     def step(self, u: float) -> float:
@@ -254,11 +263,11 @@ class TwoTank:
     ``L(k+1) = L(k) + fp(u(k)(1 + D1)) + D2``, D1 = 0 when u = 0.
     """
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        hold = int(round(float(params.get("noise_hold", 0.01)) / float(params["sample_time"])))
-        self.d1 = BandLimitedNoise(float(params.get("noise_input", 0.0)), hold, rng)
-        self.d2 = BandLimitedNoise(float(params.get("noise_output", 0.0)), hold, rng)
+    def __init__(self, params: PlantParams, rng: np.random.Generator) -> None:
+        self.y0 = params.y0
+        hold = int(round(params.noise_hold / params.sample_time))
+        self.d1 = BandLimitedNoise(params.noise_input, hold, rng)
+        self.d2 = BandLimitedNoise(params.noise_output, hold, rng)
         self.reset()
 
     def reset(self) -> float:
@@ -285,10 +294,10 @@ class TwoTankRig(TwoTank):
     holds between 0 and ``capacity`` gallons. Noise as in the noisy model.
     """
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator) -> None:
-        self.capacity = float(params.get("capacity", 10.0))
-        self.dead_band = float(params.get("dead_band", 1.0))
-        self.full_drain = pump_flow(float(params.get("u_min", -10.0)))
+    def __init__(self, params: PlantParams, rng: np.random.Generator) -> None:
+        self.capacity = params.capacity
+        self.dead_band = params.dead_band
+        self.full_drain = pump_flow(params.u_min)
         super().__init__(params, rng)
 
     def flow(self, u: float) -> float:
@@ -321,10 +330,10 @@ class Tank:
 
     AREA, OUTLET, PUMP_GAIN, GRAVITY, HEIGHT = 28.0, 0.071, 3.33, 981.0, 20.0
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None,
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None,
                  substeps: int = 10) -> None:
-        self.y0 = float(params.get("y0", 5.0))
-        self.dt = float(params["sample_time"]) / substeps
+        self.y0 = params.y0
+        self.dt = params.sample_time / substeps
         self.substeps = substeps
         self.reset()
 
@@ -354,10 +363,10 @@ class Tank:
 class Oscillator(LTI):
     """A lightly damped second-order plant ``G(s) = 4 / (s^2 + 0.4 s + 4)``, ZOH at Ts."""
 
-    NUM, DEN = [4.0], [1.0, 0.4, 4.0]
+    NUM, DEN = (4.0,), (1.0, 0.4, 4.0)
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        super().__init__({**params, "lti_num": self.NUM, "lti_den": self.DEN}, rng)
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        super().__init__(dataclasses.replace(params, lti_num=self.NUM, lti_den=self.DEN), rng)
 
 
 def dead_zone(u: float, width: float = 0.3) -> float:
@@ -377,9 +386,9 @@ class DeadZone(FirstOrder):
 class GainDrop:
     """``y(k+1) = 0.5 y(k) + g tanh(u(k))``, g = 1 for the first half of the run, 0.3 after."""
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        self.half = int(round(float(params["duration"]) / float(params["sample_time"]))) // 2
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        self.y0 = params.y0
+        self.half = int(round(params.duration / params.sample_time)) // 2
         self.reset()
 
     def reset(self) -> float:
@@ -401,9 +410,9 @@ class GainDrop:
 class Delay:
     """``y(k+1) = 0.9 y(k) + 0.2 u(k-d)``, d = ``input_delay`` whole samples of dead time."""
 
-    def __init__(self, params: dict[str, Any], rng: np.random.Generator | None = None) -> None:
-        self.y0 = float(params.get("y0", 0.0))
-        self.d = int(params.get("input_delay", 1))
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        self.y0 = params.y0
+        self.d = params.input_delay
         self.reset()
 
     def reset(self) -> float:
@@ -420,6 +429,10 @@ class Delay:
         return self.y
 
 
+# two_tank and two_tank_noisy are one model, eq 34 with eq 37-38's D1 and D2 (noise_input,
+# noise_output; 0 by default, when it is eq 34 exactly): the two names are the paper's two
+# experiments (section 5.5), so a config says which one it reproduces; the noise it states
+# is what makes the difference.
 BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
@@ -455,6 +468,22 @@ def load_plant_class(model: str) -> type:
     return cls
 
 
-def make_plant(params: dict[str, Any], rng: np.random.Generator) -> Plant:
-    """Build the plant named by ``params['model']``."""
-    return load_plant_class(params["model"])(params, rng)
+def plant_params(params: Mapping[str, Any]) -> PlantParams:
+    """A built-in plant's record of a section: its ``plant_sim`` keys, SCHEMA's for the rest.
+
+    The resolved ``plant_sim`` section has every key. A device driver that wraps a model
+    (doc/hardware.md) passes its ``plant_hw`` section, whose shared values (sample time,
+    actuator range, seed) the model then reads, and SCHEMA's defaults stand for the
+    plant_sim keys it lacks.
+    """
+    spec = SCHEMA["plant_sim"]
+    return PlantParams.of({k: params[k] if k in params else p.default
+                           for k, p in spec.items()})
+
+
+def make_plant(params: Mapping[str, Any], rng: np.random.Generator) -> Plant:
+    """Build the plant named by ``params['model']`` (a user plant gets ``params`` as given)."""
+    cls = load_plant_class(params["model"])
+    if params["model"] in BUILT_IN:
+        return cls(plant_params(params), rng)
+    return cls(params, rng)

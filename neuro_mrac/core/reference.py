@@ -7,29 +7,33 @@ reference-model node can run a sample ahead of the plant.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core.config import ConfigError
+from neuro_mrac.core.params import ReferenceParams
+from neuro_mrac.core.schema import ConfigError
+
+__all__ = ["ReferenceModel", "reference_input"]
 
 
-def reference_input(params: dict[str, Any], t: float) -> float:
+def reference_input(params: ReferenceParams, t: float) -> float:
     """r(t) for the configured ``signal``.
 
     ``sin``: ``amplitude sin(frequency t)`` (Examples 1-2); ``example3``:
     ``0.5 (0.5 sin t + cos 0.2t)`` (eq 27); ``example4``: ``0.5 sin t + cos 0.2t``
     (eq 31); ``steps``: ``levels`` in turn, each for ``step_period`` seconds.
     """
-    signal = params["signal"]
+    signal = params.signal
     if signal == "sin":
-        return params["amplitude"] * math.sin(params["frequency"] * t)
+        return params.amplitude * math.sin(params.frequency * t)
     if signal == "example3":
         return 0.5 * (0.5 * math.sin(t) + math.cos(0.2 * t))
     if signal == "example4":
         return 0.5 * math.sin(t) + math.cos(0.2 * t)
-    levels = params["levels"]
-    return levels[int(t / params["step_period"] + 1e-9) % len(levels)]
+    levels = params.levels
+    return levels[int(t / params.step_period + 1e-9) % len(levels)]
 
 
 class ReferenceModel:
@@ -47,27 +51,32 @@ class ReferenceModel:
     Call ``sample(k)`` with k = 0, 1, 2, ... in order.
     """
 
-    def __init__(self, params: dict[str, Any]) -> None:
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> ReferenceModel:
+        """The model of a resolved ``reference_model`` section (``Config.params``)."""
+        return cls(ReferenceParams.of(params))
+
+    def __init__(self, params: ReferenceParams) -> None:
         self.params = params
-        self.ts = float(params["sample_time"])
-        self.kind = params["model"]
+        self.ts = params.sample_time
+        self.kind = params.model
         self.k = 0
         if self.kind == "state_space":
-            B = np.asarray(params["ss_B"], dtype=float)
+            B = np.asarray(params.ss_B, dtype=float)
             n = len(B)
-            A = np.asarray(params["ss_A"], dtype=float)
-            C = np.asarray(params["ss_C"], dtype=float)
+            A = np.asarray(params.ss_A, dtype=float)
+            C = np.asarray(params.ss_C, dtype=float)
             if A.size != n * n or C.size != n:
                 raise ConfigError(f"reference_model: ss_A must be {n}x{n} and ss_C 1x{n} for "
                                   f"an ss_B of {n} entries")
             self.A, self.B, self.C = A.reshape(n, n), B, C
             self.x = np.zeros(n)
         elif self.kind == "difference":
-            for key in ("a", "b", "a_after", "b_after"):
-                if not params[key] and key.startswith("b"):
+            for key, value in (("b", params.b), ("b_after", params.b_after)):
+                if not value:
                     raise ConfigError(f"reference_model: '{key}' needs at least one entry")
-            depth = max(len(params["a"]), len(params["a_after"]))
-            rdepth = max(len(params["b"]), len(params["b_after"]))
+            depth = max(len(params.a), len(params.a_after))
+            rdepth = max(len(params.b), len(params.b_after))
             self.yd_hist = [0.0] * max(depth, 1)   # yd(k), yd(k-1), ...
             self.r_hist = [0.0] * max(rdepth, 1)   # r(k), r(k-1), ...
         self.yd = self._output_at(0)
@@ -75,18 +84,19 @@ class ReferenceModel:
 
     def _output_at(self, k: int) -> float:
         if self.kind == "static_sin":
-            return self.params["gain"] * math.sin(reference_input(self.params, k * self.ts))
+            return self.params.gain * math.sin(reference_input(self.params, k * self.ts))
         if self.kind == "identity":
             return reference_input(self.params, k * self.ts)
         if self.kind == "state_space":
             return float(self.C @ self.x)
         return self.yd_hist[0]
 
-    def _coefficients(self, k: int) -> tuple[list[float], list[float]]:
+    def _coefficients(self, k: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Eq 19 before ``switch_time``, eq 20 from then on."""
-        if 0.0 <= self.params["switch_time"] <= k * self.ts:
-            return self.params["a_after"], self.params["b_after"]
-        return self.params["a"], self.params["b"]
+        p = self.params
+        if 0.0 <= p.switch_time <= k * self.ts:
+            return p.a_after, p.b_after
+        return p.a, p.b
 
     def sample(self, k: int) -> tuple[float, float, float]:
         """``(r(k), yd(k), yd(k+1))`` for the next sample index (must equal the count so far)."""

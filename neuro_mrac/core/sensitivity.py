@@ -9,12 +9,19 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from neuro_mrac.core import kernel
-from neuro_mrac.core.config import TIMEOUT_MIN_SAMPLES, samples_of_seconds
+from neuro_mrac.core.params import SensitivityParams
+from neuro_mrac.core.schema import TIMEOUT_MIN_SAMPLES, samples_of_seconds
+
+__all__ = [
+    "Sensitivity", "Shapes", "controller_error_gradient", "identifier_jacobian",
+    "u_slot_error", "weights_shapes_error",
+]
 
 
 def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
@@ -90,15 +97,19 @@ class Sensitivity:
     which keeps the controller in its warm-up (``Controller``'s ``warmup_max``).
     """
 
-    def __init__(self, params: dict[str, Any] | None = None) -> None:
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> Sensitivity:
+        """The block of a resolved ``sensitivity`` section (``Config.params``)."""
+        return cls(SensitivityParams.of(params))
+
+    def __init__(self, params: SensitivityParams) -> None:
+        self.params = params
         self._buf: np.ndarray | None = None
         self._compiled = False
         self._views: tuple = ()
-        params = params or {}
-        self.gate_ratio = float(params.get("gate_error_ratio", 0.0))
-        window = int(params.get("gate_window", 100))
-        self.gate_timeout = samples_of_seconds(float(params.get("gate_timeout", 0.0)),
-                                               float(params.get("sample_time", 1e-3)),
+        self.gate_ratio = params.gate_error_ratio
+        window = params.gate_window
+        self.gate_timeout = samples_of_seconds(params.gate_timeout, params.sample_time,
                                                TIMEOUT_MIN_SAMPLES)
         self.gate_open = self.gate_ratio <= 0.0
         self._forget = 1.0 / max(1, window)
@@ -108,7 +119,7 @@ class Sensitivity:
         # Dead time d: the prediction made at k-1 is of y(k+d); y(k) scores the one made
         # d+1 samples earlier, against the output's change over those d+1 samples.
         self._past: deque[tuple[float, float]] = deque(
-            [(float("nan"), float("nan"))] * (int(params.get("input_delay", 0)) + 1))
+            [(float("nan"), float("nan"))] * (params.input_delay + 1))
 
     def _parse(self, payload: np.ndarray, shapes: Shapes) -> tuple:
         # Views into the payload, cached while the caller reuses one buffer (the

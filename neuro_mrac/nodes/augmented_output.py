@@ -18,7 +18,7 @@ class AugmentedOutputNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block and its links."""
-        self.aug = AugmentedOutput(self.params)
+        self.aug = AugmentedOutput.from_params(self.params)
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_input(topics.REFERENCE)
         self.add_output(topics.AUGMENTED_OUTPUT)

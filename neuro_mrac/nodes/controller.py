@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from neuro_mrac import topics
+from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.nodes.common import LoopNode, main_for
 
@@ -34,7 +35,7 @@ class ControllerNode(LoopNode):
     def setup(self) -> None:
         """Build the controller block and its links."""
         p = self.params
-        self.ctrl = Controller(p, p["seed"])
+        self.ctrl = Controller.from_params(p, p["seed"])
         self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
         self.safe_command = float(p["safe_command"])
         self.add_input(topics.PLANT_OUTPUT, clock=True)
@@ -67,7 +68,7 @@ class ControllerNode(LoopNode):
         self.log_choices(k, self.ctrl.choices)
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
-        u = min(self.u_max, max(self.u_min, u))
+        u = saturate(u, self.u_min, self.u_max)
         self.publish(topics.PLANT_COMMAND.name, k, (u,))
         self.publish(topics.CONTROLLER_STATUS.name, k, self.ctrl.status)
         if self.ctrl.failure and not self._reported_failure:

@@ -20,7 +20,7 @@ class IdentifierNode(LoopNode):
     def setup(self) -> None:
         """Build the identifier block and its links."""
         p = self.params
-        self.ident = Identifier(p, p["seed"])
+        self.ident = Identifier.from_params(p, p["seed"])
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.IDENTIFIER_WEIGHTS,
                         Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac import topics
+from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.loop import RUNAWAY_LIMIT
 from neuro_mrac.nodes.common import (
     GRAPH_START,
@@ -204,7 +205,7 @@ class PlantNode(LoopNode):
     def _command_value(self, u: float) -> float:
         if not self.u_min <= u <= self.u_max:
             self.clipped += 1
-            u = min(self.u_max, max(self.u_min, u))
+            u = saturate(u, self.u_min, self.u_max)
         return u
 
     def on_message(self, name: str, k: int, payload: np.ndarray) -> None:

@@ -34,7 +34,7 @@ class ReferenceModelNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block and its links."""
-        self.ref = ReferenceModel(self.params)
+        self.ref = ReferenceModel.from_params(self.params)
         self.n = samples_of(self.params)
         self.next_k = 0
         # realtime is paced by the clock, not by CPU: a steady one message per sample

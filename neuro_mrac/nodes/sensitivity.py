@@ -21,7 +21,7 @@ class SensitivityNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block; the weight shapes are taken from the first weights message."""
-        self.sens = Sensitivity(self.params)
+        self.sens = Sensitivity.from_params(self.params)
         self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"),
                                          check_shapes=weights_shapes_error,
                                          check_payload=check_u_slot)
