@@ -186,3 +186,32 @@ def test_delay_by_hand(d):
     assert ys[:d] == [0.0] * d
     assert ys[d] == pytest.approx(0.2)
     assert ys[d + 1] == pytest.approx(0.18)
+
+
+# ------------------------------------------------------- the ZOH against scipy's
+# The hand-written expm stays (README, design): scipy's agrees to rounding, not to the
+# bit, and would move the trajectories of every lti and oscillator config.
+
+@pytest.mark.parametrize("num, den, ts", [
+    ([2.0, 0.0], [1.0, 0.0, -1.0], 1e-3),      # Example 4
+    ([2.0, 0.0], [1.0, 0.0, -1.0], 0.1),
+    (plants.Oscillator.NUM, plants.Oscillator.DEN, 1e-2),
+    ([1.0, 3.0, 2.0], [1.0, 6.0, 11.0, 6.0], 0.05),
+    ([5.0], [1.0, 2.0, 50.0, 10.0], 0.5),    # scaling and squaring at work
+])
+def test_zoh_matches_scipy(num, den, ts):
+    """expm and the ZOH discretisation agree with scipy.linalg.expm / cont2discrete."""
+    linalg = pytest.importorskip("scipy.linalg")
+    signal = pytest.importorskip("scipy.signal")
+    Ad, Bd, C, D = plants.zoh_discretize(num, den, ts)
+    ss = signal.cont2discrete(signal.tf2ss(num, den), ts, method="zoh")
+    # Both in controllable canonical form (scipy's tf2ss is the same realisation).
+    for ours, theirs in zip((Ad, Bd, C), ss[:3], strict=True):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
+    assert D == pytest.approx(float(ss[3][0, 0]), abs=1e-15)
+    n = len(den) - 1
+    M = np.zeros((n + 1, n + 1))               # [A B; 0 0] Ts of the canonical form
+    M[:n, :n] = np.eye(n, k=-1) * ts
+    M[0, :n] = -np.asarray(den[1:], dtype=float) / den[0] * ts
+    M[0, n] = ts
+    np.testing.assert_allclose(plants.expm(M), linalg.expm(M), rtol=1e-12, atol=1e-14)

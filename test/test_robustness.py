@@ -1,4 +1,4 @@
-"""Robustness options of core/config.py: each changes behaviour as claimed; quick sweeps."""
+"""Robustness options of core/schema.py: each changes behaviour as claimed; quick sweeps."""
 
 from __future__ import annotations
 
