@@ -36,6 +36,8 @@ from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
 
+__all__ = ["RUNAWAY_LIMIT", "Blocks", "Trajectory", "run_loop"]
+
 # Past this magnitude the plant output is a runaway: stop instead of overflowing.
 RUNAWAY_LIMIT = 1e8
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["RUNAWAY_FACTOR", "eq15_summary", "last_third", "settled_tracking", "summarize"]
+
 # |y| beyond this many times the reference's own range (plus margin) is a runaway.
 RUNAWAY_FACTOR = 100.0
 

@@ -23,6 +23,8 @@ import numpy as np
 
 from neuro_mrac.core import kernel
 
+__all__ = ["KERNEL", "MLP"]
+
 KERNEL = kernel.NAME
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["CONTROLLER_WEIGHTS", "DISTURBANCE", "EXCITATION", "IDENTIFIER_WEIGHTS", "generator"]
+
 IDENTIFIER_WEIGHTS = 1
 CONTROLLER_WEIGHTS = 2
 EXCITATION = 3
