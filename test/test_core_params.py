@@ -63,3 +63,10 @@ def test_core_blocks_restate_no_default(path):
     bad = [f"{path.name}:{node.lineno} uses .get" for node in ast.walk(ast.parse(path.read_text()))
            if isinstance(node, ast.Attribute) and node.attr == "get"]
     assert not bad, "\n".join(bad)
+
+
+def test_network_sizes():
+    """the records give the networks' input counts: NNI 5 (3 y, 2 u) plus d u taps, NNC 6."""
+    assert params.IdentifierParams.of(resolve("identifier", {})).inputs == 5
+    assert params.IdentifierParams.of(resolve("identifier", {"input_delay": 2})).inputs == 7
+    assert params.ControllerParams.of(resolve("controller", {})).inputs == 6

@@ -167,7 +167,7 @@ class Controller:
         self.gauss_newton = p.step_rule == "gauss_newton"
         self.j_min = p.jacobian_min
         self._clipped = 0.0     # +1 / -1: NNC's output at k-1 was above u_max / below u_min
-        self.net = MLP(self.ny + self.nu + self.nr, p.hidden, 1,
+        self.net = MLP(p.inputs, p.hidden, 1,
                        seeds.generator(seed, seeds.CONTROLLER_WEIGHTS), p.init_scale)
         self.net.W2 *= p.init_output_scale
         # Automatic choice of weak initial feedback paths from the first PROBE_SAMPLES
@@ -193,7 +193,7 @@ class Controller:
         self._u_cause = 0.0      # the command eps(k) is paired with: u(k-1-d)
         # x_c(k), built in the network's input buffer (no copy) unless a delayed regressor
         # must be replayed through the network.
-        self.x = self.net.x if not self.delay else np.zeros(self.ny + self.nu + self.nr)
+        self.x = self.net.x if not self.delay else np.zeros(p.inputs)
         self.k = 0
         self.u_prev = 0.0
         self.learning_rate = 0.0

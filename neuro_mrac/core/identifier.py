@@ -143,7 +143,7 @@ class Identifier:
         self.normalised = params.rate_normalisation
         self.rate_delta = params.rate_delta
         self.weight_limit = params.weight_limit
-        self.net = MLP(self.ny + self.nu, params.hidden, 1,
+        self.net = MLP(params.inputs, params.hidden, 1,
                        seeds.generator(seed, seeds.IDENTIFIER_WEIGHTS), params.init_scale)
         self.net.W2 *= params.init_output_scale
         self.increment = params.predict_increment
@@ -211,7 +211,7 @@ class Identifier:
         if ratio >= INCREMENT_POLE and step > 0.0 and math.isfinite(ratio):
             self.increment = True
             self.out_scale = step
-            self.net = MLP(self.ny + self.nu, self.net.hidden, 1,
+            self.net = MLP(self.params.inputs, self.params.hidden, 1,
                            seeds.generator(self._seed, seeds.IDENTIFIER_WEIGHTS),
                            self.params.init_scale)
             self.net.W2 *= self.params.init_output_scale

@@ -226,6 +226,11 @@ class IdentifierParams(SectionParams):
     y_max: float
     input_delay: int
 
+    @property
+    def inputs(self) -> int:
+        """NNI's input count: y_taps + u_taps, plus input_delay more u taps (the 5 of 5-5-1)."""
+        return self.y_taps + self.u_taps + self.input_delay
+
 
 @dataclass(frozen=True)
 class SensitivityParams(SectionParams):
@@ -349,3 +354,8 @@ class ControllerParams(SectionParams):
     y_min: float
     y_max: float
     input_delay: int
+
+    @property
+    def inputs(self) -> int:
+        """NNC's input count: y_taps + u_taps + r_taps (the 6 of Example 1's 6-8-1)."""
+        return self.y_taps + self.u_taps + self.r_taps
