@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+import tv_need
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
@@ -33,6 +35,21 @@ def test_examples_1_to_3_track_within_0_03(name):
     assert not s["diverged"], s["failure"]
     assert s["rmse_last_third"] <= 0.03, s
     assert tracks(s)
+
+
+def test_example3_command_is_within_five_times_what_its_disturbed_reference_needs():
+    """Example 3, seed 0: u's total variation per second over the last third is at most 5 x
+    that of the exact command along yd for this seed's disturbance draws (test/tv_need.py;
+    the bound of doc/results.md), and that command really makes y follow yd."""
+    u, y, yd, ts = tv_need.exact_command(CONFIGS / "example3.yaml", 0)
+    inside = np.abs(u) < 2.0 - 1e-9                      # not clipped at the actuator range
+    assert inside.mean() > 0.99
+    assert np.max(np.abs(y[inside] - yd[inside])) < 1e-9
+    u3 = u[len(u) - len(u) // 3:]
+    bound = tv_need.NEED_FACTOR * float(np.sum(np.abs(np.diff(u3))) / (len(u3) * ts))
+    assert bound == pytest.approx(1.753, abs=1e-3)       # doc/results.md, seed 0
+    s = summary(CONFIGS / "example3.yaml")
+    assert s["u_total_variation_per_s_last_third"] <= bound, (s, bound)
 
 
 # Control activity in the last third, V/s: two saturated steps (about 20 V each) make
