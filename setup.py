@@ -16,6 +16,7 @@ run the installed package too (``test/conftest.py`` refuses an install that
 differs from the source tree), so nothing is copied back into the source tree.
 """
 
+import ast
 import hashlib
 import os
 import stat
@@ -25,18 +26,26 @@ from setuptools import Extension, find_packages, setup
 
 package_name = 'neuro_mrac'
 
-# executable name -> module providing main(); one source of truth for the launchers.
-NODE_EXECUTABLES = {
-    'plant_sim': 'neuro_mrac.nodes.plant_sim',
-    'plant_hw': 'neuro_mrac.nodes.plant_hw',
-    'reference_model': 'neuro_mrac.nodes.reference_model',
-    'identifier': 'neuro_mrac.nodes.identifier',
-    'controller': 'neuro_mrac.nodes.controller',
-    'augmented_output': 'neuro_mrac.nodes.augmented_output',
-    'sensitivity': 'neuro_mrac.nodes.sensitivity',
-    'recorder': 'neuro_mrac.nodes.recorder',
-    'replay': 'neuro_mrac.nodes.replay',
-}
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _node_table() -> tuple[tuple[str, ...], ...]:
+    """``NODE_TABLE`` of neuro_mrac/registry.py, read as data, not imported.
+
+    The package is not importable while setup.py runs: colcon and pip run it first.
+    """
+    path = os.path.join(HERE, package_name, 'registry.py')
+    with open(path) as f:
+        tree = ast.parse(f.read(), path)
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == 'NODE_TABLE' for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise SystemExit(f'{path}: no NODE_TABLE literal')
+
+
+# executable name -> module providing main(): one launcher a row of the node registry.
+NODE_EXECUTABLES = {row[0]: row[1] for row in _node_table()}
 
 LAUNCHER = """#!/bin/sh
 # ros2 run launcher for {module}
@@ -62,7 +71,7 @@ def _write_launchers() -> list[str]:
 KERNEL_SOURCE = 'neuro_mrac/core/_mlp_kernel.c'
 # The module carries the hash of the file it was compiled from: core/mlp.py checks it
 # against the source installed beside it and refuses a stale build.
-with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), KERNEL_SOURCE), 'rb') as f:
+with open(os.path.join(HERE, KERNEL_SOURCE), 'rb') as f:
     KERNEL_SHA256 = hashlib.sha256(f.read()).hexdigest()
 
 setup(

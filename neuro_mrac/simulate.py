@@ -10,6 +10,7 @@ from typing import Any
 
 from neuro_mrac.core.config import load_config, parse_param
 from neuro_mrac.core.loop import Trajectory, run_loop
+from neuro_mrac.errors import EXIT_FAILED, EXIT_OK
 
 SUMMARY_ORDER = ("samples", "rmse", "rmse_last_third", "max_abs_error_last_third",
                  "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
@@ -110,5 +111,5 @@ def main(args: argparse.Namespace) -> int:
     if summary["diverged"]:
         print(f"neuro-mrac sim: the loop diverged: {traj.failure or 'output ran away'}",
               file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_FAILED
+    return EXIT_OK

@@ -28,9 +28,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+import neuro_mrac
+from neuro_mrac.core import kernel
 from neuro_mrac.core.config import from_dict, load_config
 from neuro_mrac.core.loop import run_loop
-from neuro_mrac.errors import UsageError
+from neuro_mrac.errors import EXIT_FAILED, EXIT_OK, UsageError
 from neuro_mrac.simulate import add_run_overrides, overrides_from
 
 # A run tracks when it did not diverge and its last-third RMSE is at most this
@@ -104,8 +106,6 @@ def run_jobs(work: list[Job], jobs: int | None = None,
 
 def runtime() -> dict[str, str]:
     """What a run's last bits depend on here: the package's place, its kernel, numpy."""
-    import neuro_mrac
-    from neuro_mrac.core import kernel
     return {"neuro_mrac": str(Path(neuro_mrac.__file__).parent), "kernel": kernel.NAME,
             "numpy": np.__version__}
 
@@ -272,5 +272,5 @@ def main(args: argparse.Namespace) -> int:
     if failed:
         print(f"neuro-mrac sweep: {failed} of {len(seeds) * len(per_config)} runs did not "
               "track", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_FAILED
+    return EXIT_OK

@@ -30,15 +30,11 @@ LOCAL_IMPORTS = {
     "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
     "neuro_mrac.core.config": "plants, augmented and reference import config (a cycle in core/)",
     "neuro_mrac.nodes.common": "to be moved with the split",
-    "neuro_mrac.orchestrator": "to be moved with the split",
-    "neuro_mrac.plant_contract": "to be moved with the split",
 }
 
 # module -> why it is longer than MAX_LINES.
 LONG_MODULES = {
-    "neuro_mrac/orchestrator.py": "to be split: CLI, domain locks, processes, capture, summary",
     "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
-    "neuro_mrac/plant_contract.py": "to be split: the checks apart from their runner",
     "neuro_mrac/core/config.py": "to be split: SCHEMA apart from loading and validation",
 }
 
@@ -123,6 +119,9 @@ def test_the_graph_is_read():
     assert any(t == "neuro_mrac.core.config" for t, _ in EDGES["neuro_mrac.core.loop"])
     assert any(t == "neuro_mrac.bag.writer" for t, _ in EDGES["neuro_mrac.nodes.recorder"])
     assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.common"])
+    # subpackages split by concern are read module by module
+    assert any(t == "neuro_mrac.orchestrator.domains"
+               for t, _ in EDGES["neuro_mrac.plant_contract.cli"])
 
 
 @pytest.mark.parametrize("layer, forbidden", [
@@ -209,13 +208,20 @@ def test_package_imports_sit_at_module_top():
 
 
 def public_face(path: Path) -> tuple[list[str] | None, set[str]]:
-    """A module's ``__all__`` (None without one) and the names it defines at top level."""
+    """A module's ``__all__`` (None without one) and the names it defines at top level.
+
+    A package's ``__init__.py`` defines what it re-exports too: the names it imports
+    at its top from the package's own modules.
+    """
     tree = ast.parse(path.read_text(), str(path))
     names, exported = set(), None
     for node in ast.walk(tree):
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) \
                 and node in tree.body:
             names.add(node.name)
+        elif isinstance(node, ast.ImportFrom) and node in tree.body \
+                and path.name == "__init__.py" and (node.module or "").startswith(NAME):
+            names.update(a.asname or a.name for a in node.names)
         elif isinstance(node, ast.Assign | ast.AnnAssign) and node in tree.body:
             for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
                 if isinstance(t, ast.Name):

@@ -7,7 +7,7 @@ import json
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.bag.recover import recover
-from neuro_mrac.errors import UsageError
+from neuro_mrac.errors import EXIT_OK, UsageError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,7 +67,7 @@ def _info(args: argparse.Namespace) -> int:
     d = info_dict(args.bag)
     if args.json:
         print(json.dumps(d, indent=2, sort_keys=True))
-        return 0
+        return EXIT_OK
     state = "complete" if d["complete"] else "INCOMPLETE (run `neuro-mrac bag recover`)"
     if d["complete"] and not d["metadata_yaml"] and d["path"] != d["file"]:
         state = "no metadata.yaml (run `neuro-mrac bag recover`)"
@@ -88,7 +88,7 @@ def _info(args: argparse.Namespace) -> int:
         ks = d["samples"].get(t["name"])
         span = f"  k {ks[0]}..{ks[1]}" if ks else ""
         print(f"  {t['name']:<{width}}  {t['type']:<32} {t['count']:>8}{span}")
-    return 0
+    return EXIT_OK
 
 
 def _recover(args: argparse.Namespace) -> int:
@@ -97,4 +97,4 @@ def _recover(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"cannot rewrite {args.bag}: {exc.strerror or exc}") from None
     print(result.summary())
-    return 0
+    return EXIT_OK

@@ -20,7 +20,7 @@ import numpy as np
 
 from neuro_mrac.bag.reader import Bag, TopicData, read_bag
 from neuro_mrac.core.metrics import eq15_summary, summarize
-from neuro_mrac.errors import UsageError
+from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.topics import (
     CONTROLLER_STATUS,
     IDENTIFIER_PREDICTION,
@@ -200,4 +200,4 @@ def main(args: argparse.Namespace) -> int:
     if args.plot:
         plot(trajectories(bag, res["sample_time"]), args.plot,
              title=f"{Path(res['bag']).name}  (rmse {_fmt(res['rmse'])})")
-    return 0
+    return EXIT_OK

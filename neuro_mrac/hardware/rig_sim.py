@@ -44,7 +44,7 @@ import numpy as np
 from neuro_mrac.core import seeds
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.errors import UsageError
+from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.hardware.registers import command_of, parse_map
 from neuro_mrac.hardware.serial_line import request, response_pattern
 
@@ -473,4 +473,4 @@ def main(args: argparse.Namespace) -> int:
             serial_rig(config, args.serial, args)
         except OSError as exc:
             raise UsageError(f"--serial {args.serial}: {exc.strerror or exc}") from None
-    return 0
+    return EXIT_OK

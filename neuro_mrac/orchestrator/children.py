@@ -1,0 +1,194 @@
+"""The graph's processes: one ``Child`` each, its scheduling, its CPU time, and stopping.
+
+Every node runs in its own session, so a signal reaches it (and only it) through
+its process group; stopping is SIGINT, then SIGTERM, then SIGKILL, each with a
+timeout, group by group in ``STOP_ORDER``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac import registry, topics
+from neuro_mrac.nodes.common import STATS_PREFIX
+from neuro_mrac.orchestrator.shm import clean_shm, shm_files_of
+
+__all__ = ["Child", "DEATH_STOP_S", "FAILURE_STOP_ORDER", "NORMAL_STOP_S", "STOP_ORDER",
+           "child_setup", "cpu_seconds", "niceness_of", "rt_permitted", "stop_children",
+           "stop_in_order"]
+
+DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
+NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
+
+# Stop order: what drives the actuator first, so the plant never sees a command after
+# it stopped; the recorder last, so it records the plant's safe-stop report.
+_ACTUATOR_DRIVER = (topics.PLANT_COMMAND.publisher,)
+STOP_ORDER = (_ACTUATOR_DRIVER, registry.LOOP_NODES + (registry.HARDWARE_PLANT,),
+              (registry.RECORDER,))
+FAILURE_STOP_ORDER = (_ACTUATOR_DRIVER,
+                      registry.LOOP_NODES + (registry.HARDWARE_PLANT, registry.RECORDER))
+
+
+@dataclass
+class Child:
+    """One started process and where its output goes."""
+
+    name: str
+    cmd: list[str]
+    proc: subprocess.Popen
+    out_path: Path
+    err_path: Path
+    files: tuple[Any, Any]
+    killed: bool = False
+    returncode: int | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        """Still running."""
+        return self.proc.poll() is None
+
+    def signal(self, signum: int) -> None:
+        """Signal the child's whole process group."""
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signum)
+
+    def stderr_tail(self, n: int = 8) -> list[str]:
+        """The last ``n`` lines the process wrote to stderr."""
+        try:
+            lines = self.err_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return []
+        return [ln for ln in lines if ln.strip()][-n:]
+
+    def stats(self) -> dict[str, Any] | None:
+        """The process's last ``NEURO_MRAC_STATS`` line, parsed."""
+        try:
+            text = self.out_path.read_text(errors="replace")
+        except OSError:
+            return None
+        found = None
+        for line in text.splitlines():
+            if line.startswith(STATS_PREFIX):
+                with contextlib.suppress(ValueError):
+                    found = json.loads(line[len(STATS_PREFIX):])
+        return found
+
+
+def child_setup(niceness: int, rt_priority: int) -> Callable[[], None]:
+    """What a child runs before exec: die with the orchestrator, take its CPU share.
+
+    Set before exec, the scheduling class is inherited by every thread the
+    middleware starts later, its receive threads included.
+    """
+    def setup() -> None:
+        with contextlib.suppress(Exception):  # SIGTERM when the orchestrator dies, even by
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # SIGKILL
+        if niceness:
+            with contextlib.suppress(OSError):
+                os.nice(niceness)
+        if rt_priority:
+            with contextlib.suppress(OSError):   # not permitted: stay in the normal class
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+    return setup
+
+
+def rt_permitted(priority: int) -> bool:
+    """Whether this process may give a child SCHED_FIFO at ``priority``."""
+    if priority <= 0:
+        return False
+    try:
+        pid = os.fork()
+    except OSError:
+        return False
+    if pid == 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            os._exit(0)
+        except BaseException:  # noqa: BLE001 - a forked child must never return
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
+
+
+def niceness_of(name: str, pipelined: bool) -> int:
+    """Scheduling weight of a process: the critical path first when cores are short.
+
+    With ~8 processes on 2 cores, y(k) wakes five of them at once; the ones the
+    next sample waits for (``registry.favoured_nodes``: plant, controller, and unless
+    pipelined the identifier and sensitivity branch that delivers J(k-1)) could get a
+    core first. ``NEURO_MRAC_NICE=N`` raises the others' niceness by N (no privilege
+    needed).
+    """
+    env = os.environ.get("NEURO_MRAC_NICE", "")
+    if not env.isdigit() or int(env) == 0:
+        return 0   # off by default: no measurable gain here, and a starved recorder lags
+    return 0 if name in registry.favoured_nodes(pipelined) else int(env)
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time a live process used so far."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str, str]:
+    """SIGINT every process group, then SIGTERM, then SIGKILL; return how each ended."""
+    how: dict[str, str] = {}
+    steps = ((signal.SIGINT, grace[0]), (signal.SIGTERM, grace[1]))
+    for signum, wait_s in steps:
+        alive = [c for c in children if c.alive()]
+        for c in alive:
+            c.signal(signum)
+            how[c.name] = signal.Signals(signum).name
+        deadline = time.monotonic() + wait_s
+        while any(c.alive() for c in alive) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    for c in children:
+        if c.alive():
+            shm = shm_files_of(c.pid)
+            c.signal(signal.SIGKILL)
+            c.killed = True
+            how[c.name] = "SIGKILL"
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=2.0)
+            clean_shm(shm)
+    for c in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.returncode = c.proc.wait(timeout=1.0)
+        for f in c.files:
+            with contextlib.suppress(OSError):
+                f.close()
+    return how
+
+
+def stop_in_order(children: list[Child], grace: tuple[float, float],
+                  order: tuple[tuple[str, ...], ...] = STOP_ORDER) -> dict[str, str]:
+    """:func:`stop_children` group by group in ``order`` (each group fully first)."""
+    how: dict[str, str] = {}
+    done: set[str] = set()
+    for group in order:
+        batch = [c for c in children if c.name in group and c.name not in done]
+        if batch:
+            how.update(stop_children(batch, grace))
+            done.update(c.name for c in batch)
+    rest = [c for c in children if c.name not in done]
+    if rest:
+        how.update(stop_children(rest, grace))
+    return how

@@ -1,0 +1,121 @@
+"""What a run starts and how: the node list, each node's exact command, environment, priority.
+
+Decided once from the config and the command line, before any process starts; the
+node names come from ``neuro_mrac.registry``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac import registry, topics
+from neuro_mrac.core.config import Config
+from neuro_mrac.nodes.common import PLUMBING_PARAMS
+from neuro_mrac.orchestrator.children import niceness_of, rt_permitted
+from neuro_mrac.orchestrator.domains import apply_discovery
+from neuro_mrac.orchestrator.lookup import executable
+
+__all__ = ["DEFAULT_RT_PRIORITY", "GraphPlan", "PLANT"]
+
+DEFAULT_RT_PRIORITY = 10
+PLANT = topics.PLANT_OUTPUT.publisher   # the simulated plant's role in the topic contract
+
+
+def _ros_value(value: Any) -> str:
+    """A ``-p name:=value`` value that rcl's YAML parser reads back as ``value``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return _yaml_str(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_ros_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def _yaml_str(text: str) -> str:
+    """A ``-p name:=value`` value that rcl's YAML parser reads back as this string."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+@dataclass
+class GraphPlan:
+    """The processes of one run, in start order, and everything needed to start them."""
+
+    config: Config
+    args: argparse.Namespace
+    overrides: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        exp = self.config.experiment
+        self.exp = exp
+        self.samples = self.config.samples
+        self.pipelined = bool(exp["pipelined"])
+        self.external_plant = exp["plant"] == "external"
+        self.hardware_plant = exp["plant"] == "hardware"
+        self.record = bool(exp["record"]) and not self.args.no_bag
+        self.nodes = [self.node_of(n) for n in registry.LOOP_NODES
+                      if not (self.external_plant and n == PLANT)]
+        self.graph = self.nodes + ([registry.RECORDER] if self.record else [])
+        # the orchestrator subscribes to the loop topics itself when asked to save them,
+        # or when there is no bag to read them back from
+        self.live_capture = bool(self.args.trajectory) or not self.record
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        bag_dir = getattr(self.args, "bag_dir", None) or exp["bag_dir"]
+        self.bag_path = (Path(bag_dir) / f"{self.config.name}-{stamp}").resolve() \
+            if self.record else None
+        self.progress = not self.args.quiet and sys.stderr.isatty()
+        # realtime: the processes a sample waits for may get a realtime scheduling class
+        prio = self.args.rt_priority
+        if prio is None:
+            prio = DEFAULT_RT_PRIORITY if exp["mode"] == "realtime" else 0
+        self.rt_priority = prio if rt_permitted(prio) else 0
+        self.rt_nodes = registry.realtime_nodes(self.pipelined)
+
+    def node_of(self, role: str) -> str:
+        """The node that plays a contract role (``plant_sim``: plant_hw on hardware)."""
+        return registry.HARDWARE_PLANT if role == PLANT and self.hardware_plant else role
+
+    def scheduling(self, name: str) -> tuple[int, int]:
+        """(niceness, SCHED_FIFO priority or 0) of a process of the graph."""
+        return (niceness_of(name, self.pipelined),
+                self.rt_priority if name in self.rt_nodes else 0)
+
+    def node_command(self, prefix: Path, exe: str) -> list[str]:
+        """The exact command ``ros2 run neuro_mrac <exe> --ros-args ...`` runs."""
+        cmd = [str(executable(prefix, exe)), "--ros-args"]
+        if exe == registry.RECORDER:
+            params = {n: self.config.params(n) for n in self.config.sections}
+            for name, value in (("bag_path", str(self.bag_path)),
+                                ("config_path", str(Path(self.config.path).resolve())),
+                                ("node_parameters_json", json.dumps(params, sort_keys=True))):
+                cmd += ["-p", f"{name}:={_yaml_str(value)}"]
+            cmd += ["-p", f"seed:={int(self.exp['seed'])}"]
+            return cmd
+        cmd += ["--params-file", str(Path(self.config.path).resolve())]
+        # Each override as the loaded config resolved it for this node, so the node runs
+        # with exactly the values the orchestrator counts with.
+        section = self.config.params(exe)
+        for key, value in self.overrides.items():
+            if key in PLUMBING_PARAMS:
+                pass
+            elif key in section:
+                value = section[key]
+            else:
+                continue    # not a parameter of this node (it would refuse it)
+            cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        return cmd
+
+    def child_env(self, domain: int) -> dict[str, str]:
+        """The children's environment: our domain, the config's discovery settings."""
+        env = dict(os.environ)
+        env["ROS_DOMAIN_ID"] = str(domain)
+        apply_discovery(env, self.exp)
+        env["PYTHONUNBUFFERED"] = "1"
+        return env

@@ -1,0 +1,296 @@
+"""One experiment as a node graph, phase by phase: start, handshake, go, supervise, stop, report.
+
+Every node runs as its own process, started with exactly the command
+``ros2 run neuro_mrac <exe>`` would run, in its own session. The run waits until
+every link matched from both ends (``handshake``), sends ``graph/start``, follows
+``graph/status`` with a progress bar, and stops everything at the end (SIGINT, then
+SIGTERM, then SIGKILL, each with a timeout). A node that dies ends the run (exit 1)
+with its name and last stderr lines; Ctrl-C stops everything (exit 130).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from neuro_mrac import topics
+from neuro_mrac.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
+from neuro_mrac.orchestrator.capture import CAPTURE_TOPICS, LiveCapture
+from neuro_mrac.orchestrator.children import (
+    DEATH_STOP_S,
+    FAILURE_STOP_ORDER,
+    NORMAL_STOP_S,
+    STOP_ORDER,
+    Child,
+    child_setup,
+    cpu_seconds,
+    stop_in_order,
+)
+from neuro_mrac.orchestrator.domains import DomainLock, apply_discovery
+from neuro_mrac.orchestrator.handshake import unready
+from neuro_mrac.orchestrator.lookup import executable, package_prefix
+from neuro_mrac.orchestrator.plan import GraphPlan
+from neuro_mrac.orchestrator.shm import clean_shm, shm_files_of
+from neuro_mrac.orchestrator.summary import RunRecord, clean_json, format_run_summary, summarize
+from neuro_mrac.orchestrator.supervisor import Supervisor
+
+__all__ = ["GraphRun", "InterruptedRunError", "RunFailedError"]
+
+
+class RunFailedError(Exception):
+    """The run cannot go on; the message says why (names the node when one is to blame)."""
+
+
+class InterruptedRunError(Exception):
+    """SIGINT or SIGTERM reached the orchestrator."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@dataclass
+class GraphRun:
+    """One run of the graph a :class:`GraphPlan` describes: its processes and its outcome."""
+
+    plan: GraphPlan
+    children: list[Child] = field(default_factory=list)
+    failure: str | None = None
+    shm: dict[str, set[str]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.capture = LiveCapture(self.plan.samples) if self.plan.live_capture else None
+        self.supervisor = Supervisor(self.capture)
+        self.domain = -1
+        self.t_start: float | None = None
+        self.t_done: float | None = None
+        self.cpu0: dict[str, float | None] = {}
+        self.cpu: dict[str, float | None] | None = None
+
+    @property
+    def shutdown_stuck(self) -> bool:
+        """The bounded middleware shutdown timed out (the middleware still runs)."""
+        return self.supervisor.shutdown_stuck
+
+    def execute(self) -> int:
+        """Start, run, stop, summarise; the process exit code."""
+        plan = self.plan
+        lock = DomainLock(plan.args.domain_id if plan.args.domain_id is not None else
+                          (int(os.environ["ROS_DOMAIN_ID"])
+                           if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else None))
+        self.domain = lock.domain
+        prefix = package_prefix()
+        env = plan.child_env(self.domain)
+        for name in plan.graph:
+            executable(prefix, name)
+        logs = Path(tempfile.mkdtemp(prefix=f"neuro_mrac-{plan.config.name}-"))
+        if plan.bag_path is not None:
+            plan.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        os.environ["ROS_DOMAIN_ID"] = str(self.domain)
+        apply_discovery(os.environ, plan.exp)
+        old_handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+        def on_signal(signum: int, frame: Any) -> None:
+            raise InterruptedRunError(signum)
+
+        interrupted: InterruptedRunError | None = None
+        t_begin = time.monotonic()
+        how: dict[str, str] = {}
+        try:
+            signal.signal(signal.SIGINT, on_signal)
+            signal.signal(signal.SIGTERM, on_signal)
+            self.start(prefix, env, logs)
+            self.supervisor.open(self.domain)
+            self.wait_ready()
+            self.go()
+            self.supervise()
+            self.drain_capture()
+        except RunFailedError as exc:
+            self.failure = str(exc)
+        except InterruptedRunError as exc:
+            interrupted = exc
+        finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)   # stopping must not be cut short
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            how = self.stop(self.failure is None and interrupted is None)
+            lock.release()
+        # Signals stay ignored until the summary is out: a Ctrl-C that comes as the run
+        # ends must not cost the summary of a run that was already stopped.
+        try:
+            summary = self.report(RunRecord(
+                plan, self.domain, self.children, self.supervisor.status, self.failure,
+                str(interrupted) if interrupted is not None else None, how,
+                time.monotonic() - t_begin, logs, self.cpu, self.capture))
+        finally:
+            for sig, handler in old_handlers.items():
+                signal.signal(sig, handler)
+        if self.failure or summary.get("failure"):
+            print(f"neuro-mrac run: {self.failure or summary['failure']}", file=sys.stderr)
+        elif not summary["ok"]:
+            print("neuro-mrac run: not ok: " + "; ".join(summary["reasons"]), file=sys.stderr)
+        if interrupted is not None:
+            print("neuro-mrac run: interrupted; every process stopped", file=sys.stderr)
+            return EXIT_INTERRUPTED if interrupted.signum == signal.SIGINT else EXIT_TERMINATED
+        if summary["ok"]:
+            shutil.rmtree(logs, ignore_errors=True)
+            return EXIT_OK
+        print(f"neuro-mrac run: process logs kept in {logs}", file=sys.stderr)
+        return EXIT_FAILED
+
+    # ------------------------------------------------------------ start
+    def start(self, prefix: Path, env: dict[str, str], logs: Path) -> None:
+        """Start every process of the graph, each in its own session."""
+        for name in self.plan.graph:
+            cmd = self.plan.node_command(prefix, name)
+            out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
+            out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
+            # cwd: the run's log directory, never the caller's (a source tree there must
+            # not stand in for the installed package; the launchers' -P ensures it too)
+            proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
+                                    env=env, cwd=logs, start_new_session=True,
+                                    preexec_fn=child_setup(*self.plan.scheduling(name)))
+            self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f)))
+
+    def check_children(self) -> None:
+        """Raise if a process ended before the run did."""
+        for c in self.children:
+            rc = c.proc.poll()
+            if rc is not None:
+                tail = c.stderr_tail()
+                text = "\n  ".join(tail) if tail else "(no stderr output)"
+                raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with code {rc} during "
+                                     f"the run; its last stderr lines:\n  {text}")
+
+    # ------------------------------------------------------------ handshake
+    def wait_ready(self) -> None:
+        """Block until every link of the graph matched, or fail naming what is missing."""
+        timeout = float(self.plan.exp["ready_timeout"])
+        deadline = time.monotonic() + timeout
+        while True:
+            self.check_children()
+            missing = unready(self.plan, self.supervisor)
+            if not missing:
+                # each participant's own segment is mapped by now: remembered so it can
+                # be removed if the process is killed
+                self.shm = {c.name: shm_files_of(c.pid) for c in self.children}
+                return
+            if time.monotonic() > deadline:
+                raise RunFailedError(f"graph not connected after {timeout:g} s: "
+                                     + "; ".join(missing))
+            self.supervisor.spin_for(0.05)
+
+    def go(self) -> None:
+        """Tell the plant to publish y(0)."""
+        plan = self.plan
+        self.cpu0 = {c.name: cpu_seconds(c.pid) for c in self.children}
+        self.cpu0["orchestrator"] = time.process_time()
+        self.supervisor.send_start(plan.samples)
+        self.t_start = time.monotonic()
+        print(f"neuro-mrac run: graph of {len(plan.graph)} processes connected on ROS domain "
+              f"{self.domain}; started ({plan.samples} samples, {plan.exp['mode']}"
+              f"{', pipelined' if plan.pipelined else ''})", file=sys.stderr, flush=True)
+
+    # ------------------------------------------------------------ supervise
+    def supervise(self) -> None:
+        """Until the plant reports done: progress bar, death and stall detection."""
+        stall_timeout = float(self.plan.exp["stall_timeout"])
+        last_k, last_change, last_draw = -1, time.monotonic(), 0.0
+        while True:
+            self.supervisor.spin_for(0.05)
+            self.check_children()
+            now = time.monotonic()
+            st = self.supervisor.status
+            if st is not None and st.get("k", -1) != last_k:
+                last_k, last_change = st.get("k", -1), now
+            if st is not None and st.get("done"):
+                self.t_done = now
+                # CPU of the run itself: what each process used between start and done
+                cpu = {c.name: cpu_seconds(c.pid) for c in self.children}
+                cpu["orchestrator"] = time.process_time()
+                self.cpu = {n: (v - self.cpu0[n]) if v is not None and
+                            self.cpu0.get(n) is not None else None for n, v in cpu.items()}
+                if self.plan.progress:
+                    self._draw(st, final=True)
+                return
+            if now - last_change > stall_timeout:
+                raise RunFailedError(self._stall_message(last_k, now - last_change))
+            if self.plan.progress and now - last_draw > 0.2 and st is not None:
+                last_draw = now
+                self._draw(st)
+
+    def _stall_message(self, k: int, waited: float) -> str:
+        where = f"sample {k}" if k >= 0 else "the start (no status from the plant)"
+        lines = []
+        for c in self.children:
+            stalls = [ln for ln in c.stderr_tail(50) if "stalled" in ln]
+            if stalls:
+                lines.append(f"{c.name}: {stalls[-1]}")
+        detail = ("\n  " + "\n  ".join(lines)) if lines else ""
+        return f"the run made no progress for {waited:.1f} s at {where}{detail}"
+
+    def _draw(self, st: dict[str, Any], final: bool = False) -> None:
+        n = max(1, int(st.get("samples", self.plan.samples)))
+        k = int(st.get("k", 0)) + 1
+        frac = min(1.0, k / n)
+        width = 30
+        bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+        rate = st.get("samples_per_s", 0.0)
+        sys.stderr.write(f"\r[{bar}] {100 * frac:5.1f}%  {k}/{n}  {rate:7.0f} samples/s  "
+                         f"misses {st.get('deadline_misses', 0)}")
+        if final:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def drain_capture(self) -> None:
+        """Give the live capture a moment to receive the last samples."""
+        if self.capture is None:
+            return
+        status = self.supervisor.status
+        produced = int(status.get("produced", self.plan.samples)) if status else 0
+        # every topic carries one message per sample, the prediction one fewer; the
+        # off-path ones (the last J, say) may still be on their way when the plant is done
+        want = {t.name: produced - (t is topics.IDENTIFIER_PREDICTION) for t in CAPTURE_TOPICS}
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            counts = self.capture.counts()
+            if all(counts[name] >= n for name, n in want.items()):
+                return
+            self.supervisor.spin_for(0.05)
+
+    # ------------------------------------------------------------ stop
+    def stop(self, normal: bool) -> dict[str, str]:
+        """Stop every process in order, clean up after killed ones, leave the domain."""
+        if self.failure and self.plan.progress:
+            sys.stderr.write("\n")
+        # After a failure the rest stop together: each node's flush may wait on a
+        # dead peer, and run one after the other these waits would add up past 2 s.
+        how = stop_in_order(self.children, NORMAL_STOP_S if normal else DEATH_STOP_S,
+                            STOP_ORDER if normal else FAILURE_STOP_ORDER)
+        # the segments of children that died by a signal (they never unlink them)
+        for c in self.children:
+            if c.returncode is not None and c.returncode < 0:
+                clean_shm(self.shm.get(c.name, set()))
+        self.supervisor.shutdown()
+        return how
+
+    # ------------------------------------------------------------ report
+    def report(self, record: RunRecord) -> dict[str, Any]:
+        """Summarise the stopped run and print it (text, or JSON with ``--json -``)."""
+        summary = summarize(record)
+        text = json.dumps(clean_json(summary), indent=2, sort_keys=True, default=str)
+        if self.plan.args.json == "-":
+            print(text, flush=True)
+        else:
+            print(format_run_summary(summary), flush=True)
+            if self.plan.args.json:
+                Path(self.plan.args.json).write_text(text + "\n")
+        return summary
