@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from neuro_mrac import registry
+
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
-         "sensitivity", "recorder")
+NODES = tuple(registry.EXECUTABLES)
 
 
 @pytest.fixture(scope="module")

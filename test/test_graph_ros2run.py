@@ -8,11 +8,11 @@ import sys
 import pytest
 from conftest import ros_env
 
+from neuro_mrac import registry
 from neuro_mrac.nodes import common
 
-EXES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
-        "sensitivity", "recorder", "replay")
-LOOP = EXES[:6]
+EXES = tuple(registry.EXECUTABLES)
+LOOP = registry.LOOP_NODES
 
 pytestmark = pytest.mark.ros
 

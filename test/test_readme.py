@@ -1,6 +1,7 @@
 import re
 from pathlib import Path
 
+from neuro_mrac import registry
 from neuro_mrac.reference_tables import BEGIN, END, tables
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,8 +33,7 @@ def test_readme_commands_exist():
 def test_readme_names_every_node_executable():
     """the README shows `ros2 run` for every node the package installs."""
     text = README.read_text()
-    for exe in ("plant_sim", "reference_model", "identifier", "controller",
-                "augmented_output", "sensitivity", "recorder"):
+    for exe in registry.LOOP_NODES + (registry.RECORDER,):
         assert re.search(rf"ros2 run neuro_mrac {exe}\b", text), exe
 
 

@@ -56,15 +56,26 @@ class Clauses:
 
     def run_all(self) -> None:
         """Every clause in the contract's order; a failed handshake ends the check."""
-        s, pr = self.spec, self.probe
-        # readiness handshake
+        if not self.handshake():
+            return
+        t_start = self.probe.start()
+        if self.spec.mode == "realtime":
+            self.realtime(t_start)
+        else:
+            self.lockstep(t_start)
+        self.status_clause(t_start)
+        self.safe_stop()
+
+    def handshake(self) -> bool:
+        """The process runs, reports ready with the plant links, is quiet before the start."""
+        pr = self.probe
         t0 = time.monotonic()
         got = pr.spin_until(lambda: not self.plant.alive() or any(
             d.get("ready") is True for _, d in pr.ready), self.ready_timeout)
         if not self.clause("process", self.plant.alive(),
                            "running" if self.plant.alive() else
                            f"exited with code {self.plant.proc.returncode} before it was ready"):
-            return
+            return False
         rep = next((d for _, d in pr.ready if d.get("ready") is True), None)
         links_ok = rep is not None and topics.PLANT_COMMAND.name in rep.get("subs", {}) \
             and topics.PLANT_OUTPUT.name in rep.get("pubs", {})
@@ -73,21 +84,15 @@ class Clauses:
                            f"({rep.get('node')}, pubs {rep.get('pubs')}, subs {rep.get('subs')})"
                            if got and rep else f"no ready report within {self.ready_timeout:g} s"
                            if not got else f"report lacks the plant links: {rep}"):
-            return
+            return False
         pr.spin(QUIET_S)
         self.clause("quiet_before_start", not pr.outputs and not pr.invalid,
                     "no output before graph/start" if not pr.outputs else
                     f"{len(pr.outputs)} outputs before graph/start")
         pr.outputs.clear()
-        t_start = pr.start()
-        if s.mode == "realtime":
-            self.realtime(t_start)
-        else:
-            self.lockstep(t_start)
-        self.status(t_start)
-        self.safe_stop()
+        return True
 
-    def start(self, t_start: float) -> bool:
+    def start_clause(self, t_start: float) -> bool:
         """y(0) arrives soon after graph/start, in the contract's layout."""
         pr = self.probe
         ok = pr.spin_until(lambda: bool(pr.outputs) or bool(pr.invalid), START_TIMEOUT_S)
@@ -116,7 +121,7 @@ class Clauses:
     def lockstep(self, t_start: float) -> None:
         """Lockstep: one step per command, limits, invalid commands, watchdog, resume."""
         s, pr = self.spec, self.probe
-        if not self.start(t_start):
+        if not self.start_clause(t_start):
             return
         a, b = s.active
         k, bad = 0, []
@@ -176,7 +181,7 @@ class Clauses:
         a, b = s.active
         plan: dict[str, Any] = {"u": lambda k: a if (k // 50) % 2 == 0 else b}
         pr.responder = lambda k: plan["u"](k) if plan["u"] is not None else None
-        if not self.start(t_start):
+        if not self.start_clause(t_start):
             return
         pr.spin(REALTIME_WINDOW_S)
         outs = [o for o in pr.outputs if o.t >= pr.outputs[0].t]
@@ -289,7 +294,7 @@ class Clauses:
                     f"timeout {s.watchdog_timeout:g} s: report after {report_s}, applied after "
                     f"{applied_s}, held steadily: {steady}")
 
-    def status(self, t_start: float) -> None:
+    def status_clause(self, t_start: float) -> None:
         """Every graph/status report since the start carries the contract's fields."""
         pr = self.probe
         reps = [d for d in pr.statuses_since(t_start) if d.get("event") != "safe_stop"]
