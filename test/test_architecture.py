@@ -245,3 +245,10 @@ def test_a_modules_public_face_is_what_others_use():
                         "not in its __all__" for a in node.names
                         if a.name not in faces[node.module][0]]
     assert not bad, "\n".join(bad)
+
+
+def test_check_plant_takes_only_the_domain_lock_from_the_orchestrator():
+    """plant_contract imports orchestrator.domains and nothing else of the orchestrator."""
+    used = {t for m, edges in EDGES.items() if unit(m) == "plant_contract"
+            for t, _ in edges if t.startswith(NAME + ".") and unit(t) == "orchestrator"}
+    assert used == {"neuro_mrac.orchestrator.domains"}, used
