@@ -59,7 +59,7 @@ def _ring_member(index: int, members: int, n: int) -> None:
     from std_msgs.msg import Float64MultiArray
 
     from neuro_mrac import topics
-    from neuro_mrac.nodes.common import qos_profile
+    from neuro_mrac.nodes.qos import qos_profile
     from neuro_mrac.wire import Codec
 
     rclpy.init()

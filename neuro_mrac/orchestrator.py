@@ -42,12 +42,10 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import (
-    GRAPH_START,
-    PLUMBING_PARAMS,
-    STATS_PREFIX,
-    discovered_subscribers,
-)
+from neuro_mrac.nodes.discovery import discovered_subscribers
+from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
+from neuro_mrac.nodes.process import STATS_PREFIX
+from neuro_mrac.topics import GRAPH_START
 
 PACKAGE = "neuro_mrac"
 LOOP_NODES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
@@ -778,7 +776,7 @@ class Run:
         """Per loop topic: subscribers its publisher must match, started nodes not seen.
 
         The count is at least those that were started, and every subscription discovery shows
-        on the topic (``nodes.common.discovered_subscribers``: a foreign subscriber
+        on the topic (``nodes.discovery.discovered_subscribers``: a foreign subscriber
         must not stand in for a graph node, or sample 0 never reaches that node).
         """
         subs = set(self.graph)
@@ -912,7 +910,7 @@ class Run:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray, String
 
-        from neuro_mrac.nodes.common import qos_profile
+        from neuro_mrac.nodes.qos import qos_profile
 
         self._rclpy = rclpy
         self._ctx = rclpy.context.Context()

@@ -194,7 +194,7 @@ class Probe:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray, String
 
-        from neuro_mrac.nodes.common import qos_profile
+        from neuro_mrac.nodes.qos import qos_profile
 
         self._ctx = rclpy.context.Context()
         rclpy.init(args=[], context=self._ctx, domain_id=self.domain,

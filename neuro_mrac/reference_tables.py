@@ -12,7 +12,7 @@ from pathlib import Path
 
 from neuro_mrac import topics
 from neuro_mrac.core import config
-from neuro_mrac.nodes import common
+from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
 
 BEGIN, END = "<!-- generated: tables -->", "<!-- end generated -->"
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -31,7 +31,7 @@ def render_tables() -> str:
     out = ["## Topics", "",
            "Every data topic is `std_msgs/msg/Float64MultiArray`, `data[0]` = k, one layout "
            "dimension per field. QoS: reliable, volatile, keep-last "
-           f"{topics.LOOP_QOS['depth']} (writers keep {common.PUB_DEPTH}).", "",
+           f"{topics.LOOP_QOS['depth']} (writers keep {topics.WRITER_DEPTH}).", "",
            "| topic | publisher | subscribers | fields after k | meaning |",
            "|---|---|---|---|---|"]
     for t in topics.DATA_TOPICS:
@@ -52,7 +52,7 @@ def render_tables() -> str:
             "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
             "`/**`. Every node also has the plumbing parameter(s): "
             + ", ".join(f"`{k}` (default {_fmt(v[0])}: {v[1]})"
-                        for k, v in common.PLUMBING_PARAMS.items()) + ".", ""]
+                        for k, v in PLUMBING_PARAMS.items()) + ".", ""]
     for node in config.NODE_NAMES:
         out += [f"### `{node}`", "", "| parameter | default | range / choices | meaning |",
                 "|---|---|---|---|"]

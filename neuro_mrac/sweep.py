@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+import neuro_mrac
+from neuro_mrac.core import kernel
 from neuro_mrac.core.config import from_dict, load_config
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.errors import UsageError
@@ -104,8 +106,6 @@ def run_jobs(work: list[Job], jobs: int | None = None,
 
 def runtime() -> dict[str, str]:
     """What a run's last bits depend on here: the package's place, its kernel, numpy."""
-    import neuro_mrac
-    from neuro_mrac.core import kernel
     return {"neuro_mrac": str(Path(neuro_mrac.__file__).parent), "kernel": kernel.NAME,
             "numpy": np.__version__}
 

@@ -400,7 +400,7 @@ def inject_main() -> None:
     from std_msgs.msg import Float64MultiArray
 
     from neuro_mrac import topics
-    from neuro_mrac.nodes.common import qos_profile
+    from neuro_mrac.nodes.qos import qos_profile
     from neuro_mrac.wire import Codec
 
     plan = json.loads(sys.argv[1])
@@ -447,7 +447,7 @@ def wait_links(node: Any, pubs: dict[str, Any], timeout: float,
     """Spin ``node`` until each of its publishers matched every graph node, from both ends.
 
     Our end: every subscription discovery shows on the topic, the contract's
-    non-recorder subscribers among them (``nodes.common.discovered_subscribers``).
+    non-recorder subscribers among them (``nodes.discovery.discovered_subscribers``).
     Their end: each of those nodes reports on ``graph/ready`` as many matched
     publishers on the topic as discovery shows (ours included). ``until`` (a
     callable) must hold too.
@@ -456,7 +456,8 @@ def wait_links(node: Any, pubs: dict[str, Any], timeout: float,
     from std_msgs.msg import String
 
     from neuro_mrac import topics
-    from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+    from neuro_mrac.nodes.discovery import discovered_subscribers
+    from neuro_mrac.nodes.qos import qos_profile
 
     reports: dict[str, dict] = {}
 

@@ -269,7 +269,7 @@ def main() -> None:
 
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
-    from neuro_mrac.nodes.common import qos_profile
+    from neuro_mrac.nodes.qos import qos_profile
     from neuro_mrac.wire import Codec, WireError
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

@@ -29,7 +29,6 @@ PRIVATE_IMPORTS = {
 LOCAL_IMPORTS = {
     "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
     "neuro_mrac.core.config": "plants, augmented and reference import config (a cycle in core/)",
-    "neuro_mrac.nodes.common": "to be moved with the split",
     "neuro_mrac.orchestrator": "to be moved with the split",
     "neuro_mrac.plant_contract": "to be moved with the split",
 }
@@ -37,7 +36,6 @@ LOCAL_IMPORTS = {
 # module -> why it is longer than MAX_LINES.
 LONG_MODULES = {
     "neuro_mrac/orchestrator.py": "to be split: CLI, domain locks, processes, capture, summary",
-    "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
     "neuro_mrac/plant_contract.py": "to be split: the checks apart from their runner",
     "neuro_mrac/core/config.py": "to be split: SCHEMA apart from loading and validation",
 }
@@ -122,7 +120,7 @@ def test_the_graph_is_read():
     assert {"core", "nodes", "bag"} <= {unit(m) for m in MODULES}
     assert any(t == "neuro_mrac.core.config" for t, _ in EDGES["neuro_mrac.core.loop"])
     assert any(t == "neuro_mrac.bag.writer" for t, _ in EDGES["neuro_mrac.nodes.recorder"])
-    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.common"])
+    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.loop_node"])
 
 
 @pytest.mark.parametrize("layer, forbidden", [

@@ -21,7 +21,8 @@ from neuro_mrac.core.config import load_config
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.sensitivity import u_slot_error, weights_shapes_error
-from neuro_mrac.nodes.common import Aligner, Input, LayoutCodec
+from neuro_mrac.nodes.aligner import Aligner, Input
+from neuro_mrac.nodes.codec import LayoutCodec
 from neuro_mrac.nodes.sensitivity import check_u_slot
 from neuro_mrac.wire import Codec, WireError
 

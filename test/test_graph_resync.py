@@ -143,7 +143,8 @@ INJECT_LATER_OUTPUT = """
 import sys
 from std_msgs.msg import Float64MultiArray
 from neuro_mrac import topics
-from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+from neuro_mrac.nodes.discovery import discovered_subscribers
+from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.plant_contract import Probe
 from neuro_mrac.wire import Codec
 p = Probe(int(sys.argv[1]))

@@ -8,7 +8,7 @@ import sys
 import pytest
 from conftest import ros_env
 
-from neuro_mrac.nodes import common
+from neuro_mrac.nodes.process import STATS_PREFIX
 
 EXES = ("plant_sim", "reference_model", "identifier", "controller", "augmented_output",
         "sensitivity", "recorder", "replay")
@@ -75,5 +75,5 @@ def test_installed_node_spins_and_reports_on_sigint(domain, tmp_path):
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
-    stats = [ln for ln in out.splitlines() if ln.startswith(common.STATS_PREFIX)]
+    stats = [ln for ln in out.splitlines() if ln.startswith(STATS_PREFIX)]
     assert len(stats) == 1 and '"node": "identifier"' in stats[0]

@@ -7,7 +7,7 @@ from neuro_mrac import topics
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.identifier import Identifier
-from neuro_mrac.nodes.common import Aligner, Input, LostError, StaleError
+from neuro_mrac.nodes.aligner import Aligner, Input, LostError, StaleError
 from neuro_mrac.wire import Codec
 
 OUT, R, A, S = (topics.PLANT_OUTPUT, topics.REFERENCE, topics.AUGMENTED_OUTPUT,

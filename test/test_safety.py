@@ -120,7 +120,7 @@ def test_nan_command_is_rejected_and_harmless(safety_domain, tmp_path):
         "print('READY', flush=True)\n"
         "p.spin_until(lambda: len(p.outputs) > 5, 20)\n"
         "# every subscription matched, the recorder's too: it must see the injected ones\n"
-        "from neuro_mrac.nodes.common import discovered_subscribers as found\n"
+        "from neuro_mrac.nodes.discovery import discovered_subscribers as found\n"
         "graph = {'plant_sim', 'sensitivity', 'recorder'}\n"
         "p.spin_until(lambda: graph <= found(p.node, 'plant/command')[1]\n"
         "             and p.cmd_pub.get_subscription_count()\n"

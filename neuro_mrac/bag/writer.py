@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from neuro_mrac import __version__
+from neuro_mrac import __version__, topics
 from neuro_mrac.errors import UsageError
 
 ROSBAG2_VERSION = 9
@@ -204,20 +204,23 @@ def _duration(ns: int) -> dict[str, int]:
 
 
 def qos_profile_dict(
-    reliability: str = "reliable",
-    durability: str = "volatile",
-    history: str = "keep_last",
-    depth: int = 100,
+    spec: Mapping[str, Any] = topics.LOOP_QOS,
+    *,
     deadline_ns: int = RMW_DURATION_INFINITE_NS,
     lifespan_ns: int = RMW_DURATION_INFINITE_NS,
     liveliness: str = "automatic",
     liveliness_lease_duration_ns: int = RMW_DURATION_INFINITE_NS,
     avoid_ros_namespace_conventions: bool = False,
 ) -> dict[str, Any]:
-    """One QoS profile in rosbag2's version-9 metadata form."""
+    """One QoS profile in rosbag2's version-9 metadata form.
+
+    ``spec`` is a QoS dict of the topic contract (``topics.LOOP_QOS`` by default:
+    reliability, durability, history, depth); the other policies are rosbag2's.
+    """
     return {
-        "history": history, "depth": int(depth), "reliability": reliability,
-        "durability": durability, "deadline": _duration(deadline_ns),
+        "history": spec["history"], "depth": int(spec["depth"]),
+        "reliability": spec["reliability"], "durability": spec["durability"],
+        "deadline": _duration(deadline_ns),
         "lifespan": _duration(lifespan_ns), "liveliness": liveliness,
         "liveliness_lease_duration": _duration(liveliness_lease_duration_ns),
         "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),

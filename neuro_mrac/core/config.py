@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.errors import UsageError
 
 
@@ -546,7 +547,7 @@ class Config:
     def samples(self) -> int:
         """Number of plant samples in the run: y(0) .. y(N-1)."""
         e = self.experiment
-        return max(1, int(round(e["duration"] / e["sample_time"])))
+        return samples_in_run(e)
 
 
 def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",

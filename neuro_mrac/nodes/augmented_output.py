@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.augmented import AugmentedOutput
-from neuro_mrac.nodes.common import LoopNode, main_for
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.process import run_node
 
-OUT, R = topics.PLANT_OUTPUT.name, topics.REFERENCE.name
+__all__ = ["AugmentedOutputNode", "main"]
 
 
 class AugmentedOutputNode(LoopNode):
@@ -30,15 +33,15 @@ class AugmentedOutputNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Publish ym(k+1) and its terms A e(k), B e(k-1) as sample k."""
-        _, yd, yd_next = (float(v) for v in inputs[R])
-        ym_next = self.aug.update(float(inputs[OUT][0]), yd, yd_next)
+        _, yd, yd_next = (float(v) for v in inputs[topics.REFERENCE.name])
+        ym_next = self.aug.update(float(inputs[topics.PLANT_OUTPUT.name][0]), yd, yd_next)
         self.publish(topics.AUGMENTED_OUTPUT.name, k,
                      (float(np.ravel(ym_next)[0]), *self.aug.terms))
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the augmented_output node."""
-    main_for(AugmentedOutputNode, args)
+    """Entry point of ``ros2 run neuro_mrac augmented_output``."""
+    sys.exit(run_node(AugmentedOutputNode, AugmentedOutputNode.NAME, args))
 
 
 if __name__ == "__main__":

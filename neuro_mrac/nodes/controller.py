@@ -15,15 +15,16 @@ error of the first command it computed after the gap
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.controller import Controller
-from neuro_mrac.nodes.common import LoopNode, main_for
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.process import run_node
 
-OUT, R, A, S = (topics.PLANT_OUTPUT.name, topics.REFERENCE.name, topics.AUGMENTED_OUTPUT.name,
-              topics.SENSITIVITY.name)
+__all__ = ["ControllerNode", "main"]
 
 
 class ControllerNode(LoopNode):
@@ -54,16 +55,18 @@ class ControllerNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Learn from eps(k), publish u(k) and the controller status."""
-        y = float(inputs[OUT][0])
+        output = inputs[topics.PLANT_OUTPUT.name]              # y(k), u_applied
+        y, u_applied = float(output[0]), float(output[1])
         if self._resynced:
             self._resynced = False
-            self.ctrl.resync(k, float(inputs[OUT][1]), k + self.jacobian_lag)
-        r, yd, _ = (float(v) for v in inputs[R])
-        aug = inputs[A]           # ym(k) and its terms A e(k-1), B e(k-2)
+            self.ctrl.resync(k, u_applied, k + self.jacobian_lag)
+        r, yd, _ = (float(v) for v in inputs[topics.REFERENCE.name])
+        aug = inputs[topics.AUGMENTED_OUTPUT.name]   # ym(k) and its terms A e(k-1), B e(k-2)
         ym, terms = (None, None) if aug is None else (float(aug[0]),
                                                       (float(aug[1]), float(aug[2])))
-        jac = None if inputs[S] is None else float(inputs[S][0])
-        u = self.ctrl.step(k, y, r, yd, ym, jac, terms, float(inputs[OUT][1]))
+        sens = inputs[topics.SENSITIVITY.name]
+        jac = None if sens is None else float(sens[0])
+        u = self.ctrl.step(k, y, r, yd, ym, jac, terms, u_applied)
         self.log_choices(k, self.ctrl.choices)
         if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
             u = self.safe_command
@@ -82,8 +85,8 @@ class ControllerNode(LoopNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the controller node."""
-    main_for(ControllerNode, args)
+    """Entry point of ``ros2 run neuro_mrac controller``."""
+    sys.exit(run_node(ControllerNode, ControllerNode.NAME, args))
 
 
 if __name__ == "__main__":

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.identifier import Identifier
-from neuro_mrac.nodes.common import LoopNode, main_for
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.process import run_node
 from neuro_mrac.wire import Codec
 
-OUT = topics.PLANT_OUTPUT.name
+__all__ = ["IdentifierNode", "main"]
 
 
 class IdentifierNode(LoopNode):
@@ -34,7 +37,7 @@ class IdentifierNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
-        y, u_applied = (float(v) for v in inputs[OUT])
+        y, u_applied = (float(v) for v in inputs[topics.PLANT_OUTPUT.name])
         y_hat = self.ident.observe(y, u_applied)
         self.log_choices(k, self.ident.choices)
         if self.ident.failure and not self._reported_failure:
@@ -53,8 +56,8 @@ class IdentifierNode(LoopNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the identifier node."""
-    main_for(IdentifierNode, args)
+    """Entry point of ``ros2 run neuro_mrac identifier``."""
+    sys.exit(run_node(IdentifierNode, IdentifierNode.NAME, args))
 
 
 if __name__ == "__main__":

@@ -27,13 +27,13 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.loop import RUNAWAY_LIMIT
-from neuro_mrac.nodes.common import (
-    GRAPH_START,
-    MAX_GAPS_KEPT,
-    LoopNode,
-    discovered_subscribers,
-    samples_of,
-)
+from neuro_mrac.core.run_length import samples_in_run
+from neuro_mrac.nodes.aligner import MAX_GAPS_KEPT
+from neuro_mrac.nodes.discovery import discovered_subscribers
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.spinner import Periodic
+
+__all__ = ["PlantNode", "jitter_summary"]
 
 STATUS_PERIOD_S = 0.2
 WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
@@ -84,7 +84,7 @@ class PlantNode(LoopNode):
         """Build the plant block and its links."""
         p = self.params
         self.open_plant()
-        self.n = samples_of(p)
+        self.n = samples_in_run(p)
         self.ts = float(p["sample_time"])
         self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
         self.safe_command = float(p["safe_command"])
@@ -93,7 +93,7 @@ class PlantNode(LoopNode):
         self.add_output(topics.PLANT_OUTPUT)
         self.status_pub = self.node.create_publisher(self._string, topics.GRAPH_STATUS,
                                                      self.ready_qos)
-        self.add_control(GRAPH_START, self._on_start)
+        self.add_control(topics.GRAPH_START, self._on_start)
         self.started = False
         self.done = False
         self.k = 0                 # index of the last output published
@@ -104,6 +104,7 @@ class PlantNode(LoopNode):
         self.clipped = 0
         self.jitter: list[float] = []
         self.t_start = self.t_end = 0.0
+        self._tick_entry: Periodic | None = None   # realtime: the sampling schedule
         self.last_command_t = 0.0
         # Watchdog (as a hardware driver has): no valid command for watchdog_timeout s
         # -> safe_command is the applied command until commands return.
@@ -191,8 +192,8 @@ class PlantNode(LoopNode):
             return
         self.done = True
         self.t_end = time.monotonic()
-        if self.mode == "realtime" and hasattr(self, "_tick_entry"):
-            self._periodic.remove(self._tick_entry)
+        if self._tick_entry is not None:
+            self.schedule.cancel(self._tick_entry)
         if failure:
             self.failure = failure
             self.log.error(failure)

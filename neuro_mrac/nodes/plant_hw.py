@@ -19,6 +19,7 @@ hardware does not wait for the controller.
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
@@ -26,8 +27,10 @@ import numpy as np
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.hardware.driver import load_driver
-from neuro_mrac.nodes.common import main_for
 from neuro_mrac.nodes.plant import PlantNode
+from neuro_mrac.nodes.process import run_node
+
+__all__ = ["PlantHwNode", "latency_summary", "main", "one_line"]
 
 LATENCY_KEEP = 200_000   # per-sample latencies kept for the percentiles (~10 min at 3 ms)
 
@@ -215,8 +218,8 @@ class PlantHwNode(PlantNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the plant_hw node."""
-    main_for(PlantHwNode, args)
+    """Entry point of ``ros2 run neuro_mrac plant_hw``."""
+    sys.exit(run_node(PlantHwNode, PlantHwNode.NAME, args))
 
 
 if __name__ == "__main__":

@@ -7,10 +7,14 @@ node only steps a ``core.plants`` model once per sample.
 
 from __future__ import annotations
 
+import sys
+
 from neuro_mrac.core import seeds
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.nodes.common import main_for
 from neuro_mrac.nodes.plant import PlantNode
+from neuro_mrac.nodes.process import run_node
+
+__all__ = ["PlantSimNode", "main"]
 
 
 class PlantSimNode(PlantNode):
@@ -33,8 +37,8 @@ class PlantSimNode(PlantNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the plant_sim node."""
-    main_for(PlantSimNode, args)
+    """Entry point of ``ros2 run neuro_mrac plant_sim``."""
+    sys.exit(run_node(PlantSimNode, PlantSimNode.NAME, args))
 
 
 if __name__ == "__main__":

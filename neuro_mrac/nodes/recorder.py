@@ -11,12 +11,12 @@ records and what ``replay`` republishes with).
 
 Spinning: rclpy's executor costs ~250 us CPU per message here (it rebuilds its
 wait set and wraps each callback in a task); at ~5000 messages/s that is more
-than a core. The recorder instead waits on a wait set of its subscriptions and
-drains each ready one with ``take_message(raw=True)``, in batches every
+than a core. The recorder instead runs the nodes' wait-set loop
+(:class:`~neuro_mrac.nodes.spinner.WaitSetSpinner`) over all its subscriptions
+and drains each ready one with ``take_message(raw=True)``, in batches every
 ``batch_period`` (the loop's messages queue in the subscriptions' histories
-meanwhile); the stock
-``SingleThreadedExecutor`` still serves the parameter services
-(``NEURO_MRAC_SPIN=executor`` uses it for everything).
+meanwhile); the stock ``SingleThreadedExecutor`` still serves the parameter
+services (``NEURO_MRAC_SPIN=executor`` uses it for everything).
 
 SIGINT/SIGTERM: stop taking new work, drain what the middleware already
 delivered (until 0.2 s pass without a message, at most 2 s; a second signal
@@ -31,44 +31,23 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from neuro_mrac import topics
 from neuro_mrac.bag.writer import BagWriter, qos_profile_dict
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import qos_profile, spin_with
+from neuro_mrac.nodes.process import print_stats, run_node
+from neuro_mrac.nodes.qos import offered_qos, qos_profile
+from neuro_mrac.nodes.spinner import READY_POLL_S, Schedule, WaitSetSpinner, spin_with
 
-STATS_PREFIX = "NEURO_MRAC_STATS "
+__all__ = ["NODE_NAME", "Recorder", "main", "run"]
+
 NODE_NAME = "recorder"
-_WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are seen this fast
-_READY_POLL_S = 0.1
-_DRAIN_IDLE_S = 0.2
-_DRAIN_MAX_S = 2.0
-
-
-def _policy_name(value: Any) -> str:
-    name = getattr(value, "name", str(value)).lower()
-    return {"system_default": "system_default"}.get(name, name)
-
-
-def _ns(duration: Any) -> int:
-    return int(getattr(duration, "nanoseconds", 0))
-
-
-def offered_qos(endpoint_infos: list[Any]) -> list[dict[str, Any]]:
-    """rosbag2-style QoS dicts of the publishers found on a topic."""
-    out = []
-    for info in endpoint_infos:
-        q = info.qos_profile
-        out.append(qos_profile_dict(
-            reliability=_policy_name(q.reliability), durability=_policy_name(q.durability),
-            history=_policy_name(q.history), depth=int(q.depth),
-            deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
-            liveliness=_policy_name(q.liveliness),
-            liveliness_lease_duration_ns=_ns(q.liveliness_lease_duration),
-            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
-    return out
+WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are seen this fast
+DRAIN_IDLE_S = 0.2
+DRAIN_MAX_S = 2.0
 
 
 class Recorder:
@@ -134,9 +113,8 @@ class Recorder:
             config_path=config_path or None, node_parameters=node_parameters,
             seed=None if int(seed) < 0 else int(seed), compression=ctype)
 
-        loop = dict(topics.LOOP_QOS, depth=max(int(depth), topics.LOOP_QOS["depth"]))
-        qos = qos_profile(loop)
-        self._fallback_qos = loop
+        qos = qos_profile(dict(topics.LOOP_QOS,
+                               depth=max(int(depth), topics.LOOP_QOS["depth"])))
         # (relative name, subscription, message type name)
         self.subs: list[tuple[str, Any, str]] = []
         for t in topics.DATA_TOPICS:
@@ -151,7 +129,8 @@ class Recorder:
                                                 qos_profile(topics.READY_QOS))
         self._string = String
         self.ready = False
-        self._next_ready_poll = 0.0
+        self._drain_deadline: float | None = None
+        self._last_msg = time.monotonic()
 
     @staticmethod
     def _noop(msg: Any) -> None:
@@ -169,9 +148,7 @@ class Recorder:
         except Exception:  # noqa: BLE001 - graph query failed: record the loop's QoS
             profiles = []
         if not profiles:
-            q = self._fallback_qos
-            profiles = [qos_profile_dict(q["reliability"], q["durability"], q["history"],
-                                         topics.LOOP_QOS["depth"])]
+            profiles = [qos_profile_dict(topics.LOOP_QOS)]
         cid = self.writer.add_topic(resolved, msgtype, profiles)
         self._channel[name] = cid
         return cid
@@ -199,10 +176,8 @@ class Recorder:
 
     # -- readiness ----------------------------------------------------------------------
     def _poll_ready(self) -> None:
-        now = time.monotonic()
-        if self.ready or now < self._next_ready_poll:
+        if self.ready:
             return
-        self._next_ready_poll = now + _READY_POLL_S
         # graph/status is supervisory (its publisher may come later): data links only.
         counts = {name: sub.get_publisher_count() for name, sub, t in self.subs
                   if t == topics.MSG_TYPE}
@@ -219,21 +194,58 @@ class Recorder:
         """Record until stopped, then drain what was already delivered."""
         spin_with(self.node, self._spin_waitset, self._spin_executor)
 
+    def _recording(self) -> bool:
+        """Whether to go on: False once stopped and drained.
+
+        Drained: DRAIN_IDLE_S without a message, DRAIN_MAX_S in all, or a second stop.
+        """
+        if not self._stop:
+            return True
+        now = time.monotonic()
+        if self._drain_deadline is None:
+            self._drain_deadline = now + DRAIN_MAX_S
+        return not (self._stop > 1 or now > self._drain_deadline
+                    or now - self._last_msg > DRAIN_IDLE_S)
+
+    def _spin_waitset(self, executor: Any) -> None:
+        from std_msgs.msg import Float64MultiArray
+        classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: self._string}
+        data = [(name, sub, sub.handle, classes[t], t) for name, sub, t in self.subs]
+        handles = [h for _, _, h, _, _ in data]
+        schedule = Schedule()
+        schedule.every(READY_POLL_S, self._poll_ready, start=time.monotonic())
+        self._last_msg = time.monotonic()
+
+        def on_wake(ready: Sequence[int]) -> None:
+            if ready:
+                for name, sub, h, cls, t in data:
+                    if h.pointer in ready and self._take_all(name, sub, cls, t):
+                        self._last_msg = time.monotonic()
+            self.writer.tick()
+
+        # Between wake-ups the next batch queues up in the subscriptions' histories
+        # (qos_depth deep): one wake-up per batch_period instead of one per message.
+        WaitSetSpinner(self.node, executor, schedule, len(handles)).spin(
+            running=self._recording, waiting=lambda: handles, on_wake=on_wake,
+            wake_period=lambda: 0.0 if self._stop else self.batch_period, max_wait_s=WAIT_S)
+
     def _spin_executor(self, executor: Any) -> None:
         # The executor path: same drain-by-take, driven from its timer-free spin_once.
         for name, sub, msgtype in self.subs:
             sub.callback = (lambda raw, info, n=name, s=sub, t=msgtype:
                             self._on_executor_msg(n, s, t, raw, info))
+        schedule = Schedule()
+        schedule.every(READY_POLL_S, self._poll_ready, start=time.monotonic())
         deadline = None
         while True:
             if self._stop and deadline is None:
-                deadline = time.monotonic() + _DRAIN_MAX_S
+                deadline = time.monotonic() + DRAIN_MAX_S
             if self._stop > 1 or (deadline is not None and time.monotonic() > deadline):
                 break
             before = sum(self.recorded.values())
-            executor.spin_once(timeout_sec=_DRAIN_IDLE_S if self._stop else _WAIT_S)
+            executor.spin_once(timeout_sec=DRAIN_IDLE_S if self._stop else WAIT_S)
             self.writer.tick()
-            self._poll_ready()
+            schedule.run_due()
             if self._stop and sum(self.recorded.values()) == before:
                 break
 
@@ -247,49 +259,25 @@ class Recorder:
                           (info.get("publication_sequence_number") or 0) & 0xFFFFFFFF)
         self.recorded[name] += 1
 
-    def _spin_waitset(self, executor: Any) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from std_msgs.msg import Float64MultiArray
-        classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: self._string}
-        data = [(name, sub, sub.handle, classes[t], t) for name, sub, t in self.subs]
-        services = [s.handle for s in self.node.services]
-        ctx = self.node.context
-        ws = _rclpy.WaitSet(len(data), 0, 0, 0, len(services), 0, ctx.handle)
-        drain_deadline = None
-        last_msg = time.monotonic()
-        while ctx.ok():
-            if self._stop:
-                now = time.monotonic()
-                if drain_deadline is None:
-                    drain_deadline = now + _DRAIN_MAX_S
-                if self._stop > 1 or now > drain_deadline or now - last_msg > _DRAIN_IDLE_S:
-                    break
-            ws.clear_entities()
-            for _, _, h, _, _ in data:
-                ws.add_subscription(h)
-            for h in services:
-                ws.add_service(h)
-            ws.wait(int(_WAIT_S * 1e9))
-            woke = time.monotonic()
-            ready = ws.get_ready_entities("subscription")
-            if ready:
-                for name, sub, h, cls, t in data:
-                    if h.pointer in ready and self._take_all(name, sub, cls, t):
-                        last_msg = time.monotonic()
-            if services and ws.get_ready_entities("service"):
-                executor.spin_once(timeout_sec=0.0)
-            self.writer.tick()
-            if not self.ready:
-                self._poll_ready()
-            # Let the next batch queue up in the subscriptions' histories (qos_depth deep):
-            # one wake-up per period instead of one per message is most of the CPU saved.
-            rest = woke + self.batch_period - time.monotonic()
-            if rest > 0.0 and not self._stop:
-                time.sleep(rest)
-
     def close(self) -> None:
         """Close the bag (summary, footer, metadata.yaml)."""
         self.writer.close()
+
+    def finish(self) -> None:
+        """Close the bag, print the stats line, destroy the node.
+
+        Signals during close would leave the footer half written: they are ignored now.
+        """
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        try:
+            self.close()
+        finally:
+            print_stats(self.stats())
+        try:
+            self.node.destroy_node()
+        except Exception:  # noqa: BLE001 - shutting down anyway
+            pass
 
     def stats(self) -> dict[str, Any]:
         """The counters printed on exit."""
@@ -302,56 +290,10 @@ class Recorder:
 
 def run(args: list[str] | None = None) -> int:
     """Init rclpy, record until SIGINT/SIGTERM, close the bag; return the exit code."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
-
-    ref: list[Recorder | None] = [None]
-
-    def on_signal(signum: int, frame: Any) -> None:
-        if ref[0] is None:
-            raise KeyboardInterrupt
-        ref[0].request_stop()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    rec: Recorder | None = None
-    code = 0
-    try:
-        rclpy.init(args=args if args is not None else sys.argv,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node(NODE_NAME)
-        try:
-            rec = Recorder(node)
-        except UsageError as exc:
-            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
-            return 2
-        ref[0] = rec
-        rec.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    except Exception as exc:  # a crash still closes the bag and reports its counters
-        if rec is None:
-            raise
-        rec.failure = f"{type(exc).__name__}: {exc}"
-        import traceback
-        traceback.print_exc()
-        code = 1
-    finally:
-        if rec is not None:
-            # Signals during close would leave the footer half written: ignore them now.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
-            try:
-                rec.close()
-            finally:
-                print(STATS_PREFIX + json.dumps(rec.stats(), sort_keys=True), flush=True)
-            try:
-                rec.node.destroy_node()
-            except Exception:  # noqa: BLE001 - shutting down anyway
-                pass
-        rclpy.try_shutdown()
-    return code
+    def build() -> Recorder:
+        import rclpy
+        return Recorder(rclpy.create_node(NODE_NAME))
+    return run_node(build, NODE_NAME, args, middleware_profile=False)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -7,11 +7,17 @@ reference is not a hop on the critical path.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.reference import ReferenceModel
-from neuro_mrac.nodes.common import LoopNode, main_for, samples_of
+from neuro_mrac.core.run_length import samples_in_run
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.process import run_node
+
+__all__ = ["ReferenceModelNode", "main"]
 
 LOOKAHEAD = 2
 # Samples published back to back (each its own message): the subscribers then take
@@ -35,7 +41,7 @@ class ReferenceModelNode(LoopNode):
     def setup(self) -> None:
         """Build the block and its links."""
         self.ref = ReferenceModel(self.params)
-        self.n = samples_of(self.params)
+        self.n = samples_in_run(self.params)
         self.next_k = 0
         # realtime is paced by the clock, not by CPU: a steady one message per sample
         # keeps the bursts off the cores the next deadline needs
@@ -69,8 +75,8 @@ class ReferenceModelNode(LoopNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the reference_model node."""
-    main_for(ReferenceModelNode, args)
+    """Entry point of ``ros2 run neuro_mrac reference_model``."""
+    sys.exit(run_node(ReferenceModelNode, ReferenceModelNode.NAME, args))
 
 
 if __name__ == "__main__":

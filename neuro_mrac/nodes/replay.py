@@ -35,10 +35,13 @@ from neuro_mrac import topics
 from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
 from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import qos_profile
+from neuro_mrac.nodes.process import print_stats
+from neuro_mrac.nodes.qos import qos_from_metadata, qos_profile
 from neuro_mrac.wire import WireError, parse
 
-STATS_PREFIX = "NEURO_MRAC_STATS "
+__all__ = ["Item", "Plan", "ReplayError", "Replayer", "add_arguments", "check_options",
+           "load_plan", "main", "run"]
+
 NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
 
@@ -130,19 +133,6 @@ def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] =
                 {n: q for n, q in qos.items() if keep[n]})
 
 
-def _qos_from(profiles: list[dict[str, Any]]):  # -> rclpy.qos.QoSProfile
-    """The QoS to republish with: the first recorded profile, what it lacks as the loop's."""
-    p = profiles[0] if profiles else {}
-    # Discovery does not carry a remote history depth (recorded as 0/unknown): use the loop's.
-    return qos_profile({
-        "reliability": "best_effort" if p.get("reliability") == "best_effort" else "reliable",
-        "durability": ("transient_local" if p.get("durability") == "transient_local"
-                       else "volatile"),
-        "history": "keep_all" if p.get("history") == "keep_all" else "keep_last",
-        "depth": int(p.get("depth") or 0) or topics.LOOP_QOS["depth"],
-    })
-
-
 class ReplayError(Exception):
     """The replay could not go on (no subscriber, no answer); the message says why."""
 
@@ -163,8 +153,8 @@ class Replayer:
             if msgtype not in classes:
                 node.get_logger().warning(f"skipping {name}: type {msgtype} not supported")
                 continue
-            self.pubs[name] = node.create_publisher(classes[msgtype], name,
-                                                    _qos_from(plan.qos.get(name, [])))
+            self.pubs[name] = node.create_publisher(
+                classes[msgtype], name, qos_profile(qos_from_metadata(plan.qos.get(name, []))))
         self.published: dict[str, int] = dict.fromkeys(self.pubs, 0)
         self.answer_k = -1
         self.answers = 0
@@ -174,14 +164,14 @@ class Replayer:
         if opts.lockstep:
             self.await_sub = node.create_subscription(
                 Float64MultiArray, opts.await_topic, self._on_answer,
-                _qos_from([dict(topics.LOOP_QOS, depth=1000)]), raw=True)
+                qos_profile(dict(topics.LOOP_QOS, depth=topics.WRITER_DEPTH)), raw=True)
             if opts.record:
                 self.recorder = BagWriter(opts.record, extra={"source": "replay",
                                                               "replayed_bag": str(opts.bag)})
         self.ready_nodes: set[str] = set()
         if opts.await_ready:
             node.create_subscription(String, topics.GRAPH_READY, self._on_ready,
-                                     _qos_from([topics.READY_QOS]))
+                                     qos_profile(topics.READY_QOS))
         from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(node)
@@ -340,6 +330,7 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     plan = load_plan(opts.bag, opts.topics, exclude)  # bad input fails before ROS starts
 
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     rep: Replayer | None = None
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -350,31 +341,30 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
         rep.stop += 1
 
     code = 0
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     try:
-        for s in old:
-            signal.signal(s, on_signal)
-        node = rclpy.create_node(NODE_NAME)
-        rep = Replayer(node, plan, opts)
-        try:
-            if opts.lockstep or opts.wait_for_subscribers:
-                rep.wait_matched()
-            if opts.lockstep:
-                rep.run_lockstep()
-            else:
-                rep.run_timed()
-        except ReplayError as exc:
-            print(f"replay: error: {exc}", file=sys.stderr, flush=True)
-            code = 1
-        if rep.stop:
-            code = 130 if code == 0 else code
-        rep.close()
-        print(STATS_PREFIX + json.dumps(rep.stats(), sort_keys=True), flush=True)
-        node.destroy_node()
-    except KeyboardInterrupt:
+        with rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO):
+            for s in old:
+                signal.signal(s, on_signal)
+            node = rclpy.create_node(NODE_NAME)
+            rep = Replayer(node, plan, opts)
+            try:
+                if opts.lockstep or opts.wait_for_subscribers:
+                    rep.wait_matched()
+                if opts.lockstep:
+                    rep.run_lockstep()
+                else:
+                    rep.run_timed()
+            except ReplayError as exc:
+                print(f"replay: error: {exc}", file=sys.stderr, flush=True)
+                code = 1
+            if rep.stop:
+                code = 130 if code == 0 else code
+            rep.close()
+            print_stats(rep.stats())
+            node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
     finally:
-        rclpy.try_shutdown()
         for s, h in old.items():
             signal.signal(s, h)
     return code

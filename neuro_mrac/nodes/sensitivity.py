@@ -6,12 +6,18 @@ instead of after it.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.sensitivity import Sensitivity, u_slot_error, weights_shapes_error
-from neuro_mrac.nodes.common import LayoutCodec, LoopNode, main_for
+from neuro_mrac.nodes.codec import LayoutCodec
+from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.process import run_node
 from neuro_mrac.wire import Codec
+
+__all__ = ["SensitivityNode", "check_u_slot", "main"]
 
 
 class SensitivityNode(LoopNode):
@@ -46,8 +52,8 @@ def check_u_slot(codec: Codec, payload: np.ndarray) -> str | None:
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the sensitivity node."""
-    main_for(SensitivityNode, args)
+    """Entry point of ``ros2 run neuro_mrac sensitivity``."""
+    sys.exit(run_node(SensitivityNode, SensitivityNode.NAME, args))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,92 @@
+"""A node's ROS parameters: declared from ``core.config.SCHEMA``, read once, resolved.
+
+Each ``Param`` of the node's SCHEMA section becomes a declared parameter whose
+descriptor carries its meaning, range and choices; every node also has the
+plumbing parameters of :data:`PLUMBING_PARAMS`. An override the node does not
+know is refused in one line (with the nearest known name).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from neuro_mrac.core import config as core_config
+from neuro_mrac.errors import UsageError
+
+__all__ = ["PLUMBING_PARAMS", "declare_parameters", "descriptor", "given_value"]
+
+# Parameters of the node plumbing itself (not of the experiment), on every node.
+PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
+    "stall_timeout": (2.0, "seconds a lockstep sample may wait for its inputs before the "
+                           "missing ones are logged"),
+}
+# Declared by rclpy itself on every node.
+RCLPY_PARAMS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def descriptor(name: str, param: Any):  # -> rcl_interfaces.msg.ParameterDescriptor
+    """ParameterDescriptor for a core.config ``Param`` (or a plumbing default)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    desc = ParameterDescriptor(name=name, dynamic_typing=True)
+    default = getattr(param, "default", param)
+    desc.description = str(getattr(param, "description", "") or "")
+    choices = getattr(param, "choices", None)
+    if choices:
+        desc.additional_constraints = "one of: " + ", ".join(map(str, choices))
+    lo, hi = getattr(param, "minimum", None), getattr(param, "maximum", None)
+    if (lo is not None or hi is not None) and not isinstance(default, bool):
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(
+                from_value=int(lo) if lo is not None else -(2 ** 63),
+                to_value=int(hi) if hi is not None else 2 ** 63 - 1, step=0)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(lo) if lo is not None else -math.inf,
+                to_value=float(hi) if hi is not None else math.inf, step=0.0)]
+    return desc
+
+
+def given_value(node: Any, name: str) -> Any:
+    """The value handed to ``node`` for ``name`` (``--ros-args -p``, a params file), or None.
+
+    Also for a parameter the node does not declare: ``/**`` hands every shared key to
+    every node.
+    """
+    return getattr(node._parameter_overrides.get(name), "value", None)
+
+
+def declare_parameters(node: Any, name: str) -> dict[str, Any]:
+    """Declare node ``name``'s parameters on the rclpy ``node``; return them resolved.
+
+    Raises
+    ------
+    UsageError
+        A value out of its range, or a parameter the node does not know (one line).
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterValueException
+
+    declared = core_config.SCHEMA.get(name, {})
+    for pname, param in declared.items():
+        try:
+            node.declare_parameter(pname, param.default, descriptor(pname, param))
+        except InvalidParameterValueException as exc:
+            raise UsageError(f"{name}: '{pname}': {exc}") from None
+    for pname, (default, doc) in PLUMBING_PARAMS.items():
+        node.declare_parameter(pname, default,
+                               ParameterDescriptor(description=doc, dynamic_typing=True))
+    known = set(declared) | set(PLUMBING_PARAMS) | RCLPY_PARAMS
+    # `/**` hands every shared key to every node; a node ignores those it does not use.
+    known |= set(core_config.SHARED)
+    unknown = sorted(set(node._parameter_overrides) - known)
+    if unknown:
+        raise UsageError(f"{name}: unknown parameter {unknown[0]!r}"
+                         f"{core_config.did_you_mean(unknown[0], declared)}")
+    values = {}
+    for pname in declared:
+        value = node.get_parameter(pname).value
+        if value is not None and not isinstance(value, str | bool | int | float):
+            value = list(value)  # array parameters come back as array.array
+        values[pname] = value
+    return core_config.resolve(name, values)

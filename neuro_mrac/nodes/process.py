@@ -1,0 +1,106 @@
+"""A node process from start to exit: rclpy, the node, its spin loop, the stats line.
+
+Every node executable's ``main(args=None)`` calls :func:`run_node`, which follows
+ros2/demos: ``rclpy.init`` as a context manager (rclpy shut down however the
+block is left), Ctrl-C and an external shutdown ending the process without a
+traceback. rclpy's own signal handlers are off: SIGINT/SIGTERM ask the node to
+stop (:meth:`NodeProcess.request_stop`), the node ends its spin loop and finishes
+(a loop node waits until its readers acknowledged what it sent, the recorder
+drains and closes its bag) and prints one line ``NEURO_MRAC_STATS {json}`` with
+its counters, which the orchestrator reads.
+
+Exit codes: 0 (the run ended, or the node was stopped), 1 (the node failed, or
+crashed: its counters are still printed), 2 (bad parameters: one line on stderr).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import traceback
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.middleware import use_middleware_profile
+
+__all__ = ["STATS_PREFIX", "NodeProcess", "install_stop_handlers", "print_stats", "run_node"]
+
+STATS_PREFIX = "NEURO_MRAC_STATS "
+
+
+class NodeProcess(Protocol):
+    """What :func:`run_node` runs: a node that spins until stopped, then finishes."""
+
+    failure: str | None
+
+    def spin(self) -> None:
+        """Spin until the run ends or a stop is requested."""
+
+    def request_stop(self) -> None:
+        """Stop spinning (called from a signal handler)."""
+
+    def finish(self) -> None:
+        """After spinning: complete the node's work, print its stats line, destroy it."""
+
+
+def print_stats(stats: dict[str, Any]) -> None:
+    """The one ``NEURO_MRAC_STATS {json}`` line of a process, on stdout."""
+    print(STATS_PREFIX + json.dumps(stats, sort_keys=True), flush=True)
+
+
+def install_stop_handlers(ref: list[NodeProcess | None]) -> None:
+    """SIGINT/SIGTERM stop the spin loop of ``ref[0]`` (before it exists: KeyboardInterrupt)."""
+    def handler(signum: int, frame: Any) -> None:
+        node = ref[0]
+        if node is not None:
+            node.request_stop()
+        else:
+            raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None = None,
+             *, middleware_profile: bool = True) -> int:
+    """Init rclpy, ``build()`` the node, spin it, finish it; return the exit code.
+
+    ``middleware_profile``: run with the loop's Fast DDS profile
+    (:func:`~neuro_mrac.nodes.middleware.use_middleware_profile`).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    ref: list[NodeProcess | None] = [None]
+    install_stop_handlers(ref)
+    try:
+        if middleware_profile:
+            use_middleware_profile()
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            try:
+                node = build()
+            except UsageError as exc:
+                print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+                return 2
+            ref[0] = node
+            return _spin_and_finish(node, ExternalShutdownException)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0   # stopped before the node existed
+
+
+def _spin_and_finish(node: NodeProcess, external_shutdown: type[Exception]) -> int:
+    code = 0
+    try:
+        node.spin()
+        code = 1 if node.failure else 0
+    except (KeyboardInterrupt, external_shutdown):
+        code = 0
+    except Exception as exc:  # a crash still reports its counters
+        node.failure = f"{type(exc).__name__}: {exc}"
+        traceback.print_exc()
+        code = 1
+    finally:
+        node.finish()
+    return code
