@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from neuro_mrac import topics
+from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.wire import Codec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -213,16 +214,6 @@ def status_bytes(text: str) -> bytes:
 
 # ------------------------------------------------------------------------ ROS processes
 
-def _qos(spec: dict):
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(
-        reliability=ReliabilityPolicy.RELIABLE if spec["reliability"] == "reliable"
-        else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if spec["durability"] == "transient_local"
-        else DurabilityPolicy.VOLATILE,
-        history=HistoryPolicy.KEEP_LAST, depth=int(spec["depth"]))
-
-
 def publish_main(argv: list[str]) -> int:
     """Publish ``--samples`` samples at ``--rate`` samples/s; log what was sent when."""
     p = argparse.ArgumentParser(prog="make_sample_bag.py publish")
@@ -249,7 +240,7 @@ def publish_main(argv: list[str]) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     node = rclpy.create_node("synthetic_graph")
     names = a.topics or [t.name for t in topics.DATA_TOPICS]
-    qos = _qos(topics.LOOP_QOS)
+    qos = qos_profile(topics.LOOP_QOS)
     pubs = {n: node.create_publisher(Float64MultiArray, n, qos) for n in names}
     status = node.create_publisher(String, topics.GRAPH_STATUS, qos) if a.status else None
     waiting = list(pubs.values()) + ([status] if status else [])
@@ -303,11 +294,11 @@ def stub_identifier_main(argv: list[str]) -> int:
 
     rclpy.init()
     node = rclpy.create_node("identifier")
-    qos = _qos(topics.LOOP_QOS)
+    qos = qos_profile(topics.LOOP_QOS)
     learner = Learner()
     y_codec = Codec.of(topics.PLANT_OUTPUT.fields)
     pub = node.create_publisher(Float64MultiArray, topics.IDENTIFIER_WEIGHTS.name, qos)
-    ready_pub = node.create_publisher(String, topics.GRAPH_READY, _qos(topics.READY_QOS))
+    ready_pub = node.create_publisher(String, topics.GRAPH_READY, qos_profile(topics.READY_QOS))
     state = {"next": 0, "published": 0, "ready": False}
 
     def on_output(raw: bytes) -> None:

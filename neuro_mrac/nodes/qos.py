@@ -3,9 +3,9 @@
 ``topics.LOOP_QOS`` and ``topics.READY_QOS`` are plain dicts (reliability,
 durability, history, depth); :func:`qos_profile` is the one place they become
 an rclpy ``QoSProfile``. A bag stores QoS in rosbag2's metadata form
-(``bag.writer.qos_profile_dict``): :func:`offered_qos` writes what discovery
-shows a topic's publishers offer in that form, and :func:`qos_from_metadata`
-reads a recorded profile back into a spec the contract knows.
+(``bag.writer.qos_profile_dict``, written by the recorder from what discovery
+shows a topic's publishers offer): :func:`qos_from_metadata` reads a recorded
+profile back into a spec the contract knows, for the replay.
 """
 
 from __future__ import annotations
@@ -14,9 +14,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from neuro_mrac import topics
-from neuro_mrac.bag.writer import qos_profile_dict
 
-__all__ = ["POLICIES", "offered_qos", "qos_from_metadata", "qos_profile"]
+__all__ = ["POLICIES", "qos_from_metadata", "qos_profile"]
 
 # The values a contract spec may take, per policy: rclpy's policy names, lower case.
 POLICIES = {
@@ -54,27 +53,3 @@ def qos_from_metadata(profiles: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             spec[policy] = recorded[policy]
     spec["depth"] = int(recorded.get("depth") or 0) or topics.LOOP_QOS["depth"]
     return spec
-
-
-def _policy_name(value: Any) -> str:
-    return getattr(value, "name", str(value)).lower()
-
-
-def _ns(duration: Any) -> int:
-    return int(getattr(duration, "nanoseconds", 0))
-
-
-def offered_qos(endpoint_infos: Sequence[Any]) -> list[dict[str, Any]]:
-    """rosbag2-style QoS dicts of the publishers found on a topic (rclpy endpoint infos)."""
-    out = []
-    for info in endpoint_infos:
-        q = info.qos_profile
-        spec = {"reliability": _policy_name(q.reliability),
-                "durability": _policy_name(q.durability),
-                "history": _policy_name(q.history), "depth": int(q.depth)}
-        out.append(qos_profile_dict(
-            spec, deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
-            liveliness=_policy_name(q.liveliness),
-            liveliness_lease_duration_ns=_ns(q.liveliness_lease_duration),
-            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
-    return out

@@ -39,15 +39,39 @@ from neuro_mrac import topics
 from neuro_mrac.bag.writer import BagWriter, qos_profile_dict
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.process import print_stats, run_node
-from neuro_mrac.nodes.qos import offered_qos, qos_profile
+from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.spinner import READY_POLL_S, Schedule, WaitSetSpinner, spin_with
 
-__all__ = ["NODE_NAME", "Recorder", "main", "run"]
+__all__ = ["NODE_NAME", "Recorder", "main", "offered_qos", "run"]
 
 NODE_NAME = "recorder"
 WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are seen this fast
 DRAIN_IDLE_S = 0.2
 DRAIN_MAX_S = 2.0
+
+
+def _policy_name(value: Any) -> str:
+    return getattr(value, "name", str(value)).lower()
+
+
+def _ns(duration: Any) -> int:
+    return int(getattr(duration, "nanoseconds", 0))
+
+
+def offered_qos(endpoint_infos: Sequence[Any]) -> list[dict[str, Any]]:
+    """rosbag2-style QoS dicts of the publishers found on a topic (rclpy endpoint infos)."""
+    out = []
+    for info in endpoint_infos:
+        q = info.qos_profile
+        spec = {"reliability": _policy_name(q.reliability),
+                "durability": _policy_name(q.durability),
+                "history": _policy_name(q.history), "depth": int(q.depth)}
+        out.append(qos_profile_dict(
+            spec, deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
+            liveliness=_policy_name(q.liveliness),
+            liveliness_lease_duration_ns=_ns(q.liveliness_lease_duration),
+            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+    return out
 
 
 class Recorder:
