@@ -85,17 +85,19 @@ def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None
                 print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
                 return 2
             ref[0] = node
-            return _spin_and_finish(node, ExternalShutdownException)
+            return _spin_and_finish(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0   # stopped before the node existed
 
 
-def _spin_and_finish(node: NodeProcess, external_shutdown: type[Exception]) -> int:
+def _spin_and_finish(node: NodeProcess) -> int:
+    from rclpy.executors import ExternalShutdownException
+
     code = 0
     try:
         node.spin()
         code = 1 if node.failure else 0
-    except (KeyboardInterrupt, external_shutdown):
+    except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except Exception as exc:  # a crash still reports its counters
         node.failure = f"{type(exc).__name__}: {exc}"
