@@ -29,12 +29,10 @@ PRIVATE_IMPORTS = {
 LOCAL_IMPORTS = {
     "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
     "neuro_mrac.core.config": "plants, augmented and reference import config (a cycle in core/)",
-    "neuro_mrac.nodes.common": "to be moved with the split",
 }
 
 # module -> why it is longer than MAX_LINES.
 LONG_MODULES = {
-    "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
     "neuro_mrac/core/config.py": "to be split: SCHEMA apart from loading and validation",
 }
 
@@ -118,7 +116,7 @@ def test_the_graph_is_read():
     assert {"core", "nodes", "bag"} <= {unit(m) for m in MODULES}
     assert any(t == "neuro_mrac.core.config" for t, _ in EDGES["neuro_mrac.core.loop"])
     assert any(t == "neuro_mrac.bag.writer" for t, _ in EDGES["neuro_mrac.nodes.recorder"])
-    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.common"])
+    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.loop_node"])
     # subpackages split by concern are read module by module
     assert any(t == "neuro_mrac.orchestrator.domains"
                for t, _ in EDGES["neuro_mrac.plant_contract.cli"])

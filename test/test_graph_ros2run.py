@@ -9,7 +9,7 @@ import pytest
 from conftest import ros_env
 
 from neuro_mrac import registry
-from neuro_mrac.nodes import common
+from neuro_mrac.nodes.process import STATS_PREFIX
 
 EXES = tuple(registry.EXECUTABLES)
 LOOP = registry.LOOP_NODES
@@ -75,5 +75,5 @@ def test_installed_node_spins_and_reports_on_sigint(domain, tmp_path):
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
-    stats = [ln for ln in out.splitlines() if ln.startswith(common.STATS_PREFIX)]
+    stats = [ln for ln in out.splitlines() if ln.startswith(STATS_PREFIX)]
     assert len(stats) == 1 and '"node": "identifier"' in stats[0]

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from neuro_mrac import registry, topics
-from neuro_mrac.nodes.common import STATS_PREFIX
+from neuro_mrac.nodes.process import STATS_PREFIX
 from neuro_mrac.orchestrator.shm import clean_shm, shm_files_of
 
 __all__ = ["Child", "DEATH_STOP_S", "FAILURE_STOP_ORDER", "NORMAL_STOP_S", "STOP_ORDER",

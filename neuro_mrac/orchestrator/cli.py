@@ -14,7 +14,7 @@ import sys
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.common import PLUMBING_PARAMS
+from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
 from neuro_mrac.orchestrator.calibration import check_sustainable
 from neuro_mrac.orchestrator.domains import DOMAIN_RANGE
 from neuro_mrac.orchestrator.plan import DEFAULT_RT_PRIORITY, GraphPlan

@@ -22,7 +22,7 @@ def expected_links(plan: GraphPlan, supervisor: Supervisor) -> dict[str, tuple[i
     """Per loop topic: subscribers its publisher must match, started nodes not seen.
 
     The count is at least those that were started, and every subscription discovery shows
-    on the topic (``nodes.common.discovered_subscribers``: a foreign subscriber
+    on the topic (``nodes.discovery.discovered_subscribers``: a foreign subscriber
     must not stand in for a graph node, or sample 0 never reaches that node).
     """
     subs = set(plan.graph)

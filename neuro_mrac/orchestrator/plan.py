@@ -17,7 +17,7 @@ from typing import Any
 
 from neuro_mrac import registry, topics
 from neuro_mrac.core.config import Config
-from neuro_mrac.nodes.common import PLUMBING_PARAMS
+from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
 from neuro_mrac.orchestrator.children import niceness_of, rt_permitted
 from neuro_mrac.orchestrator.domains import apply_discovery
 from neuro_mrac.orchestrator.lookup import executable

@@ -16,7 +16,8 @@ import threading
 from typing import Any
 
 from neuro_mrac import topics
-from neuro_mrac.nodes.common import discovered_subscribers, qos_profile
+from neuro_mrac.nodes.discovery import discovered_subscribers
+from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.orchestrator.capture import CAPTURE_TOPICS, LiveCapture
 
 __all__ = ["ROS_SHUTDOWN_S", "Supervisor"]

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from neuro_mrac import registry, topics
-from neuro_mrac.nodes.common import qos_profile
+from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.wire import Codec, WireError, parse
 
 __all__ = ["OUTPUT_SUBSCRIBERS", "Output", "Probe", "nan_command", "short_command"]
