@@ -28,17 +28,10 @@ PRIVATE_IMPORTS = {
 # module -> why it imports a module of the package inside a function, not at its top.
 LOCAL_IMPORTS = {
     "neuro_mrac.core.kernel": "the compiled extension is optional (numpy reference without it)",
-    "neuro_mrac.nodes.common": "to be moved with the split",
-    "neuro_mrac.orchestrator": "to be moved with the split",
-    "neuro_mrac.plant_contract": "to be moved with the split",
 }
 
 # module -> why it is longer than MAX_LINES.
-LONG_MODULES = {
-    "neuro_mrac/orchestrator.py": "to be split: CLI, domain locks, processes, capture, summary",
-    "neuro_mrac/nodes/common.py": "to be split: QoS, parameters, LoopNode, spinner, main",
-    "neuro_mrac/plant_contract.py": "to be split: the checks apart from their runner",
-}
+LONG_MODULES: dict[str, str] = {}
 
 
 def module_name(path: Path) -> str:
@@ -120,7 +113,10 @@ def test_the_graph_is_read():
     assert {"core", "nodes", "bag"} <= {unit(m) for m in MODULES}
     assert any(t == "neuro_mrac.core.config" for t, _ in EDGES["neuro_mrac.core.loop"])
     assert any(t == "neuro_mrac.bag.writer" for t, _ in EDGES["neuro_mrac.nodes.recorder"])
-    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.common"])
+    assert any(t == "rclpy" for t, _ in EDGES["neuro_mrac.nodes.loop_node"])
+    # subpackages split by concern are read module by module
+    assert any(t == "neuro_mrac.orchestrator.domains"
+               for t, _ in EDGES["neuro_mrac.plant_contract.cli"])
 
 
 @pytest.mark.parametrize("layer, forbidden", [
@@ -207,13 +203,20 @@ def test_package_imports_sit_at_module_top():
 
 
 def public_face(path: Path) -> tuple[list[str] | None, set[str]]:
-    """A module's ``__all__`` (None without one) and the names it defines at top level."""
+    """A module's ``__all__`` (None without one) and the names it defines at top level.
+
+    A package's ``__init__.py`` defines what it re-exports too: the names it imports
+    at its top from the package's own modules.
+    """
     tree = ast.parse(path.read_text(), str(path))
     names, exported = set(), None
     for node in ast.walk(tree):
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) \
                 and node in tree.body:
             names.add(node.name)
+        elif isinstance(node, ast.ImportFrom) and node in tree.body \
+                and path.name == "__init__.py" and (node.module or "").startswith(NAME):
+            names.update(a.asname or a.name for a in node.names)
         elif isinstance(node, ast.Assign | ast.AnnAssign) and node in tree.body:
             for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
                 if isinstance(t, ast.Name):
@@ -237,3 +240,10 @@ def test_a_modules_public_face_is_what_others_use():
                         "not in its __all__" for a in node.names
                         if a.name not in faces[node.module][0]]
     assert not bad, "\n".join(bad)
+
+
+def test_check_plant_takes_only_the_domain_lock_from_the_orchestrator():
+    """plant_contract imports orchestrator.domains and nothing else of the orchestrator."""
+    used = {t for m, edges in EDGES.items() if unit(m) == "plant_contract"
+            for t, _ in edges if t.startswith(NAME + ".") and unit(t) == "orchestrator"}
+    assert used == {"neuro_mrac.orchestrator.domains"}, used

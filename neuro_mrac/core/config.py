@@ -24,6 +24,7 @@ import yaml
 from neuro_mrac.core.augmented import AugmentedOutput
 from neuro_mrac.core.plants import check_lti
 from neuro_mrac.core.reference import ReferenceModel
+from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.core.schema import CONFIG_FACTS, SCHEMA, SHARED, ConfigError, Param
 
 __all__ = [
@@ -197,7 +198,7 @@ class Config:
     def samples(self) -> int:
         """Number of plant samples in the run: y(0) .. y(N-1)."""
         e = self.experiment
-        return max(1, int(round(e["duration"] / e["sample_time"])))
+        return samples_in_run(e)
 
 
 def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
