@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from neuro_mrac.core import config as core_config
+from neuro_mrac.core.config import did_you_mean, resolve
+from neuro_mrac.core.schema import SCHEMA, SHARED
 from neuro_mrac.errors import UsageError
 
 __all__ = ["PLUMBING_PARAMS", "declare_parameters", "descriptor", "given_value"]
@@ -67,7 +68,7 @@ def declare_parameters(node: Any, name: str) -> dict[str, Any]:
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.exceptions import InvalidParameterValueException
 
-    declared = core_config.SCHEMA.get(name, {})
+    declared = SCHEMA.get(name, {})
     for pname, param in declared.items():
         try:
             node.declare_parameter(pname, param.default, descriptor(pname, param))
@@ -78,15 +79,15 @@ def declare_parameters(node: Any, name: str) -> dict[str, Any]:
                                ParameterDescriptor(description=doc, dynamic_typing=True))
     known = set(declared) | set(PLUMBING_PARAMS) | RCLPY_PARAMS
     # `/**` hands every shared key to every node; a node ignores those it does not use.
-    known |= set(core_config.SHARED)
+    known |= set(SHARED)
     unknown = sorted(set(node._parameter_overrides) - known)
     if unknown:
         raise UsageError(f"{name}: unknown parameter {unknown[0]!r}"
-                         f"{core_config.did_you_mean(unknown[0], declared)}")
+                         f"{did_you_mean(unknown[0], declared)}")
     values = {}
     for pname in declared:
         value = node.get_parameter(pname).value
         if value is not None and not isinstance(value, str | bool | int | float):
             value = list(value)  # array parameters come back as array.array
         values[pname] = value
-    return core_config.resolve(name, values)
+    return resolve(name, values)
