@@ -47,13 +47,17 @@ def rig_config(tmp_path: Path, base: Path, name: str = "rig", **changes: Any) ->
 
 
 class RigSim:
-    """``neuro-mrac rig-sim CONFIG --modbus 127.0.0.1:PORT`` (or ``--serial pty``)."""
+    """``neuro-mrac rig-sim CONFIG --modbus 127.0.0.1:PORT`` (or ``--serial pty``, or
+    ``--modbus-rtu pty`` with ``rtu``); ``pty_link`` names the driver's pty."""
 
     def __init__(self, config: Path, tmp_path: Path, modbus_port: int | None = None,
-                 faults: tuple[str, ...] = (), comm_watchdog: float = 0.5) -> None:
+                 faults: tuple[str, ...] = (), comm_watchdog: float = 0.5, rtu: bool = False,
+                 pty_link: Path | None = None) -> None:
         self.state_path = tmp_path / f"rig-state-{time.monotonic_ns()}.json"
         where = (["--modbus", f"127.0.0.1:{modbus_port}"] if modbus_port is not None
-                 else ["--serial", "pty"])
+                 else ["--modbus-rtu" if rtu else "--serial", "pty"])
+        if pty_link is not None:
+            where += ["--pty-link", str(pty_link)]
         cmd = [sys.executable, "-m", "neuro_mrac.cli", "rig-sim", str(config), *where,
                "--state", str(self.state_path), "--comm-watchdog", str(comm_watchdog)]
         for f in faults:
@@ -69,7 +73,7 @@ class RigSim:
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise AssertionError(f"rig-sim did not start: {self.proc.stderr.read()}")
             time.sleep(0.02)
-        m = re.search(r"on (/dev/pts/\d+)", self.lines[0])
+        m = re.search(r" on (/\S+),", self.lines[0])
         self.device = m.group(1) if m else None
         while not self.state_path.exists():
             time.sleep(0.01)

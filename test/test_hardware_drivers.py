@@ -1,5 +1,6 @@
-"""Drivers against the real protocol stacks: the rig simulator's pymodbus server on
-loopback, and a pty pair for the serial line. No ROS here."""
+"""Drivers against the real protocol stacks: the rig simulator's pymodbus servers (TCP on
+loopback, RTU over a null-modem pair of ptys), and a pty pair for the serial line. No
+ROS here."""
 
 from __future__ import annotations
 
@@ -74,7 +75,7 @@ def test_driver_names_resolve_and_a_bad_one_is_refused():
 
 def _modbus_params(port: int, **extra) -> dict:
     p = load_config(MODBUS).params("plant_hw")
-    p.update(modbus_port=port, io_timeout=0.1, **extra)
+    p.update({"modbus_port": port, "io_timeout": 0.1, **extra})
     return p
 
 
@@ -118,6 +119,52 @@ def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
         with pytest.raises(DeviceError):
             d.read()
         d.connect()                                                 # the server listens on
+        assert math.isfinite(d.read()[0])
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
+    """the driver in rtu mode reads and writes the map through pymodbus's serial server."""
+    link = tmp_path / "ttyRIG"
+    rig = RigSim(MODBUS, tmp_path, rtu=True, pty_link=link, comm_watchdog=0)
+    assert rig.device == str(link)
+    d = load_driver("modbus")
+    try:
+        d.open(_modbus_params(0, modbus_transport="rtu", serial_device=str(link),
+                              io_timeout=0.2))
+        assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
+        d.write(np.array([-2.0]))                                   # drain: AC pump coil
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
+        d.write(np.array([3.0]))                                    # fill: DC pump volts
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
+        level = d.read()[0]
+        time.sleep(0.3)
+        assert d.read()[0] > level                                  # the pump fills the tank
+        d.write_safe()
+        time.sleep(0.12)
+        s = rig.state()
+        assert s["safe"] and s["actuators"] == s["safe_state"]
+        rig.send("nan")
+        time.sleep(0.1)
+        with pytest.raises(DeviceError, match="reads nan"):
+            d.read()
+        rig.send("clear")
+        rig.send("mute")                                            # the unit stops answering
+        time.sleep(0.1)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceError, match="input register 0 .level."):
+            d.read()
+        assert 0.19 <= time.monotonic() - t0 < 1.0                  # io_timeout 0.2 s
+        rig.send("clear")
+        rig.send("drop")                     # unplugged, and a new pty under the same name
+        time.sleep(0.2)
+        with pytest.raises(DeviceError):
+            d.read()
+        d.connect()
         assert math.isfinite(d.read()[0])
     finally:
         d.close()

@@ -8,16 +8,24 @@ and serves it
 * over Modbus TCP (``--modbus HOST:PORT``, a pymodbus server) with the register map
   of the config's ``plant_hw`` section (``outputs``: y encoded into its input or
   holding registers; ``inputs``: the holding registers and coils the driver writes,
-  read back into u as ``neuro_mrac.hardware.registers.command_of`` says), or
+  read back into u as ``neuro_mrac.hardware.registers.command_of`` says),
+* over Modbus RTU (``--modbus-rtu DEVICE``, a pymodbus serial server, same map), where
+  ``--modbus-rtu pty`` makes a null-modem pair of ptys (the server on one end, the
+  other end's path printed for the driver), or
 * over a serial line (``--serial DEVICE``, or ``--serial pty`` to create a pty pair and
   print the slave's path) with the ASCII line protocol of the ``plant_hw`` section.
+
+A pty the simulator made can be given a stable name (``--pty-link PATH``, a symlink to
+it, as udev names a USB adapter), so that the serial ``drop`` fault can unplug it (close
+the pty: the driver's next transaction fails) and plug a new one in under the same name.
 
 Like an I/O module it has a communication watchdog (``--comm-watchdog``): no request
 served for that long puts its actuators in their safe state. Faults can be injected,
 from stdin (one word a line) or scheduled with ``--fault KIND@T[+D]`` (T seconds after
 the first request, for D seconds): ``mute`` (stop answering), ``nan`` and ``range``
 (outputs read NaN or far out of range), ``garbage`` (serial: malformed lines), ``drop``
-(Modbus: close every client connection), ``clear``. ``--state FILE`` keeps a JSON
+(Modbus TCP: close every client connection; a pty: unplug it, and plug a new one in at
+once, or after D s), ``clear``. ``--state FILE`` keeps a JSON
 snapshot (what the actuators last received and when, the faults injected, the level),
 rewritten every 50 ms and at exit, so a test can prove the pumps are off.
 """
@@ -60,8 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "section is the plant, the plant_hw section the protocol")
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--modbus", metavar="HOST:PORT", help="serve Modbus TCP here")
+    where.add_argument("--modbus-rtu", metavar="DEVICE", help="serve Modbus RTU on DEVICE "
+                       "('pty': a null-modem pty pair; prints the device to connect to)")
     where.add_argument("--serial", metavar="DEVICE", help="serve the line protocol on DEVICE "
                        "('pty': create a pty pair and print the device to connect to)")
+    parser.add_argument("--pty-link", metavar="PATH", help="with 'pty': also name the "
+                        "driver's pty PATH (a symlink, repointed when a drop plugs a new one)")
     parser.add_argument("--comm-watchdog", type=float, default=0.5, metavar="S",
                         help="no request for S seconds -> actuators safe (0: off; default 0.5)")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND@T[+D]",
@@ -114,7 +126,8 @@ class Rig:
         self.safe_since: float | None = None   # when the actuators last entered the safe state
         self.steps = 0
         self.stop = threading.Event()
-        self.drop_hook: Any = None
+        self.drop_hook: Any = None     # the drop fault: close the link
+        self.replug_hook: Any = None   # a pty's: a new one under the same name
 
     # ------------------------------------------------------------ protocol side
     def served(self) -> None:
@@ -158,13 +171,15 @@ class Rig:
         self.events.append({"t": time.monotonic(), "event": kind, **extra})
         print(f"rig-sim: {kind}", flush=True)
 
-    def inject(self, kind: str) -> None:
-        """Apply one fault (or clear them)."""
+    def inject(self, kind: str, replug: bool = True) -> None:
+        """Apply one fault (or clear them); a pty's ``drop`` plugs a new one in if ``replug``."""
         if kind == "clear":
             self.faults.clear()
-        elif kind == "drop":
-            if self.drop_hook is not None:
+        elif kind in ("drop", "replug"):
+            if kind == "drop" and self.drop_hook is not None:
                 self.drop_hook()
+            if replug and self.replug_hook is not None:
+                self.replug_hook()
         else:
             self.faults.add(kind)
         self.event(kind)
@@ -176,14 +191,16 @@ class Rig:
                 time.sleep(0.005)
             plan = []
             for kind, t, dur in faults:
-                plan.append((t, kind))
+                # a timed drop of a pty stays unplugged for D s
+                plan.append((t, kind, dur is None))
                 if dur is not None:
-                    plan.append((t + dur, "clear" if kind != "drop" else "noop"))
-            for t, kind in sorted(plan):
+                    plan.append((t + dur, "clear" if kind != "drop" else "replug", True))
+            for t, kind, replug in sorted(plan):
                 while not self.stop.is_set() and time.monotonic() < self.first_request_t + t:
                     time.sleep(0.001)
-                if kind != "noop" and not self.stop.is_set():
-                    self.inject(kind)
+                if self.stop.is_set():
+                    break
+                self.inject(kind, replug=replug)
         threading.Thread(target=run, daemon=True, name="faults").start()
 
     # ------------------------------------------------------------ physics
@@ -238,15 +255,92 @@ class Rig:
         os.replace(tmp, self.state_path)
 
 
+# --------------------------------------------------------------------------- ptys
+
+class Pty:
+    """A pty pair the simulator serves on: the master here, the slave for the driver.
+
+    ``link`` (optional) is a symlink naming the slave, repointed by :meth:`plug`, so a
+    driver reopening that name after :meth:`unplug` finds the new pty.
+    """
+
+    def __init__(self, link: str | None = None) -> None:
+        self.link = link
+        self.master: int | None = None
+        self.slave: int | None = None
+        self.plug()
+
+    @property
+    def path(self) -> str:
+        """What the driver opens: the link, or the slave's device."""
+        return self.link or os.ttyname(self.slave)
+
+    def plug(self) -> None:
+        """A new pty pair (raw), named by the link."""
+        import tty
+        if self.master is not None:
+            return
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        if self.link:
+            tmp = f"{self.link}.new"
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            os.symlink(os.ttyname(slave), tmp)
+            os.replace(tmp, self.link)
+        # the slave stays open here too: a pty whose slave nobody holds reads EIO
+        self.master, self.slave = master, slave
+
+    def unplug(self) -> None:
+        """Close the pair: the driver's open slave hangs up (its reads and writes fail)."""
+        master, slave, self.master, self.slave = self.master, self.slave, None, None
+        for fd in (slave, master):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+
+    def read(self, timeout: float) -> bytes | None:
+        """What the driver sent (b"" if nothing within timeout; None while unplugged)."""
+        fd = self.master
+        if fd is None:
+            time.sleep(timeout)
+            return None
+        try:
+            ready, _, _ = select.select([fd], [], [], timeout)
+            return os.read(fd, 4096) if ready else b""
+        except (OSError, ValueError):    # unplugged meanwhile, or no driver on the slave
+            time.sleep(0.01)
+            return None
+
+    def write(self, data: bytes) -> None:
+        """Send to the driver (lost while unplugged)."""
+        fd = self.master
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.write(fd, data)
+
+
+def null_modem(server_side: Pty, driver_side: Pty, stop: threading.Event) -> None:
+    """Relay bytes between two ptys' masters in both directions, as a null-modem cable."""
+    def relay(src: Pty, dst: Pty) -> None:
+        while not stop.is_set():
+            data = src.read(0.05)
+            if data:
+                dst.write(data)
+    for src, dst in ((server_side, driver_side), (driver_side, server_side)):
+        threading.Thread(target=relay, args=(src, dst), daemon=True, name="null-modem").start()
+
+
 # --------------------------------------------------------------------------- Modbus
 
-def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> None:
-    """Serve the rig over Modbus TCP until stopped."""
+def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespace) -> None:
+    """Serve the rig over Modbus TCP at ``(host, port)``, or RTU on a device, until stopped."""
     from pymodbus.constants import ExcCodes
     from pymodbus.datastore import ModbusServerContext
     from pymodbus.datastore.context import ModbusBaseDeviceContext
     from pymodbus.exceptions import NoSuchIdException
-    from pymodbus.server import ModbusTcpServer
+    from pymodbus.framer import FramerType
+    from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 
     p = config.params("plant_hw")
     outs, ins = parse_map(p["outputs"], p["inputs"], (p["u_min"], p["u_max"]))
@@ -316,8 +410,24 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
     holder: dict[str, Any] = {}
     up = threading.Event()
 
+    if isinstance(where, tuple):
+        label = f"Modbus TCP at {where[0]}:{where[1]}"
+    else:
+        cable: Pty | None = None
+        if where == "pty":
+            server_end, cable = Pty(), Pty(args.pty_link)
+            null_modem(server_end, cable, rig.stop)
+            where = os.ttyname(server_end.slave)
+            rig.drop_hook, rig.replug_hook = cable.unplug, cable.plug
+        label = f"Modbus RTU on {cable.path if cable else where}"
+
     async def start() -> None:
-        server = ModbusTcpServer(context, address=(host, port), ignore_missing_devices=True)
+        if isinstance(where, tuple):
+            server: Any = ModbusTcpServer(context, address=where, ignore_missing_devices=True)
+        else:
+            server = ModbusSerialServer(context, framer=FramerType.RTU, port=where,
+                                        baudrate=int(p["serial_baudrate"]),
+                                        ignore_missing_devices=True)
         holder["server"] = server
         try:
             await server.serve_forever(background=True)
@@ -334,7 +444,8 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
             for conn in list(holder["server"].active_connections.values()):
                 conn.close()
         loop.call_soon_threadsafe(close_all)
-    rig.drop_hook = drop
+    if isinstance(where, tuple):
+        rig.drop_hook = drop
 
     def serve() -> None:
         asyncio.set_event_loop(loop)
@@ -343,10 +454,9 @@ def modbus_rig(config: Any, host: str, port: int, args: argparse.Namespace) -> N
     up.wait(10.0)
     if "error" in holder or "server" not in holder:
         exc = holder.get("error")
-        raise UsageError(f"--modbus {host}:{port}: cannot listen: "
-                         f"{getattr(exc, 'strerror', None) or exc}")
-    print(f"rig-sim: {rig.model} over Modbus TCP at {host}:{port}, units "
-          f"{sorted(devices)}, Ts {rig.ts:g} s", flush=True)
+        raise UsageError(f"{label}: cannot serve: {getattr(exc, 'strerror', None) or exc}")
+    print(f"rig-sim: {rig.model} over {label}, units {sorted(devices)}, Ts {rig.ts:g} s",
+          flush=True)
     run_rig(rig, args)
     with contextlib.suppress(Exception):
         asyncio.run_coroutine_threadsafe(holder["server"].shutdown(), loop).result(2.0)
@@ -367,12 +477,12 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
     safe = {"u": float(p["safe_command"])}
     rig = Rig(config, safe, safe, lambda a: a["u"], args.comm_watchdog, args.state)
     if device == "pty":
-        import tty
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        device_path = os.ttyname(slave)
-        fd = master
+        port: Pty | None = Pty(args.pty_link)
+        rig.drop_hook, rig.replug_hook = port.unplug, port.plug
+        device_path = port.path
+        fd = -1
     else:
+        port = None
         fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
         device_path = device
     print(f"rig-sim: {rig.model} over the serial line protocol on {device_path}, "
@@ -400,23 +510,32 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
             return ack.encode() + term
         return b"ERR" + term
 
+    def receive() -> bytes | None:
+        if port is not None:
+            return port.read(0.05)
+        ready, _, _ = select.select([fd], [], [], 0.05)
+        try:
+            return os.read(fd, 4096) if ready else b""
+        except OSError:
+            time.sleep(0.01)     # the other end closed the device: wait for a new one
+            return None
+
     def serve() -> None:
         buf = b""
         while not rig.stop.is_set():
-            ready, _, _ = select.select([fd], [], [], 0.05)
-            if not ready:
-                continue
-            try:
-                chunk = os.read(fd, 4096)
-            except OSError:
-                time.sleep(0.01)     # the other end closed the pty: wait for a new one
+            chunk = receive()
+            if chunk is None:
+                buf = b""        # unplugged: what was half sent is gone
                 continue
             buf += chunk
             while term in buf:
                 line, buf = buf.split(term, 1)
                 out = answer(line)
                 if out:
-                    os.write(fd, out)
+                    if port is not None:
+                        port.write(out)
+                    else:
+                        os.write(fd, out)
     threading.Thread(target=serve, daemon=True, name="serial").start()
     run_rig(rig, args)
 
@@ -460,17 +579,23 @@ def main(args: argparse.Namespace) -> int:
         parse_fault(f)
     if args.state:
         Path(args.state).parent.mkdir(parents=True, exist_ok=True)
+    if args.pty_link and "pty" not in (args.modbus_rtu, args.serial):
+        raise UsageError("--pty-link names a pty the simulator makes: use it with "
+                         "--serial pty or --modbus-rtu pty")
     if args.modbus:
         host, sep, port = args.modbus.rpartition(":")
         if not sep or not port.isdigit() or not 0 < int(port) < 65536:
             raise UsageError(f"--modbus {args.modbus!r}: expected HOST:PORT")
-        try:
-            modbus_rig(config, host or "127.0.0.1", int(port), args)
-        except OSError as exc:
-            raise UsageError(f"--modbus {args.modbus}: {exc.strerror or exc}") from None
-    else:
-        try:
+        where: tuple[str, int] | str = (host or "127.0.0.1", int(port))
+        what = f"--modbus {args.modbus}"
+    elif args.modbus_rtu:
+        where, what = args.modbus_rtu, f"--modbus-rtu {args.modbus_rtu}"
+    try:
+        if args.serial:
             serial_rig(config, args.serial, args)
-        except OSError as exc:
-            raise UsageError(f"--serial {args.serial}: {exc.strerror or exc}") from None
+        else:
+            modbus_rig(config, where, args)
+    except OSError as exc:
+        what = f"--serial {args.serial}" if args.serial else what
+        raise UsageError(f"{what}: {exc.strerror or exc}") from None
     return 0
