@@ -132,8 +132,9 @@ def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
     assert rig.device == str(link)
     d = load_driver("modbus")
     try:
+        # io_timeout with slack: the relay between the ptys is two threads of rig-sim
         d.open(_modbus_params(0, modbus_transport="rtu", serial_device=str(link),
-                              io_timeout=0.2))
+                              io_timeout=1.0))
         assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
         d.write(np.array([-2.0]))                                   # drain: AC pump coil
         time.sleep(0.12)
@@ -158,7 +159,7 @@ def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
         t0 = time.monotonic()
         with pytest.raises(DeviceError, match="input register 0 .level."):
             d.read()
-        assert 0.19 <= time.monotonic() - t0 < 1.0                  # io_timeout 0.2 s
+        assert 0.99 <= time.monotonic() - t0 < 3.0                  # io_timeout 1 s
         rig.send("clear")
         rig.send("drop")                     # unplugged, and a new pty under the same name
         time.sleep(0.2)
@@ -203,6 +204,34 @@ def test_serial_driver_over_a_pty_counts_timeouts_and_malformed_lines(tmp_path):
         time.sleep(0.1)
         assert math.isfinite(d.read()[0])
         assert d.stats() == {"malformed_lines": 2, "timeouts": 1}
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_path):
+    """the drop fault closes the pty: one DeviceError, then connect() opens its successor."""
+    link = tmp_path / "ttyRIG"
+    rig = RigSim(SERIAL, tmp_path, comm_watchdog=0, pty_link=link)
+    d = load_driver("serial")
+    p = load_config(SERIAL).params("plant_hw")
+    p.update(serial_device=str(link), io_timeout=0.1)
+    try:
+        d.open(p)
+        before = link.resolve()
+        assert math.isfinite(d.read()[0])
+        rig.send("drop")
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceError, match="ttyRIG"):
+            d.read()
+        assert time.monotonic() - t0 < 0.05                         # no io_timeout wait
+        assert link.resolve() != before                             # a new pty, same name
+        d.connect()
+        assert d.read()[0] == pytest.approx(2.0, abs=0.5)
+        d.write(np.array([4.5]))
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"u": 4.5}
     finally:
         d.close()
         rig.stop()

@@ -38,8 +38,10 @@ def modbus_rig(tmp_path, name: str = "modbus", faults: tuple[str, ...] = (), **c
     return cfg, RigSim(cfg, tmp_path, modbus_port=port, faults=faults)
 
 
-def serial_rig(tmp_path, name: str = "serial", **changes):
-    rig = RigSim(rig_config(tmp_path, SERIAL, name + "_rig", **changes), tmp_path)
+def serial_rig(tmp_path, name: str = "serial", faults: tuple[str, ...] = (), **changes):
+    # the pty under a stable name: a drop fault plugs a new one in under it
+    rig = RigSim(rig_config(tmp_path, SERIAL, name + "_rig", **changes), tmp_path,
+                 faults=faults, pty_link=tmp_path / f"tty_{name}")
     cfg = rig_config(tmp_path, SERIAL, name, plant_hw__serial_device=rig.device, **changes)
     return cfg, rig
 
@@ -111,13 +113,16 @@ def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, driver):
 
 # --------------------------------------------------------------------------- faults
 
-def fault_run(tmp_path, domain, inject, name="fault", faults=(), **changes):
-    """Run the graph against the Modbus rig; ``inject(rig, orchestrator)`` at FAULT_AT_S.
+def fault_run(tmp_path, domain, inject, name="fault", faults=(), link="modbus", linger_s=0.0,
+              **changes):
+    """Run the graph against the rig (Modbus TCP, or ``link="serial"``); ``inject(rig,
+    orchestrator)`` at FAULT_AT_S; the rig runs on ``linger_s`` after the graph's end.
 
     Returns (exit code, summary, final rig state, the injection time, stderr).
     """
-    cfg, rig = modbus_rig(tmp_path, name, faults, glob__duration=FAULT_RUN_S,
-                          glob__sample_time=FAULT_TS, **changes)
+    cfg, rig = (modbus_rig if link == "modbus" else serial_rig)(
+        tmp_path, name, faults, glob__duration=FAULT_RUN_S, glob__sample_time=FAULT_TS,
+        **changes)
     t_fault = None
     try:
         o = Orchestrator([cfg], domain, tmp_path)
@@ -125,6 +130,7 @@ def fault_run(tmp_path, domain, inject, name="fault", faults=(), **changes):
         time.sleep(FAULT_AT_S)
         t_fault = inject(rig, o)
         rc = o.wait(60)
+        time.sleep(linger_s)
     finally:
         state = rig.stop() if rig.proc.poll() is None else rig.state()
     return rc, o.summary(), state, t_fault, o.stderr
@@ -226,6 +232,44 @@ def test_fault_connection_dropped_default_policy_fails_cleanly(domain, tmp_path)
     # reconnected for the safe state: the final write_safe reached the pumps
     report("connection dropped, default policy", detection_s=round(f["monotonic"] - t, 3),
            exit=rc, last=state["actuators"], safe=state["safe"])
+
+
+def test_fault_serial_unplugged_and_replugged_within_the_policy(domain, tmp_path):
+    """the pty closes (a USB adapter pulled) and a new one appears under the same name."""
+    rc, s, state, t, err = fault_run(
+        tmp_path, domain, lambda rig, o: (rig.send("drop"), time.monotonic())[1],
+        "serial_drop_ok", link="serial", plant_hw__reconnect_retries=3,
+        plant_hw__reconnect_backoff=0.02, plant_hw__max_missed_samples=50)
+    io = s["node_stats"]["plant_hw"]["io"]
+    f = first_fault(s)
+    assert rc == 0 and s["ok"], (s["reasons"], io, err)
+    assert 1 <= io["faults"] <= 50 and io["reconnects"] >= 1, (io, state["events"])
+    detect = f["monotonic"] - t
+    assert 0 <= detect < 0.1, f         # the next transaction on the hung-up pty
+    k = bag_complete_up_to(tmp_path, s, f["k"])
+    assert k + 1 == s["samples_expected"]
+    assert state["safe"]                # the run's end reached the new pty
+    report("serial unplugged, replugged; reconnect policy 3 x 20 ms, 50 samples",
+           detection_s=round(detect, 3), faulty_samples=io["faults"],
+           reconnects=io["reconnects"], exit=rc)
+
+
+def test_fault_serial_unplugged_default_policy_fails_cleanly(domain, tmp_path):
+    """unplugged for good: exit 1 naming the device; the rig's own watchdog stops the pumps."""
+    rc, s, state, t, err = fault_run(tmp_path, domain, lambda rig, o: time.monotonic(),
+                                     "serial_drop_fail", faults=(f"drop@{FAULT_AT_S}+30",),
+                                     link="serial", linger_s=0.6)
+    f = first_fault(s)
+    assert rc == 1 and s["failure"].startswith("plant_hw: driver serial:"), err
+    assert "\n" not in s["failure"]
+    detect = f["monotonic"] - min(e["t"] for e in state["events"] if e["event"] == "drop")
+    assert 0 <= detect < 0.1, f
+    bag_complete_up_to(tmp_path, s, f["k"])
+    # nothing reaches an unplugged device: its comm watchdog (0.5 s) switched the pumps off
+    assert state["safe"] and any(e["event"] == "comm_watchdog" for e in state["events"]), state
+    drop_t = min(e["t"] for e in state["events"] if e["event"] == "drop")
+    report("serial unplugged, default policy", detection_s=round(detect, 3), exit=rc,
+           safe_after_s=round(state["safe_since"] - drop_t, 3), failure=s["failure"])
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

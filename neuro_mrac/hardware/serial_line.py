@@ -93,6 +93,8 @@ class SerialDriver:
             raise DeviceError(f"cannot open {self.where}: {exc}") from None
 
     def _exchange(self, line: str, pattern: re.Pattern[str], what: str) -> re.Match[str]:
+        import termios
+
         import serial
         try:
             self.port.reset_input_buffer()   # a late answer to an earlier request is stale
@@ -100,6 +102,9 @@ class SerialDriver:
             raw = self.port.read_until(self.term)
         except (serial.SerialException, OSError) as exc:
             raise DeviceError(f"{what} on {self.where}: {exc}") from None
+        except termios.error as exc:         # the flush on a device that went away (EIO)
+            reason = exc.args[1] if len(exc.args) == 2 else exc
+            raise DeviceError(f"{what} on {self.where}: {reason} (device gone?)") from None
         if not raw.endswith(self.term):
             self.timeouts += 1
             raise DeviceError(f"{what} on {self.where}: no answer to {line!r} within "
