@@ -3,8 +3,9 @@
 # rig simulator serving the same register map on this machine:
 #   neuro-mrac rig-sim config/example5_modbus.yaml --modbus 127.0.0.1:15020
 #   neuro-mrac run config/example5_modbus.yaml
-# Realtime at Ts = 4 ms (what the link and the graph sustain here, doc/hardware.md); the
-# model is per sample, so the plant_sim section (the simulator's plant) is the rig's.
+# Realtime at Ts = 4 ms: the learning tracks there in process on seeds 0-9 (as at 3-10 ms);
+# whether the graph keeps within 0.5 % deadline misses depends on the host's load
+# (doc/hardware.md, Measured). The plant_sim section (the simulator's plant) is the rig's.
 /**:
   ros__parameters:
     sample_time: 0.004

@@ -3,7 +3,7 @@
 # Rehearse it with the rig simulator on a pty pair:
 #   neuro-mrac rig-sim config/example5_serial.yaml --serial pty     # prints /dev/pts/N
 #   neuro-mrac run config/example5_serial.yaml -p serial_device:=/dev/pts/N
-# Realtime at Ts = 4 ms, as config/example5_modbus.yaml.
+# Realtime at Ts = 4 ms, as config/example5_modbus.yaml (doc/hardware.md, Measured).
 /**:
   ros__parameters:
     sample_time: 0.004

@@ -79,26 +79,48 @@ def _modbus_params(port: int, **extra) -> dict:
     return p
 
 
+def _drive_the_register_map(d, rig) -> None:
+    """Read y, drive each actuator through the map, then the safe state; as the rig saw it."""
+    assert d.read()[0] == pytest.approx(2.0, abs=0.05)             # y0 of the rig, gallons
+    d.write(np.array([-2.0]))                                       # drain: AC pump coil
+    time.sleep(0.12)
+    assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
+    d.write(np.array([3.0]))                                        # fill: DC pump volts
+    time.sleep(0.12)
+    assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
+    level = d.read()[0]
+    time.sleep(0.3)
+    assert d.read()[0] > level                                      # the pump fills the tank
+    d.write_safe()
+    time.sleep(0.12)
+    s = rig.state()
+    assert s["safe"] and s["actuators"] == s["safe_state"]
+
+
+def _mute_then_drop(d, rig, io_timeout: float) -> None:
+    """A mute unit times out after io_timeout; a dropped link fails, then connect() works."""
+    rig.send("mute")
+    time.sleep(0.1)
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match="input register 0 .level."):
+        d.read()
+    assert io_timeout - 0.01 <= time.monotonic() - t0 < 3 * io_timeout + 0.2
+    rig.send("clear")
+    rig.send("drop")
+    time.sleep(0.2)
+    with pytest.raises(DeviceError):
+        d.read()
+    d.connect()
+    assert math.isfinite(d.read()[0])
+
+
 def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
     port = free_port()
     rig = RigSim(MODBUS, tmp_path, modbus_port=port, comm_watchdog=0)
     d = load_driver("modbus")
     try:
         d.open(_modbus_params(port))
-        assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
-        d.write(np.array([-2.0]))                                   # drain: AC pump coil
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
-        d.write(np.array([3.0]))                                    # fill: DC pump volts
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
-        level = d.read()[0]
-        time.sleep(0.3)
-        assert d.read()[0] > level                                  # the pump fills the tank
-        d.write_safe()
-        time.sleep(0.12)
-        s = rig.state()
-        assert s["safe"] and s["actuators"] == s["safe_state"]
+        _drive_the_register_map(d, rig)
         for fault, says in (("nan", "reads nan"), ("range", "outside [-0.5, 10.5]")):
             rig.send(fault)
             time.sleep(0.1)
@@ -107,19 +129,7 @@ def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
             rig.send("clear")
             time.sleep(0.1)
             assert math.isfinite(d.read()[0])
-        rig.send("mute")
-        time.sleep(0.1)
-        t0 = time.monotonic()
-        with pytest.raises(DeviceError, match="input register 0 .level."):
-            d.read()
-        assert 0.09 <= time.monotonic() - t0 < 0.5                  # io_timeout 0.1 s
-        rig.send("clear")
-        rig.send("drop")
-        time.sleep(0.2)
-        with pytest.raises(DeviceError):
-            d.read()
-        d.connect()                                                 # the server listens on
-        assert math.isfinite(d.read()[0])
+        _mute_then_drop(d, rig, io_timeout=0.1)        # TCP: the server listens on
     finally:
         d.close()
         rig.stop()
@@ -135,38 +145,13 @@ def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
         # io_timeout with slack: the relay between the ptys is two threads of rig-sim
         d.open(_modbus_params(0, modbus_transport="rtu", serial_device=str(link),
                               io_timeout=1.0))
-        assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
-        d.write(np.array([-2.0]))                                   # drain: AC pump coil
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
-        d.write(np.array([3.0]))                                    # fill: DC pump volts
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
-        level = d.read()[0]
-        time.sleep(0.3)
-        assert d.read()[0] > level                                  # the pump fills the tank
-        d.write_safe()
-        time.sleep(0.12)
-        s = rig.state()
-        assert s["safe"] and s["actuators"] == s["safe_state"]
+        _drive_the_register_map(d, rig)
         rig.send("nan")
         time.sleep(0.1)
         with pytest.raises(DeviceError, match="reads nan"):
             d.read()
         rig.send("clear")
-        rig.send("mute")                                            # the unit stops answering
-        time.sleep(0.1)
-        t0 = time.monotonic()
-        with pytest.raises(DeviceError, match="input register 0 .level."):
-            d.read()
-        assert 0.99 <= time.monotonic() - t0 < 3.0                  # io_timeout 1 s
-        rig.send("clear")
-        rig.send("drop")                     # unplugged, and a new pty under the same name
-        time.sleep(0.2)
-        with pytest.raises(DeviceError):
-            d.read()
-        d.connect()
-        assert math.isfinite(d.read()[0])
+        _mute_then_drop(d, rig, io_timeout=1.0)        # RTU: a new pty, same name
     finally:
         d.close()
         rig.stop()

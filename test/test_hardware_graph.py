@@ -104,10 +104,11 @@ def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, driver):
     assert io["driver"] == driver and io["faults"] == 0 and io["read"]["count"] >= n
     assert state["safe"], state["actuators"]      # the run's end left the pumps off
     assert m["settled_samples"] > 1000, m
-    # The driver path, not the learning, is what this test holds: exit code, a complete
-    # bag, every sample read and written over the real protocol, the pumps left off. The
-    # tracking and deadline figures it prints are reported in doc/hardware.md (Measured):
-    # at Ts = 4 ms the rig's learning loses the volume on some seeds, so they are not
+    # The driver path is what this test holds: exit code, a complete bag, every sample
+    # read and written over the real protocol, the pumps left off. The tracking and
+    # deadline figures it prints are reported in doc/hardware.md (Measured): in process
+    # the rig's learning tracks at Ts = 3-10 ms on seeds 0-9, but on the loaded shared
+    # host no Ts tried kept the realtime graph within 0.5 % misses, so neither is
     # asserted here.
 
 
