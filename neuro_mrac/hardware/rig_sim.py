@@ -9,15 +9,12 @@ and serves it
   of the config's ``plant_hw`` section (``outputs``: y encoded into its input or
   holding registers; ``inputs``: the holding registers and coils the driver writes,
   read back into u as ``neuro_mrac.hardware.registers.command_of`` says),
-* over Modbus RTU (``--modbus-rtu DEVICE``, a pymodbus serial server, same map), where
-  ``--modbus-rtu pty`` makes a null-modem pair of ptys (the server on one end, the
-  other end's path printed for the driver), or
+* over Modbus RTU (``--modbus-rtu DEVICE``, same map; ``pty``: a null-modem pair), or
 * over a serial line (``--serial DEVICE``, or ``--serial pty`` to create a pty pair and
   print the slave's path) with the ASCII line protocol of the ``plant_hw`` section.
 
-A pty the simulator made can be given a stable name (``--pty-link PATH``, a symlink to
-it, as udev names a USB adapter), so that the serial ``drop`` fault can unplug it (close
-the pty: the driver's next transaction fails) and plug a new one in under the same name.
+``--pty-link PATH`` names a pty it made (``neuro_mrac.hardware.pty``), so that ``drop``
+can unplug it and plug a new one in under the same name.
 
 Like an I/O module it has a communication watchdog (``--comm-watchdog``): no request
 served for that long puts its actuators in their safe state. Faults can be injected,
@@ -39,7 +36,6 @@ import json
 import math
 import os
 import re
-import select
 import signal
 import sys
 import threading
@@ -53,6 +49,7 @@ from neuro_mrac.core import seeds
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.errors import UsageError
+from neuro_mrac.hardware.pty import Device, Pty, null_modem
 from neuro_mrac.hardware.registers import command_of, parse_map
 from neuro_mrac.hardware.serial_line import request, response_pattern
 
@@ -255,82 +252,6 @@ class Rig:
         os.replace(tmp, self.state_path)
 
 
-# --------------------------------------------------------------------------- ptys
-
-class Pty:
-    """A pty pair the simulator serves on: the master here, the slave for the driver.
-
-    ``link`` (optional) is a symlink naming the slave, repointed by :meth:`plug`, so a
-    driver reopening that name after :meth:`unplug` finds the new pty.
-    """
-
-    def __init__(self, link: str | None = None) -> None:
-        self.link = link
-        self.master: int | None = None
-        self.slave: int | None = None
-        self.plug()
-
-    @property
-    def path(self) -> str:
-        """What the driver opens: the link, or the slave's device."""
-        return self.link or os.ttyname(self.slave)
-
-    def plug(self) -> None:
-        """A new pty pair (raw), named by the link."""
-        import tty
-        if self.master is not None:
-            return
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        if self.link:
-            tmp = f"{self.link}.new"
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            os.symlink(os.ttyname(slave), tmp)
-            os.replace(tmp, self.link)
-        # the slave stays open here too: a pty whose slave nobody holds reads EIO
-        self.master, self.slave = master, slave
-
-    def unplug(self) -> None:
-        """Close the pair: the driver's open slave hangs up (its reads and writes fail)."""
-        master, slave, self.master, self.slave = self.master, self.slave, None, None
-        for fd in (slave, master):
-            if fd is not None:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-
-    def read(self, timeout: float) -> bytes | None:
-        """What the driver sent (b"" if nothing within timeout; None while unplugged)."""
-        fd = self.master
-        if fd is None:
-            time.sleep(timeout)
-            return None
-        try:
-            ready, _, _ = select.select([fd], [], [], timeout)
-            return os.read(fd, 4096) if ready else b""
-        except (OSError, ValueError):    # unplugged meanwhile, or no driver on the slave
-            time.sleep(0.01)
-            return None
-
-    def write(self, data: bytes) -> None:
-        """Send to the driver (lost while unplugged)."""
-        fd = self.master
-        if fd is not None:
-            with contextlib.suppress(OSError):
-                os.write(fd, data)
-
-
-def null_modem(server_side: Pty, driver_side: Pty, stop: threading.Event) -> None:
-    """Relay bytes between two ptys' masters in both directions, as a null-modem cable."""
-    def relay(src: Pty, dst: Pty) -> None:
-        while not stop.is_set():
-            data = src.read(0.05)
-            if data:
-                dst.write(data)
-    for src, dst in ((server_side, driver_side), (driver_side, server_side)):
-        threading.Thread(target=relay, args=(src, dst), daemon=True, name="null-modem").start()
-
-
 # --------------------------------------------------------------------------- Modbus
 
 def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespace) -> None:
@@ -476,16 +397,10 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
     ack = str(p["write_response"])
     safe = {"u": float(p["safe_command"])}
     rig = Rig(config, safe, safe, lambda a: a["u"], args.comm_watchdog, args.state)
-    if device == "pty":
-        port: Pty | None = Pty(args.pty_link)
+    port: Device = Pty(args.pty_link) if device == "pty" else Device(device)
+    if isinstance(port, Pty):
         rig.drop_hook, rig.replug_hook = port.unplug, port.plug
-        device_path = port.path
-        fd = -1
-    else:
-        port = None
-        fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
-        device_path = device
-    print(f"rig-sim: {rig.model} over the serial line protocol on {device_path}, "
+    print(f"rig-sim: {rig.model} over the serial line protocol on {port.path}, "
           f"Ts {rig.ts:g} s", flush=True)
 
     def answer(line: bytes) -> bytes | None:
@@ -510,20 +425,10 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
             return ack.encode() + term
         return b"ERR" + term
 
-    def receive() -> bytes | None:
-        if port is not None:
-            return port.read(0.05)
-        ready, _, _ = select.select([fd], [], [], 0.05)
-        try:
-            return os.read(fd, 4096) if ready else b""
-        except OSError:
-            time.sleep(0.01)     # the other end closed the device: wait for a new one
-            return None
-
     def serve() -> None:
         buf = b""
         while not rig.stop.is_set():
-            chunk = receive()
+            chunk = port.read(0.05)
             if chunk is None:
                 buf = b""        # unplugged: what was half sent is gone
                 continue
@@ -532,10 +437,7 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
                 line, buf = buf.split(term, 1)
                 out = answer(line)
                 if out:
-                    if port is not None:
-                        port.write(out)
-                    else:
-                        os.write(fd, out)
+                    port.write(out)
     threading.Thread(target=serve, daemon=True, name="serial").start()
     run_rig(rig, args)
 
@@ -580,22 +482,18 @@ def main(args: argparse.Namespace) -> int:
     if args.state:
         Path(args.state).parent.mkdir(parents=True, exist_ok=True)
     if args.pty_link and "pty" not in (args.modbus_rtu, args.serial):
-        raise UsageError("--pty-link names a pty the simulator makes: use it with "
-                         "--serial pty or --modbus-rtu pty")
+        raise UsageError("--pty-link names a pty rig-sim makes: --serial or --modbus-rtu pty")
     if args.modbus:
         host, sep, port = args.modbus.rpartition(":")
         if not sep or not port.isdigit() or not 0 < int(port) < 65536:
             raise UsageError(f"--modbus {args.modbus!r}: expected HOST:PORT")
         where: tuple[str, int] | str = (host or "127.0.0.1", int(port))
         what = f"--modbus {args.modbus}"
-    elif args.modbus_rtu:
-        where, what = args.modbus_rtu, f"--modbus-rtu {args.modbus_rtu}"
+    else:
+        where = args.modbus_rtu or args.serial
+        what = f"--modbus-rtu {where}" if args.modbus_rtu else f"--serial {where}"
     try:
-        if args.serial:
-            serial_rig(config, args.serial, args)
-        else:
-            modbus_rig(config, where, args)
+        (serial_rig if args.serial else modbus_rig)(config, where, args)
     except OSError as exc:
-        what = f"--serial {args.serial}" if args.serial else what
         raise UsageError(f"{what}: {exc.strerror or exc}") from None
     return 0
