@@ -1,5 +1,6 @@
-"""Drivers against the real protocol stacks: the rig simulator's pymodbus server on
-loopback, and a pty pair for the serial line. No ROS here."""
+"""Drivers against the real protocol stacks: the rig simulator's pymodbus servers (TCP on
+loopback, RTU over a null-modem pair of ptys), and a pty pair for the serial line. No
+ROS here."""
 
 from __future__ import annotations
 
@@ -74,8 +75,43 @@ def test_driver_names_resolve_and_a_bad_one_is_refused():
 
 def _modbus_params(port: int, **extra) -> dict:
     p = load_config(MODBUS).params("plant_hw")
-    p.update(modbus_port=port, io_timeout=0.1, **extra)
+    p.update({"modbus_port": port, "io_timeout": 0.1, **extra})
     return p
+
+
+def _drive_the_register_map(d, rig) -> None:
+    """Read y, drive each actuator through the map, then the safe state; as the rig saw it."""
+    assert d.read()[0] == pytest.approx(2.0, abs=0.05)             # y0 of the rig, gallons
+    d.write(np.array([-2.0]))                                       # drain: AC pump coil
+    time.sleep(0.12)
+    assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
+    d.write(np.array([3.0]))                                        # fill: DC pump volts
+    time.sleep(0.12)
+    assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
+    level = d.read()[0]
+    time.sleep(0.3)
+    assert d.read()[0] > level                                      # the pump fills the tank
+    d.write_safe()
+    time.sleep(0.12)
+    s = rig.state()
+    assert s["safe"] and s["actuators"] == s["safe_state"]
+
+
+def _mute_then_drop(d, rig, io_timeout: float) -> None:
+    """A mute unit times out after io_timeout; a dropped link fails, then connect() works."""
+    rig.send("mute")
+    time.sleep(0.1)
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match="input register 0 .level."):
+        d.read()
+    assert io_timeout - 0.01 <= time.monotonic() - t0 < 3 * io_timeout + 0.2
+    rig.send("clear")
+    rig.send("drop")
+    time.sleep(0.2)
+    with pytest.raises(DeviceError):
+        d.read()
+    d.connect()
+    assert math.isfinite(d.read()[0])
 
 
 def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
@@ -84,20 +120,7 @@ def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
     d = load_driver("modbus")
     try:
         d.open(_modbus_params(port))
-        assert d.read()[0] == pytest.approx(2.0, abs=0.05)         # y0 of the rig, gallons
-        d.write(np.array([-2.0]))                                   # drain: AC pump coil
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
-        d.write(np.array([3.0]))                                    # fill: DC pump volts
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
-        level = d.read()[0]
-        time.sleep(0.3)
-        assert d.read()[0] > level                                  # the pump fills the tank
-        d.write_safe()
-        time.sleep(0.12)
-        s = rig.state()
-        assert s["safe"] and s["actuators"] == s["safe_state"]
+        _drive_the_register_map(d, rig)
         for fault, says in (("nan", "reads nan"), ("range", "outside [-0.5, 10.5]")):
             rig.send(fault)
             time.sleep(0.1)
@@ -106,19 +129,29 @@ def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
             rig.send("clear")
             time.sleep(0.1)
             assert math.isfinite(d.read()[0])
-        rig.send("mute")
+        _mute_then_drop(d, rig, io_timeout=0.1)        # TCP: the server listens on
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
+    """the driver in rtu mode reads and writes the map through pymodbus's serial server."""
+    link = tmp_path / "ttyRIG"
+    rig = RigSim(MODBUS, tmp_path, rtu=True, pty_link=link, comm_watchdog=0)
+    assert rig.device == str(link)
+    d = load_driver("modbus")
+    try:
+        # io_timeout with slack: the relay between the ptys is two threads of rig-sim
+        d.open(_modbus_params(0, modbus_transport="rtu", serial_device=str(link),
+                              io_timeout=1.0))
+        _drive_the_register_map(d, rig)
+        rig.send("nan")
         time.sleep(0.1)
-        t0 = time.monotonic()
-        with pytest.raises(DeviceError, match="input register 0 .level."):
+        with pytest.raises(DeviceError, match="reads nan"):
             d.read()
-        assert 0.09 <= time.monotonic() - t0 < 0.5                  # io_timeout 0.1 s
         rig.send("clear")
-        rig.send("drop")
-        time.sleep(0.2)
-        with pytest.raises(DeviceError):
-            d.read()
-        d.connect()                                                 # the server listens on
-        assert math.isfinite(d.read()[0])
+        _mute_then_drop(d, rig, io_timeout=1.0)        # RTU: a new pty, same name
     finally:
         d.close()
         rig.stop()
@@ -156,6 +189,34 @@ def test_serial_driver_over_a_pty_counts_timeouts_and_malformed_lines(tmp_path):
         time.sleep(0.1)
         assert math.isfinite(d.read()[0])
         assert d.stats() == {"malformed_lines": 2, "timeouts": 1}
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_path):
+    """the drop fault closes the pty: one DeviceError, then connect() opens its successor."""
+    link = tmp_path / "ttyRIG"
+    rig = RigSim(SERIAL, tmp_path, comm_watchdog=0, pty_link=link)
+    d = load_driver("serial")
+    p = load_config(SERIAL).params("plant_hw")
+    p.update(serial_device=str(link), io_timeout=0.1)
+    try:
+        d.open(p)
+        before = link.resolve()
+        assert math.isfinite(d.read()[0])
+        rig.send("drop")
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceError, match="ttyRIG"):
+            d.read()
+        assert time.monotonic() - t0 < 0.05                         # no io_timeout wait
+        assert link.resolve() != before                             # a new pty, same name
+        d.connect()
+        assert d.read()[0] == pytest.approx(2.0, abs=0.5)
+        d.write(np.array([4.5]))
+        time.sleep(0.12)
+        assert rig.state()["actuators"] == {"u": 4.5}
     finally:
         d.close()
         rig.stop()
