@@ -36,14 +36,14 @@ from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
 
-__all__ = ["RUNAWAY_LIMIT", "Blocks", "Trajectory", "run_loop"]
+__all__ = ["RUNAWAY_LIMIT", "LoopBlocks", "Trajectory", "run_loop"]
 
 # Past this magnitude the plant output is a runaway: stop instead of overflowing.
 RUNAWAY_LIMIT = 1e8
 
 
 @dataclass
-class Blocks:
+class LoopBlocks:
     """Every block of the loop, built from a config exactly as the nodes build theirs."""
 
     plant: Any
@@ -54,7 +54,7 @@ class Blocks:
     controller: Controller
 
     @classmethod
-    def from_config(cls, config: Config) -> Blocks:
+    def from_config(cls, config: Config) -> LoopBlocks:
         """Build the blocks, each from its own node section and the shared seed."""
         p = config.params
         seed = config.experiment["seed"]
@@ -142,7 +142,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     -------
     Trajectory
     """
-    b = Blocks.from_config(config)
+    b = LoopBlocks.from_config(config)
     exp = config.experiment
     n = config.samples
     pipelined = b.controller.params.pipelined   # the block that uses it

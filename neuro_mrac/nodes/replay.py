@@ -39,8 +39,8 @@ from neuro_mrac.nodes.process import print_stats
 from neuro_mrac.nodes.qos import qos_from_metadata, qos_profile
 from neuro_mrac.wire import WireError, parse
 
-__all__ = ["Item", "Plan", "ReplayError", "Replayer", "add_arguments", "check_options",
-           "load_plan", "main", "run"]
+__all__ = ["RecordedMessage", "ReplayError", "ReplayPlan", "Replayer", "add_arguments",
+           "check_options", "load_plan", "main", "run"]
 
 NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
@@ -76,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 @dataclass
-class Item:
+class RecordedMessage:
     """One message to republish."""
 
     topic: str
@@ -87,18 +87,18 @@ class Item:
 
 
 @dataclass
-class Plan:
+class ReplayPlan:
     """What a replay publishes: the messages, in order, and each topic's QoS."""
 
-    items: list[Item]
+    items: list[RecordedMessage]
     types: dict[str, str]
     qos: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
 
 
-def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] = ()) -> Plan:
+def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] = ()) -> ReplayPlan:
     """Read the messages to replay from a bag (no ROS needed)."""
     locate(bag)  # one-line error for a missing or non-bag path, before any ROS start
-    items: list[Item] = []
+    items: list[RecordedMessage] = []
     types: dict[str, str] = {}
     qos: dict[str, list[dict[str, Any]]] = {}
     keep: dict[str, bool] = {}
@@ -121,7 +121,7 @@ def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] =
                 k = int(data[0]) if len(data) else None
             except (WireError, ValueError, OverflowError):
                 k = None
-        items.append(Item(name, types[name], msg.log_time, msg.data, k))
+        items.append(RecordedMessage(name, types[name], msg.log_time, msg.data, k))
     if selected is not None:
         missing = [s for s in selected if resolve_topic(s, all_names) is None]
         if missing:
@@ -129,7 +129,7 @@ def load_plan(bag: str, selected: Sequence[str] | None, exclude: Sequence[str] =
                              f"(topics: {', '.join(sorted(all_names)) or 'none'})")
     if not items:
         raise UsageError(f"nothing to replay from {bag}")
-    return Plan(items, {n: t for n, t in types.items() if keep[n]},
+    return ReplayPlan(items, {n: t for n, t in types.items() if keep[n]},
                 {n: q for n, q in qos.items() if keep[n]})
 
 
@@ -140,7 +140,7 @@ class ReplayError(Exception):
 class Replayer:
     """Publishers for the plan's topics and the lockstep answer subscription."""
 
-    def __init__(self, node: Any, plan: Plan, opts: argparse.Namespace) -> None:
+    def __init__(self, node: Any, plan: ReplayPlan, opts: argparse.Namespace) -> None:
         from std_msgs.msg import Float64MultiArray, String
 
         self.node = node
@@ -228,7 +228,7 @@ class Replayer:
         # A peer can count our endpoint before its own side matched: give it a moment.
         self.spin_for(0.3)
 
-    def _publish(self, item: Item) -> None:
+    def _publish(self, item: RecordedMessage) -> None:
         pub = self.pubs.get(item.topic)
         if pub is not None:
             pub.publish(item.data)
@@ -258,7 +258,7 @@ class Replayer:
 
     def run_lockstep(self) -> None:
         """Sample by sample; messages without an index go out with the sample before them."""
-        groups: list[tuple[int | None, list[Item]]] = []
+        groups: list[tuple[int | None, list[RecordedMessage]]] = []
         index: dict[int, int] = {}
         for item in self.plan.items:
             if item.k is None:
