@@ -42,6 +42,7 @@ class Rule:
     sub: tuple[str, str] = ("", "")     # (regex, replacement)
     beside: str = ""                    # a process running during the command, then SIGINT
     expect: int = 0                     # the exit code the README documents for it
+    refused: str = ""                   # or exit 2 with this message, as the README documents
     ci: str = ""                        # not run here: .ci/run must run it, verbatim
     xfail: str = ""                     # known not to work yet: why
     skip: str = ""                      # cannot run here: why
@@ -54,7 +55,11 @@ RULES: tuple[Rule, ...] = (
     Rule(r"neuro-mrac (run|sim) ", add=f"--duration {SHORT}"),
     # A short realtime run is mostly its start-up, whose first samples can miss: the
     # budget of test_graph_realtime (5 %) instead of the 1 % a full run is held to.
-    Rule(r"neuro-mrac run .*--mode realtime", add="-p deadline_miss_budget:=0.05"),
+    Rule(r"neuro-mrac run .*--mode realtime", add="-p deadline_miss_budget:=0.05",
+         # The README: below what this machine sustains, a realtime run is refused (exit 2)
+         # with one line naming the figure; on a slow host that is the documented outcome.
+         refused=r"^neuro-mrac run: realtime at Ts = [\d.]+ ms is more than this machine "
+                 r"sustains"),
     Rule(r"example5_modbus|example5_serial|rig-sim",
          skip="needs the rig simulator serving the link: test/test_hardware_graph.py "
               "starts one and runs the link configs, check-plant and plant_hw against it"),
@@ -208,6 +213,12 @@ def test_readme_command(step, workspace, request):
         if companion is not None:
             rc, _, err = stop(companion)
             assert rc == 0, f"{beside}: exit {rc}\n{err[-2000:]}"
+        refused = next((r.refused for r in step.rules if r.refused), "")
+        if refused and proc.returncode == 2 and re.search(refused, proc.stderr, re.M):
+            assert "Traceback" not in proc.stderr, proc.stderr
+            why = re.search(refused + ".*$", proc.stderr, re.M).group(0)
+            print(f"{step.id}: refused as documented: {why}")
+            return
         assert proc.returncode == expect, (f"{cmds[0]}: exit {proc.returncode}\n"
                                            f"{proc.stderr[-3000:]}{proc.stdout[-2000:]}")
         found = BAG_LINE.search(proc.stdout)
