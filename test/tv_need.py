@@ -46,7 +46,7 @@ def exact_command(path: str | Path, seed: int
     """(u, y(k+1), yd(k+1), Ts): the command along yd and what it gives, seed ``seed``."""
     cfg = load_config(path, {"seed": seed})
     plant = make_plant(cfg.params("plant_sim"), seeds.generator(seed, seeds.DISTURBANCE))
-    ref = ReferenceModel(cfg.params("reference_model"))
+    ref = ReferenceModel.from_params(cfg.params("reference_model"))
     ctl = cfg.params("controller")
     lo, hi, ts = float(ctl["u_min"]), float(ctl["u_max"]), float(ctl["sample_time"])
     plant.reset()
