@@ -507,6 +507,49 @@ def _bare(k: float, values: list[float]) -> bytes:
 TEST_RERUNS = 2
 
 
+# Realtime tests hold the graph to the wall clock at Ts = 4-10 ms. Their figures (deadline
+# misses, resync times, tracking over a link) measure the machine as much as the code, so
+# they run only where the lockstep graph (Example 1, no bag) runs at least this fast:
+# machines these tests were written on ran it at 800-1200 samples/s; a 2-core host
+# starved of CPU (10^7 Python additions in 3.3-3.7 s instead of ~1 s) ran it at 210-240.
+REALTIME_MIN_LOCKSTEP_PER_S = 500.0
+_machine: dict[str, Any] = {}
+
+
+def lockstep_rate() -> float:
+    """This machine's lockstep graph rate (samples/s), measured once per session."""
+    if "rate" not in _machine:
+        domain = claim_domain()
+        try:
+            with tempfile.TemporaryDirectory(prefix="neuro_mrac-machine-") as tmp:
+                out = Path(tmp) / "summary.json"
+                subprocess.run([PYTHON, "-m", "neuro_mrac.cli", "run",
+                                str(CONFIGS / "example1.yaml"), "--mode", "lockstep",
+                                "--duration", "1.5", "--no-bag", "--quiet", "--json", str(out)],
+                               cwd=tmp, env=ros_env(domain), capture_output=True,
+                               timeout=120, check=False)
+                try:
+                    _machine["rate"] = float(json.loads(out.read_text())["samples_per_s"])
+                except (OSError, ValueError, KeyError, TypeError):
+                    _machine["rate"] = 0.0
+        finally:
+            kill_domain(domain)
+            release_domain(domain)
+    return _machine["rate"]
+
+
+@pytest.fixture(autouse=True)
+def _realtime_capable(request):
+    """Skip a ``realtime`` test, naming the measured rate, on a machine too slow for it."""
+    if request.node.get_closest_marker("realtime") is not None:
+        rate = lockstep_rate()
+        if rate < REALTIME_MIN_LOCKSTEP_PER_S:
+            pytest.skip(f"this machine runs the lockstep graph at {rate:.0f} samples/s "
+                        f"(< {REALTIME_MIN_LOCKSTEP_PER_S:g}): a realtime figure here "
+                        "would measure the machine")
+    yield
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark every test ``flaky(reruns=TEST_RERUNS)`` (pytest-rerunfailures)."""
     if not config.pluginmanager.hasplugin("rerunfailures"):

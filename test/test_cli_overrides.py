@@ -80,6 +80,7 @@ def test_sim_and_sweep_run_the_overridden_experiment(tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.realtime
 def test_realtime_run_with_a_sample_time_override_counts_its_samples(domain, tmp_path):
     """-p sample_time:=0.004 reaches the plant and the orchestrator: 250 samples in 1 s, ok."""
     rc, s, err = run_orchestrator([find_config("example1"), "--mode", "realtime",

@@ -3,7 +3,7 @@
 import pytest
 from conftest import find_config, run_orchestrator
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.realtime]
 
 
 def test_realtime_4ms_runs_and_reports_misses_and_jitter(domain, tmp_path):

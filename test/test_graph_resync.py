@@ -93,6 +93,7 @@ def undisturbed(tmp_path, domain, duration):
     return value
 
 
+@pytest.mark.realtime
 @pytest.mark.xfail(strict=False, reason=(
     "open fault: on a fresh clone, with the numpy kernel, one case failed its tracking-return "
     "bound on all three tries (the resync itself held); cause not found yet"))

@@ -22,7 +22,7 @@ from rig import MODBUS, SERIAL, RigSim, free_port, mcap_count, plant_output_ks, 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.core.metrics import settled_tracking
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.realtime]   # hardware has no lockstep
 
 PLANT_HW = [str(ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_hw"), "--ros-args",
             "--params-file"]

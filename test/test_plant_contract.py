@@ -34,7 +34,8 @@ def verdicts(result: dict) -> dict[str, bool]:
     return {c["name"]: c["ok"] for c in result["clauses"]}
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", [
+    "lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):
     rc, res, text = check(safety_domain, PLANT, tmp_path, mode)
     assert rc == 0, text

@@ -47,7 +47,8 @@ def signals(bag: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
             cmd.log_time / 1e9)
 
 
-@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+@pytest.mark.parametrize("mode", [
+    pytest.param("realtime", marks=pytest.mark.realtime), "lockstep"])
 def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
     # realtime at 10 ms: the whole graph keeps up on 2 cores (at 1 ms most commands are
     # late, and late commands rightly do not feed the watchdog)
