@@ -58,7 +58,7 @@ RULES: tuple[Rule, ...] = (
     Rule(r"neuro-mrac run .*--mode realtime", add="-p deadline_miss_budget:=0.05",
          # The README: below what this machine sustains, a realtime run is refused (exit 2)
          # with one line naming the figure; on a slow host that is the documented outcome.
-         refused=r"^neuro-mrac run: realtime at Ts = [\d.]+ ms is more than this machine "
+         refused=r"^neuro-mrac run: error: realtime at Ts = [\d.]+ ms is more than this machine "
                  r"sustains"),
     Rule(r"example5_modbus|example5_serial|rig-sim",
          skip="needs the rig simulator serving the link: test/test_hardware_graph.py "
