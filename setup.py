@@ -101,9 +101,7 @@ setup(
         # The tests also run a sweep on a two-worker LocalCluster and the drivers against
         # a Modbus server and a pty, hence dask, pymodbus and pyserial here too.
         'test': ['pytest>=7', 'rosbags>=0.10', 'ruff', 'colcon-core', 'colcon-ros',
-                 'dask>=2024.1', 'distributed>=2024.1', 'pymodbus==3.11.4', 'pyserial==3.5',
-                 # tests of real processes depend on the machine's timing: up to 3 tries
-                 'pytest-rerunfailures>=14'],
+                 'dask>=2024.1', 'distributed>=2024.1', 'pymodbus==3.11.4', 'pyserial==3.5'],
     },
     zip_safe=False,
     maintainer='neuro_mrac maintainers',

@@ -339,6 +339,15 @@ class PlantWatch:
                 sigkill(self.proc.pid)
 
 
+def _cmdline(pid: int) -> str:
+    """What process ``pid`` runs (the tail of its command line), for a failure message."""
+    try:
+        args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return "gone"
+    return " ".join(a.decode(errors="replace") for a in args if a)[-120:]
+
+
 def kill_domain(domain: int) -> list[int]:
     """SIGKILL every process left on ``domain`` (cleaning their segments); return their pids."""
     left = pids_on_domain(domain)
@@ -362,8 +371,9 @@ def _private_domain(domains: range = TEST_DOMAINS):
     try:
         yield d
         wait_domain_empty(d)
-        left = kill_domain(d)
-        assert not left, f"processes outlived the test on domain {d}: {left}"
+        left = [f"{pid} ({_cmdline(pid)})" for pid in pids_on_domain(d)]
+        kill_domain(d)
+        assert not left, f"processes outlived the test on domain {d} by {_EXIT_WAIT_S:g} s: {left}"
     finally:
         release_domain(d)
 
@@ -408,8 +418,14 @@ def inject_main() -> None:
     node = rclpy.create_node("injector")
     qos = qos_profile(topics.LOOP_QOS)
     pubs = {t: node.create_publisher(Float64MultiArray, t, qos) for t in {p[0] for p in plan}}
-    if not wait_links(node, pubs, 15):
-        sys.exit("the injector's publishers never matched every graph node")
+    # "stale" sends k = 0: it is stale only once every node has served sample 0, which
+    # the plant's y(2) shows (the plant publishes y(k+1) after it applied u(k))
+    plant_k = [-1]
+    node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name,
+                             lambda m: plant_k.__setitem__(0, int(m.data[0])), qos)
+    if not wait_links(node, pubs, 15, until=lambda: plant_k[0] >= 2):
+        sys.exit("the injector's publishers never matched every graph node "
+                 f"(or the plant never reached sample 2: last {plant_k[0]})")
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
     params = load_config(sys.argv[2]).params("identifier")
@@ -499,14 +515,6 @@ def _bare(k: float, values: list[float]) -> bytes:
     return b"\x00\x01\x00\x00" + body + struct.pack(f"<{len(data)}d", *data)
 
 
-# A test that starts real processes (node graphs over DDS, the recorder, a dask cluster,
-# a rig simulator) depends on the machine's timing: scheduling, discovery, a neighbour's
-# load. Every test may run up to three times and only a failure on every try fails it; a
-# deterministic test that fails, fails each try. Retries show in pytest's summary
-# ("rerun"), so a test that needs them is visible.
-TEST_RERUNS = 2
-
-
 # Realtime tests hold the graph to the wall clock at Ts = 4-10 ms. Their figures (deadline
 # misses, resync times, tracking over a link) measure the machine as much as the code, so
 # they run only where the lockstep graph (Example 1, no bag) runs at least this fast:
@@ -548,12 +556,3 @@ def _realtime_capable(request):
                         f"(< {REALTIME_MIN_LOCKSTEP_PER_S:g}): a realtime figure here "
                         "would measure the machine")
     yield
-
-
-def pytest_collection_modifyitems(config, items):
-    """Mark every test ``flaky(reruns=TEST_RERUNS)`` (pytest-rerunfailures)."""
-    if not config.pluginmanager.hasplugin("rerunfailures"):
-        return
-    for item in items:
-        if item.get_closest_marker("flaky") is None:
-            item.add_marker(pytest.mark.flaky(reruns=TEST_RERUNS, reruns_delay=1))

@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -28,7 +27,6 @@ def test_malformed_inputs_are_dropped_counted_and_harmless(domain, tmp_path):
     o = Orchestrator([config, "--duration", duration, "--no-bag", "--trajectory", traj],
                      domain, tmp_path)
     o.wait_started()
-    time.sleep(0.3)
     plan = [[t, kind] for t in INPUTS for kind in KINDS]
     inj = subprocess.run(
         [sys.executable, "-c", "import sys; sys.path.insert(0, 'test'); import conftest; "

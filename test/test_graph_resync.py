@@ -75,7 +75,9 @@ def undisturbed(tmp_path, domain, duration):
         traj = tmp_path / "undisturbed.npz"
         o = Orchestrator([config(tmp_path), "--duration", longest, "--mode", "realtime",
                           "--force", "--no-bag", "--trajectory", traj], domain, tmp_path)
-        o.wait(longest + 60)
+        rc = o.wait(longest + 60)
+        assert traj.exists(), (f"the undisturbed realtime run wrote no trajectory (exit {rc}): "
+                               + (o.stderr.strip().splitlines() or ["no stderr"])[-1])
         sig = np.load(traj)
         e = sig["reference"][:, 1] - sig["plant.output"][:, 0]
         for d in sorted({d for _, _, d in CASES}):
