@@ -205,10 +205,11 @@ class Orchestrator:
         raise AssertionError("orchestrator never started the graph:\n" + self.stderr)
 
     def wait(self, timeout: float = 90.0) -> int:
-        """Exit code (the output threads drained)."""
+        """Exit code (the output threads drained); a teardown guard that fired is noted."""
         rc = self.proc.wait(timeout=timeout)
         self._t_err.join(5)
         self._t_out.join(5)
+        _note_teardown(self.stderr, self.stdout)
         return rc
 
     @property
@@ -226,6 +227,37 @@ class Orchestrator:
             raise AssertionError(f"no JSON summary on stdout (exit {self.proc.returncode}); "
                                  f"stderr:\n{self.stderr}")
         return json.loads(text[text.index("{"):])
+
+
+# The orchestrator's teardown guards (its bounded middleware shutdown, the faulthandler
+# bound on the interpreter's teardown) and a node that needed more than SIGINT to stop
+# are what a teardown hang looks like: every run a test waits for is scanned, and the
+# session's findings are listed at its end, so a passing suite still shows them.
+_TEARDOWN_SIGNS = ("did not shut down within", "leaving without interpreter teardown",
+                   "Timeout (0:")
+_teardown_notes: list[str] = []
+
+
+def _note_teardown(stderr: str, stdout: str) -> None:
+    test = os.environ.get("PYTEST_CURRENT_TEST", "?").rsplit(" ", 1)[0]
+    for sign in _TEARDOWN_SIGNS:
+        if sign in stderr:
+            _teardown_notes.append(f"{test}: orchestrator stderr has {sign!r}")
+    if "{" in stdout:
+        with contextlib.suppress(ValueError):
+            ended = json.loads(stdout[stdout.index("{"):]).get("stopped_with") or {}
+            hard = {n: how for n, how in ended.items() if how in ("SIGTERM", "SIGKILL")}
+            if hard:
+                _teardown_notes.append(f"{test}: nodes stopped only by {hard}")
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """List the session's teardown-guard firings and hard node stops (none: one line)."""
+    terminalreporter.section("teardown")
+    terminalreporter.write_line(f"teardown guards fired or nodes needed SIGTERM/SIGKILL: "
+                                f"{len(_teardown_notes)}")
+    for note in _teardown_notes:
+        terminalreporter.write_line("  " + note)
 
 
 def run_orchestrator(args: list[str], domain: int, cwd: Path, timeout: float = 90.0
