@@ -380,6 +380,32 @@ def _cmdline(pid: int) -> str:
     return " ".join(a.decode(errors="replace") for a in args if a)[-120:]
 
 
+_NODE_UP = """
+import sys, time, rclpy
+rclpy.init()
+node = rclpy.create_node("node_up_probe")
+deadline = time.monotonic() + float(sys.argv[2])
+while sys.argv[1] not in node.get_node_names() and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("UP" if sys.argv[1] in node.get_node_names() else "NOT UP", flush=True)
+"""
+
+
+def wait_node_up(domain: int, name: str, proc: subprocess.Popen, timeout: float = 60.0,
+                 env: dict[str, str] | None = None) -> None:
+    """Until discovery on ``domain`` shows node ``name`` (``proc``, still running).
+
+    A node is discoverable once rclpy is up, after its stop handlers are in: from then
+    on SIGINT stops it cleanly, however long its start-up took on a loaded machine.
+    """
+    probe = subprocess.run([PYTHON, "-c", _NODE_UP, name, str(timeout)],
+                           env=env or ros_env(domain), capture_output=True, text=True,
+                           timeout=timeout + 30)
+    assert proc.poll() is None, f"{name} exited early: {proc.communicate()}"
+    assert "UP" in probe.stdout.split(), f"{name} never appeared on domain {domain}: " \
+        f"{probe.stdout}{probe.stderr[-2000:]}"
+
+
 def kill_domain(domain: int) -> list[int]:
     """SIGKILL every process left on ``domain`` (cleaning their segments); return their pids."""
     left = pids_on_domain(domain)

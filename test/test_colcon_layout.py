@@ -5,10 +5,10 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from conftest import wait_node_up
 
 from neuro_mrac import registry
 
@@ -55,8 +55,7 @@ def test_installed_node_starts_and_stops_cleanly(install, tmp_path):
                              "--params-file", str(ROOT / "config" / "paper" / "example1.yaml")],
                             cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(3.0)
-    assert proc.poll() is None, proc.communicate()[1]
+    wait_node_up(231, "identifier", proc, env=env)
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err

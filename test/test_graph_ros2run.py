@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ros_env
+from conftest import ros_env, wait_node_up
 
 from neuro_mrac import registry
 from neuro_mrac.nodes.process import STATS_PREFIX
@@ -66,11 +66,7 @@ def test_installed_node_spins_and_reports_on_sigint(domain, tmp_path):
     proc = subprocess.Popen([exe, "--ros-args", "--params-file", config], cwd=tmp_path,
                             env=installed_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        proc.wait(timeout=2.5)
-        raise AssertionError(f"node exited early: {proc.communicate()}")
-    except subprocess.TimeoutExpired:
-        pass
+    wait_node_up(domain, "identifier", proc, env=installed_env(domain))
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err

@@ -9,6 +9,11 @@ stop (:meth:`NodeProcess.request_stop`), the node ends its spin loop and finishe
 drains and closes its bag) and prints one line ``NEURO_MRAC_STATS {json}`` with
 its counters, which the orchestrator reads.
 
+A stop that comes before the node exists (rclpy still starting, the node being
+built) is kept and handed to it once built (:class:`StopSignals`), so a node
+stopped during its start-up exits 0 without a traceback, even when its parent
+ignored SIGINT. Only the imports of the node's own module come before that.
+
 Exit codes: 0 (the run ended, or the node was stopped), 1 (the node failed, or
 crashed: its counters are still printed), 2 (bad parameters: one line on stderr).
 """
@@ -25,7 +30,7 @@ from typing import Any, Protocol
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.middleware import use_middleware_profile
 
-__all__ = ["STATS_PREFIX", "NodeProcess", "install_stop_handlers", "print_stats", "run_node"]
+__all__ = ["STATS_PREFIX", "NodeProcess", "StopSignals", "print_stats", "run_node"]
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 
@@ -50,16 +55,40 @@ def print_stats(stats: dict[str, Any]) -> None:
     print(STATS_PREFIX + json.dumps(stats, sort_keys=True), flush=True)
 
 
-def install_stop_handlers(ref: list[NodeProcess | None]) -> None:
-    """SIGINT/SIGTERM stop the spin loop of ``ref[0]`` (before it exists: KeyboardInterrupt)."""
-    def handler(signum: int, frame: Any) -> None:
-        node = ref[0]
+class StopSignals:
+    """SIGINT/SIGTERM for a node process, from before its node exists to its exit.
+
+    A signal that comes while rclpy starts or the node is being built is kept and
+    handed to the node once it exists (``attach``): raising KeyboardInterrupt there
+    instead would abandon a half-built node inside the middleware. Each signal
+    reaches ``request_stop`` once (the recorder counts them: drain, then close now).
+    """
+
+    def __init__(self) -> None:
+        self.node: NodeProcess | None = None
+        self.pending = 0          # signals that came before the node existed
+        signal.signal(signal.SIGINT, self._handler)
+        signal.signal(signal.SIGTERM, self._handler)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        node = self.node
         if node is not None:
             node.request_stop()
         else:
-            raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+            self.pending += 1
+
+    @property
+    def requested(self) -> bool:
+        """A stop came before the node existed."""
+        return self.pending > 0
+
+    def attach(self, node: NodeProcess) -> None:
+        """From now on signals go to ``node``; the ones that came before go now."""
+        self.node = node
+        # a signal from here on goes straight to the node and leaves pending alone
+        early, self.pending = self.pending, 0
+        for _ in range(early):
+            node.request_stop()
 
 
 def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None = None,
@@ -67,27 +96,30 @@ def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None
     """Init rclpy, ``build()`` the node, spin it, finish it; return the exit code.
 
     ``middleware_profile``: run with the loop's Fast DDS profile
-    (:func:`~neuro_mrac.nodes.middleware.use_middleware_profile`).
+    (:func:`~neuro_mrac.nodes.middleware.use_middleware_profile`). A stop signal
+    before the node exists ends the process with 0 once rclpy is up or the node is
+    built (whichever comes first), without a traceback.
     """
+    stop = StopSignals()      # first: importing rclpy takes a second on a loaded machine
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    ref: list[NodeProcess | None] = [None]
-    install_stop_handlers(ref)
     try:
         if middleware_profile:
             use_middleware_profile()
         with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            if stop.requested:
+                return 0   # stopped before the node existed
             try:
                 node = build()
             except UsageError as exc:
                 print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
                 return 2
-            ref[0] = node
+            stop.attach(node)
             return _spin_and_finish(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0   # stopped before the node existed
+    except ExternalShutdownException:
+        return 0
 
 
 def _spin_and_finish(node: NodeProcess) -> int:
