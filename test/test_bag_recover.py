@@ -64,14 +64,20 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
                           "--log", str(log))
     wait_line(pub, "PUBLISHING")
     time.sleep(1.5)
-    t_kill = time.time_ns()
+    # The kill lands between these two times: sigkill() first reads the recorder's
+    # segments from its maps (and imports the orchestrator's helpers the first time),
+    # which under load took long enough for 89-136 more messages to be recorded.
+    t_before_kill = time.time_ns()
     sigkill(rec.pid)   # and its own shared-memory segments removed
     rec.wait(timeout=10)
+    t_dead = time.time_ns()
     assert pub.wait(timeout=30) == 0
     sent_log = json.loads(log.read_text())
     per_sample = sent_log["messages_per_sample"]
-    samples_before = int(np.sum(np.asarray(sent_log["sample_time_ns"]) < t_kill))
+    sent_at = np.asarray(sent_log["sample_time_ns"])
+    samples_before = int(np.sum(sent_at < t_before_kill))
     sent_before = samples_before * per_sample
+    sent_by_death = int(np.sum(sent_at < t_dead)) * per_sample
 
     mcap_file = bag / f"{bag.name}_0.mcap"
     assert (bag / "metadata.yaml").is_file()  # written at open, rewritten every second
@@ -90,7 +96,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     print(f"\nSIGKILL at {samples_before} samples ({sent_before} messages sent): "
           f"recovered {total}, lost {lost} (bound {int(LOSS_WINDOW_S * RATE * per_sample)})")
     assert lost <= LOSS_WINDOW_S * RATE * per_sample
-    assert total <= sent_before + per_sample  # a sample in flight at the kill may be in
+    assert total <= sent_by_death + per_sample  # a sample in flight at the kill may be in
     assert recovered.complete
 
     # Both independent readers read the recovered bag; contents are the sent prefix.
