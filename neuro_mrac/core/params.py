@@ -70,6 +70,9 @@ class PlantParams(SectionParams):
         The stds of D1 and D2 of eq 37-38 and how long each value is held.
     capacity, dead_band : float
         ``two_tank_rig``: the fill tank and the DC pump's dead band (section 5.5.1).
+    qt_setting, qt_gamma, qt_k, qt_h0, qt_substeps
+        ``quadruple_tank``: Johansson's setting and its overrides, the RK4 sub-steps
+        (``core.quadruple_tank``).
     autostart, watchdog_timeout
         The plant contract (doc/plant_contract.md).
     sample_time, seed, duration, mode, u_min, u_max, safe_command, input_delay
@@ -89,6 +92,11 @@ class PlantParams(SectionParams):
     noise_hold: float
     capacity: float
     dead_band: float
+    qt_setting: str
+    qt_gamma: tuple[float, ...]
+    qt_k: tuple[float, ...]
+    qt_h0: tuple[float, ...]
+    qt_substeps: int
     autostart: bool
     watchdog_timeout: float
     sample_time: float

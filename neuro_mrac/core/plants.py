@@ -12,6 +12,11 @@ A plant is anything with this shape (see ``Plant``)::
 seeded from the experiment seed. Name it in a config as
 ``model: "package.module:MyPlant"``. The built-in plants below implement the
 same interface, built from the section as a typed record (``PlantParams``).
+
+That is the 1x1 form. A plant with n outputs and r inputs takes the vector form:
+class attributes ``n_outputs`` and ``n_inputs``, ``reset() -> np.ndarray`` of shape
+(n,), ``step(u)`` with ``u`` of shape (r,) returning y(k+1) of shape (n,); the
+built-in ``quadruple_tank`` (``core.quadruple_tank``) is one.
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
+from neuro_mrac.core.quadruple_tank import QuadrupleTank
 from neuro_mrac.core.schema import PLANT_MODELS, SCHEMA, ConfigError
 
 __all__ = [
@@ -349,13 +356,9 @@ class Tank:
 
     def step(self, u: float) -> float:
         """Hold u for one sample (RK4 sub-steps), level clamped to the tank."""
-        h, dt = self.h, self.dt
+        h = self.h
         for _ in range(self.substeps):
-            k1 = self.rate(h, u)
-            k2 = self.rate(h + 0.5 * dt * k1, u)
-            k3 = self.rate(h + 0.5 * dt * k2, u)
-            k4 = self.rate(h + dt * k3, u)
-            h = min(self.HEIGHT, max(0.0, h + dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0))
+            h = min(self.HEIGHT, max(0.0, rk4_step(lambda x: self.rate(x, u), h, self.dt)))
         self.h = h
         return h
 
@@ -437,7 +440,7 @@ BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
     "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
-    "delay": Delay,
+    "delay": Delay, "quadruple_tank": QuadrupleTank,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 

@@ -102,7 +102,8 @@ TIMEOUT_MIN_SAMPLES = 200
 WINDOW_MIN_SAMPLES = 100
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
-                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")
+                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay",
+                "quadruple_tank")
 
 _NETWORK_NORMALISATION = {
     "y_offset": _p(0.0, "plant output normalisation offset (Remark 2)", -1e9, 1e9),
@@ -155,6 +156,16 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          1e-6, 1e3),
         "capacity": _p(10.0, "two_tank_rig: fill-tank capacity (gallons)", 1e-6, 1e9),
         "dead_band": _p(1.0, "two_tank_rig: DC pump dead band (V)", 0.0, 10.0),
+        "qt_setting": _p("minimum_phase", "quadruple_tank: Johansson's setting, giving the "
+                         "valves, pump gains and initial levels (minimum_phase: P-, "
+                         "nonminimum_phase: P+)", choices=("minimum_phase", "nonminimum_phase")),
+        "qt_gamma": _p([], "quadruple_tank: valve fractions g1, g2 in [0, 1] (empty: the "
+                       "setting's)"),
+        "qt_k": _p([], "quadruple_tank: pump gains k1, k2 in cm^3/(V s), > 0 (empty: the "
+                   "setting's)"),
+        "qt_h0": _p([], "quadruple_tank: initial levels h1..h4 in cm, in [0, 20] (empty: the "
+                    "setting's operating point)"),
+        "qt_substeps": _p(4, "quadruple_tank: RK4 steps per sample", 1, 10000),
         **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
                                   "safe_command", "input_delay")},
