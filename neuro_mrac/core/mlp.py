@@ -9,12 +9,13 @@ gradient one outer product; both layers live in one flat vector (and their
 momentum terms in another), so eq 8 updates every parameter with three
 in-place vector operations.
 
-Kernel: a single-output network (both of this package's) runs its per-sample
-steps in the compiled kernel (:mod:`neuro_mrac.core.kernel`) when it was built,
-on these same buffers: each step is then one call instead of 5-12 numpy calls
-of ~0.5 us overhead on a handful of numbers. The numpy methods here are the
-reference it is tested against (``NEURO_MRAC_KERNEL=numpy`` selects them); the
-two agree to rounding.
+Kernel: a network runs its per-sample steps in the compiled kernel
+(:mod:`neuro_mrac.core.kernel`) when it was built, on these same buffers: each
+step is then one call instead of 5-12 numpy calls of ~0.5 us overhead on a
+handful of numbers. A single-output network (this package's SISO ones) passes
+its output sensitivity as a float, a network of m outputs through ``s2``. The
+numpy methods here are the reference it is tested against
+(``NEURO_MRAC_KERNEL=numpy`` selects them); the two agree to rounding.
 """
 
 from __future__ import annotations
@@ -23,9 +24,26 @@ import numpy as np
 
 from neuro_mrac.core import kernel
 
-__all__ = ["KERNEL", "MLP"]
+__all__ = ["KERNEL", "MLP", "input_jacobian_at"]
 
 KERNEL = kernel.NAME
+
+
+def input_jacobian_at(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, b2: np.ndarray,
+                      x: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(d out / d x[inputs], out)`` of ``out = W2 tanh(W1 x + b1) + b2`` at ``x``.
+
+    The numpy reference of the kernel's ``payload_jacobians`` (an identifier's weights
+    payload, section 2.6): shapes ``(m, len(inputs))`` and ``(m,)``.
+
+    Notes
+    -----
+    ``d out / d x = W2 diag(1 - a1∘a1) W1``, a1 = tanh(W1 x + b1); its columns
+    ``inputs`` are the entries of x that hold u(k), so for an n-output identifier
+    and r inputs it is the n×r Jacobian dy_hat(k+1)/du(k) in normalised units.
+    """
+    a1 = np.tanh(W1 @ x + b1)
+    return (W2 * (1.0 - a1 * a1)) @ W1[:, inputs], W2 @ a1 + b2
 
 
 def _scalar(v: np.ndarray | float) -> float:
@@ -45,8 +63,8 @@ class MLP:
     init_scale : float
         Weights are uniform in ``±init_scale / sqrt(fan_in)``; biases start at 0.
     compiled : bool
-        Run the per-sample steps in the compiled kernel when it was built (single
-        output only); False runs the numpy reference.
+        Run the per-sample steps in the compiled kernel when it was built; False
+        runs the numpy reference.
 
     Examples
     --------
@@ -86,9 +104,14 @@ class MLP:
         self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
         self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
         self._w2_row, self._g2_row = self.W2[0], self.G2[0]   # single-output fast path
-        self._k = (kernel.compiled.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
-                                       self.d1, self.out, self.s1, n, h)
-                   if compiled and kernel.compiled is not None and m == 1 else None)
+        net = (kernel.compiled.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
+                                   self.d1, self.out, self.s1, n, h, m, self.s2)
+               if compiled and kernel.compiled is not None else None)
+        # The compiled net of any size, and by output count: the single-output methods
+        # test _k alone (their path as it always was), the m-output ones _km.
+        self._net = net
+        self._k = net if m == 1 else None
+        self._km = net if m > 1 else None
 
     def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, n, m = self.hidden, self.n_in, self.n_out
@@ -102,8 +125,8 @@ class MLP:
         """
         if x is not self.x:
             self.x[:] = x
-        if self._k is not None:
-            self._k.forward()
+        if self._net is not None:
+            self._net.forward()
             return self.out
         np.dot(self.L1, self.xa, out=self.a1)
         np.tanh(self.a1, out=self.a1)
@@ -139,6 +162,9 @@ class MLP:
             np.multiply(self.aa, s2, out=self._g2_row)
         else:
             self.s2[:] = s2
+            if self._km is not None:
+                self._km.backward_s2(scale)
+                return self.grad
             self.s2 *= scale
             np.dot(self.W2.T, self.s2, out=self.s1)
             np.multiply(self._s2_col, self._aa_row, out=self.G2)
@@ -158,6 +184,10 @@ class MLP:
         """
         if self._k is not None:
             self._k.train_step(_scalar(s2) * ((1.0 - momentum) * learning_rate), momentum)
+            return
+        if self._km is not None:
+            self.s2[:] = s2
+            self._km.train_step_s2((1.0 - momentum) * learning_rate, momentum)
             return
         self.backward(s2, (1.0 - momentum) * learning_rate)
         self.velocity *= momentum
@@ -187,20 +217,34 @@ class MLP:
         self.velocity -= g
         self.params += self.velocity
 
-    def input_jacobian(self) -> np.ndarray:
-        """``d out / d x`` at the last forward pass, shape ``(n_out, n_in)`` (section 2.6).
+    def input_jacobian(self, inputs: np.ndarray | None = None) -> np.ndarray:
+        """``d out / d x[inputs]`` at the last forward pass (section 2.6).
 
-        ``W2 diag(1 - a1∘a1) W1``: the chain rule through the tanh layer.
+        ``W2 diag(1 - a1∘a1) W1``, the chain rule through the tanh layer, shape
+        ``(n_out, n_in)``; with ``inputs`` (indices into x) its columns of those
+        entries, shape ``(n_out, len(inputs))`` (e.g. the u(k) entries: the n×r
+        Jacobian an n-output identifier gives).
         """
-        return (self.W2 * self.d1) @ self.W1
+        if inputs is None:
+            return (self.W2 * self.d1) @ self.W1
+        cols = np.asarray(inputs, dtype=np.int64).reshape(-1)
+        if self._net is not None:
+            out = np.empty((self.n_out, len(cols)))
+            self._net.input_jacobian(cols, out)
+            return out
+        bad = [int(c) for c in cols if not 0 <= c < self.n_in]
+        if len(cols) == 0 or bad:
+            raise ValueError(f"input_jacobian: input index {bad[0] if bad else None} is not "
+                             f"an index into the {self.n_in} inputs")
+        return (self.W2 * self.d1) @ self.W1[:, cols]
 
     def write_weights(self, out: np.ndarray) -> None:
         """Write W1, b1, W2, b2 row-major and concatenated (the wire layout) into ``out``.
 
         ``out`` may be longer: its first ``size`` entries are written.
         """
-        if self._k is not None:
-            self._k.write_weights(out)
+        if self._net is not None:
+            self._net.write_weights(out)
             return
         h, n, m = self.hidden, self.n_in, self.n_out
         i = h * n
