@@ -98,7 +98,9 @@ class QuadrupleTank:
     params : PlantParams
         ``qt_setting`` names the setting (``SETTINGS``); ``qt_gamma``, ``qt_k``,
         ``qt_h0`` override its valves, pump gains and initial levels when not
-        empty; ``qt_substeps`` RK4 steps per ``sample_time``.
+        empty; ``qt_substeps`` RK4 steps per ``sample_time``. ``y0`` is not read
+        (y(0) = the initial h1, h2) nor ``u_min``/``u_max`` (the pumps' own 0 .. 10 V
+        hold: a config states them as its actuator range).
     rng : numpy.random.Generator, optional
         Unused: the model is deterministic.
 
