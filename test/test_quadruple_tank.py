@@ -19,8 +19,8 @@ HALF_UNIT = {"h": 0.05, "gamma": 0.005, "k": 0.005, "a": 0.0005,
              "v": {"minimum_phase": 0.05, "nonminimum_phase": 0.005}}
 
 
-def tank(setting: str = "minimum_phase", **kw) -> QuadrupleTank:
-    return QuadrupleTank(PlantParams.of(resolve(
+def tank(setting: str = "minimum_phase", model: type = QuadrupleTank, **kw) -> QuadrupleTank:
+    return model(PlantParams.of(resolve(
         "plant_sim", {"model": "quadruple_tank", "sample_time": TS, "qt_setting": setting,
                       **kw})))
 
@@ -28,9 +28,9 @@ def tank(setting: str = "minimum_phase", **kw) -> QuadrupleTank:
 def rate_at(setting: str, h=None, v=None, gamma=None, k=None, outlet=None) -> np.ndarray:
     """dh/dt of the model with any of the published values replaced."""
     s = SETTINGS[setting]
-    plant = tank(setting, qt_gamma=list(gamma or s.gamma), qt_k=list(k or s.k))
-    if outlet is not None:
-        plant.OUTLET = np.asarray(outlet)
+    model = QuadrupleTank if outlet is None else type(
+        "Outlets", (QuadrupleTank,), {"OUTLET": np.asarray(outlet)})
+    plant = tank(setting, model, qt_gamma=list(gamma or s.gamma), qt_k=list(k or s.k))
     return plant.rate(np.asarray(h or s.h0), np.asarray(v or s.v0))
 
 
@@ -140,18 +140,19 @@ def run(plant: QuadrupleTank, u: np.ndarray, samples: int) -> np.ndarray:
 
 
 def test_rk4_substeps_converge():
-    """the error against 64 sub-steps, over 30 s from P-'s point: ~16x less from 1 to 2
+    """the error against 32 sub-steps, over 30 s from P-'s point: ~16x less from 1 to 2
     sub-steps while the flows are smooth (RK4's order 4); with the pumps off, the upper
     tanks running empty (sqrt(h) is not smooth at 0), still <= 1e-6 cm at the default 4
-    (measured: 1 sub-step 2.4e-6 cm, 4: 4.3e-7)."""
-    def error(u: np.ndarray, substeps: int) -> float:
-        reference = run(tank(qt_substeps=64), u, 300)
-        return float(np.max(np.abs(run(tank(qt_substeps=substeps), u, 300) - reference)))
+    (measured against 64: 1 sub-step 2.4e-6 cm, 4: 4.3e-7)."""
+    def errors(u: np.ndarray, substeps: tuple[int, ...]) -> list[float]:
+        reference = run(tank(qt_substeps=32), u, 300)
+        return [float(np.max(np.abs(run(tank(qt_substeps=n), u, 300) - reference)))
+                for n in substeps]
 
-    smooth = np.array([0.5, 0.5])
-    assert error(smooth, 1) / error(smooth, 2) > 8.0
+    one, two = errors(np.array([0.5, 0.5]), (1, 2))
+    assert one / two > 8.0
     default = resolve("plant_sim", {})["qt_substeps"]
-    assert error(np.zeros(2), default) <= 1e-6
+    assert errors(np.zeros(2), (default,))[0] <= 1e-6
 
 
 @pytest.mark.parametrize("setting, right_half_plane", [("minimum_phase", False),

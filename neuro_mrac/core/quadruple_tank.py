@@ -145,6 +145,10 @@ class QuadrupleTank:
                                [0.0, g2 * k2],
                                [0.0, (1.0 - g2) * k2],
                                [(1.0 - g1) * k1, 0.0]])
+        # eq 1 as dh/dt = drain @ sqrt(h) + feed @ v: each tank's outflow a_i sqrt(2 g h_i)
+        # routed by DRAIN, every flow over the area of the tank it enters.
+        self.drain = self.DRAIN * (self.OUTLET * np.sqrt(2.0 * self.GRAVITY)) / self.AREA[:, None]
+        self.feed = self.pumps / self.AREA[:, None]
         self.substeps = params.qt_substeps
         self.dt = params.sample_time / params.qt_substeps
         self.reset()
@@ -156,8 +160,11 @@ class QuadrupleTank:
 
     def rate(self, h: np.ndarray, v: np.ndarray) -> np.ndarray:
         """dh/dt (cm/s) of eq 1 at levels ``h`` (4,) under pump voltages ``v`` (2,), as given."""
-        outflow = self.OUTLET * np.sqrt(2.0 * self.GRAVITY * np.maximum(h, 0.0))
-        return (self.DRAIN @ outflow + self.pumps @ v) / self.AREA
+        return self._rate(h, self.feed @ v)
+
+    def _rate(self, h: np.ndarray, inflow: np.ndarray) -> np.ndarray:
+        # dh/dt with the pumps' part, constant over a sample, computed once
+        return self.drain @ np.sqrt(np.maximum(h, 0.0)) + inflow
 
     def equilibrium(self, v: np.ndarray) -> np.ndarray:
         """The levels (4,) at which eq 1 rests under constant pump voltages ``v`` (2,).
@@ -184,7 +191,7 @@ class QuadrupleTank:
         A = np.diag(-1.0 / T)
         A[0, 2] = self.AREA[2] / (self.AREA[0] * T[2])
         A[1, 3] = self.AREA[3] / (self.AREA[1] * T[3])
-        B = self.pumps / self.AREA[:, None]
+        B = self.feed.copy()
         C = np.eye(2, 4)
         return A, B, C
 
@@ -195,8 +202,9 @@ class QuadrupleTank:
         after every RK4 sub-step.
         """
         v = np.clip(np.asarray(u, dtype=float).reshape(self.n_inputs), 0.0, self.V_MAX)
-        h = self.h
+        h, inflow = self.h, self.feed @ v
         for _ in range(self.substeps):
-            h = np.clip(rk4_step(lambda x: self.rate(x, v), h, self.dt), 0.0, self.HEIGHT)
+            h = np.minimum(np.maximum(rk4_step(lambda x: self._rate(x, inflow), h, self.dt),
+                                      0.0), self.HEIGHT)
         self.h = h
         return h[:2].copy()
