@@ -9,6 +9,7 @@ column block per field named by the message layout.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from mcap.stream_reader import StreamReader
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.topics import MSG_TYPE, STATUS_TYPE
-from neuro_mrac.wire import WireError, parse
+from neuro_mrac.wire import WireError, field_shapes, parse
 
 __all__ = ["Bag", "MCAP_MAGIC", "RawScan", "TopicData", "channel_qos", "decode_string", "iter_raw",
            "load_metadata_yaml", "locate", "provenance_of", "read_bag", "resolve_topic",
@@ -47,7 +48,8 @@ class TopicData:
     fields : dict of str to array
         One entry per payload field: shape (N,) for a scalar, (N, size) otherwise.
     shapes : dict of str to tuple
-        The per-message shape of each field from its layout (rows, stride).
+        The per-message shape of each field from its layout (``wire.field_shapes``:
+        one dim per array dimension, or an older bag's one dim per field).
     qos : list of dict
         The offered QoS profiles recorded for the topic.
     malformed : int
@@ -360,13 +362,17 @@ class _Columns:
         fields: dict[str, np.ndarray] = {}
         shapes: dict[str, tuple[int, ...]] = {}
         dims = self.dims or []
-        if dims and dims[0][0] == "k":
+        try:
+            named = field_shapes(dims) if dims and dims[0][0] == "k" else []
+        except WireError:
+            named = []      # a layout of no known convention: read as a bare array
+        if named and 1 + sum(math.prod(s) for _, s in named[1:]) == width:
             col = 1
-            for label, size, stride in dims[1:]:
+            for label, shape in named[1:]:
+                size = math.prod(shape)
                 block = table[:, col:col + size]
                 fields[label] = block[:, 0].copy() if size == 1 else block.copy()
-                shapes[label] = (size // stride, stride) if stride and size != stride \
-                    else (size,)
+                shapes[label] = shape
                 col += size
         elif width > 1:
             fields["data"] = table[:, 1:].copy()  # a bare array: no field names recorded

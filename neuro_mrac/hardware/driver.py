@@ -13,8 +13,9 @@ built-in short name (``modbus``, ``serial``) or as ``package.module:Class``::
 Every method raises (any exception; :class:`DeviceError` by convention, with a
 message naming what failed) on a device fault, and none sleeps to pace the loop:
 ``plant_hw`` owns the clock, the watchdog, the limits and the reconnect policy.
-Today's loop is single-input single-output (n = r = 1); the shapes are arrays so a
-multi-variable plant fits the same API.
+n and r are the config plant's sizes (``plant_hw`` is started with them): a
+single-input single-output plant reads and writes 1-element arrays, and a reading
+of another size than n is a device fault.
 """
 
 from __future__ import annotations

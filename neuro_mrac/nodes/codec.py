@@ -2,16 +2,19 @@
 
 The identifier's weights have shapes set by its configuration; their readers
 (sensitivity, a test, a probe) are not told them and read them from the
-message. :data:`AnyCodec` is what a node's input or output may be encoded with.
+message's layout (``wire.field_shapes``: today's one dim per array dimension, or
+the older one dim per field). :data:`AnyCodec` is what a node's input or output
+may be encoded with.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from neuro_mrac.wire import Codec, WireError, parse
+from neuro_mrac.wire import Codec, WireError, field_shapes, parse
 
 __all__ = ["AnyCodec", "LayoutCodec"]
 
@@ -47,19 +50,15 @@ class LayoutCodec:
         codec = self._seen.get(key)
         if codec is not None:
             return codec
-        labels = tuple(d[0] for d in dims)
+        named = field_shapes(dims, self.matrices)
+        labels = tuple(name for name, _ in named)
         if labels != ("k",) + self.fields:
             raise WireError("layout", f"fields {list(labels)}, expected {['k', *self.fields]}")
-        shapes = []
-        for label, size, stride in dims[1:]:
-            if stride and size % stride == 0 and (label in self.matrices or stride < size):
-                shapes.append((size // stride, stride))
-            else:
-                shapes.append((size,))
+        shapes = [shape for _, shape in named[1:]]
         # the length first: a layout that claims more than the message holds is never built
-        if n_data != 1 + sum(size for _, size, _ in dims[1:]):
-            raise WireError("length", f"{n_data} values, layout says "
-                            f"{1 + sum(size for _, size, _ in dims[1:])}")
+        entries = 1 + sum(math.prod(s) for s in shapes)
+        if n_data != entries:
+            raise WireError("length", f"{n_data} values, layout says {entries}")
         problem = self.check_shapes(tuple(shapes)) if self.check_shapes else None
         if problem is not None:
             raise WireError("shape", problem)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from neuro_mrac import topics
 from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.parameters import per_input
 from neuro_mrac.nodes.process import run_node
 
 __all__ = ["ControllerNode", "main"]
@@ -37,8 +39,10 @@ class ControllerNode(LoopNode):
         """Build the controller block and its links."""
         p = self.params
         self.ctrl = Controller.from_params(p, p["seed"])
-        self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
-        self.safe_command = float(p["safe_command"])
+        # per input (a number: the same for every input); floats for the SISO block
+        self.u_min, self.u_max, self.safe_command = (
+            per_input(p[key], self.n_inputs, self.siso)
+            for key in ("u_min", "u_max", "safe_command"))
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_input(topics.REFERENCE)
         self.add_input(topics.AUGMENTED_OUTPUT, lag=1)           # ym(k), sent at k-1
@@ -56,27 +60,36 @@ class ControllerNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Learn from eps(k), publish u(k) and the controller status."""
-        output = inputs[topics.PLANT_OUTPUT.name]              # y(k), u_applied
-        y, u_applied = float(output[0]), float(output[1])
+        y, u_applied = self.values(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
         if self._resynced:
             self._resynced = False
             self.ctrl.resync(k, u_applied, k + self.jacobian_lag)
-        r, yd, _ = (float(v) for v in inputs[topics.REFERENCE.name])
+        r, yd, _ = self.values(topics.REFERENCE, inputs[topics.REFERENCE.name])
         aug = inputs[topics.AUGMENTED_OUTPUT.name]   # ym(k) and its terms A e(k-1), B e(k-2)
-        ym, terms = (None, None) if aug is None else (float(aug[0]),
-                                                      (float(aug[1]), float(aug[2])))
+        ym, terms = None, None
+        if aug is not None:
+            ym, *terms = self.values(topics.AUGMENTED_OUTPUT, aug)
         sens = inputs[topics.SENSITIVITY.name]
-        jac = None if sens is None else float(sens[0])
-        u = self.ctrl.step(k, y, r, yd, ym, jac, terms, u_applied)
+        jac = None if sens is None else self.values(topics.SENSITIVITY, sens)[0]
+        u = self.step(k, y, r, yd, ym, jac, None if terms is None else tuple(terms), u_applied)
         self.log_choices(k, self.ctrl.choices)
-        if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
-            u = self.safe_command
-        u = saturate(u, self.u_min, self.u_max)
         self.publish(topics.PLANT_COMMAND.name, k, (u,))
         self.publish(topics.CONTROLLER_STATUS.name, k, self.ctrl.status)
         if self.ctrl.failure and not self._reported_failure:
             self._reported_failure = True
             self.log.error(f"sample {k}: {self.ctrl.failure}; holding safe_command")
+
+    def step(self, k: int, y: Any, r: Any, yd: Any, ym: Any, jac: Any, terms: Any,
+             u_applied: Any) -> float | np.ndarray:
+        """u(k) from the block, input by input finite (else safe_command) and within limits."""
+        if self.siso:
+            u = self.ctrl.step(k, y, r, yd, ym, jac, terms, u_applied)
+            if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
+                u = self.safe_command
+            return saturate(u, self.u_min, self.u_max)
+        u = self.ctrl.step(k, y, r, yd, ym, jac, terms)
+        u = np.where(np.isfinite(u), u, self.safe_command)
+        return np.minimum(self.u_max, np.maximum(self.u_min, u))
 
     def stats(self) -> dict:
         """Counters plus the controller's own failure, if any."""

@@ -37,7 +37,7 @@ class IdentifierNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
-        y, u_applied = (float(v) for v in inputs[topics.PLANT_OUTPUT.name])
+        y, u_applied = self.values(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
         y_hat = self.ident.observe(y, u_applied)
         self.log_choices(k, self.ident.choices)
         if self.ident.failure and not self._reported_failure:

@@ -41,7 +41,7 @@ from neuro_mrac import topics
 from neuro_mrac.nodes.aligner import RESYNC_BACKLOG_S, Aligner, Input, LostError, StaleError
 from neuro_mrac.nodes.codec import AnyCodec, LayoutCodec
 from neuro_mrac.nodes.discovery import expected_subscribers
-from neuro_mrac.nodes.parameters import declare_parameters, given_value
+from neuro_mrac.nodes.parameters import declare_parameters, given_value, node_sizes
 from neuro_mrac.nodes.process import print_stats
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.spinner import (
@@ -53,7 +53,7 @@ from neuro_mrac.nodes.spinner import (
     spin_with,
 )
 from neuro_mrac.topics import Topic
-from neuro_mrac.wire import Codec, DropCounter, WireError
+from neuro_mrac.wire import DropCounter, WireError, topic_codec
 
 __all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode"]
 
@@ -119,6 +119,9 @@ class LoopNode:
         self._batched = False   # realtime in the wait-set loop: resolve once per wake-up
         self.params = declare_parameters(self.node, self.NAME)
         self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
+        # n outputs and r inputs: every topic's fields at their sizes (wire.topic_codec)
+        self.n_outputs, self.n_inputs = node_sizes(self.node, self.NAME)
+        self.siso = self.n_outputs == 1 and self.n_inputs == 1
         self.mode = str(self.params.get("mode", "lockstep"))
         self.aligner: Aligner | None = None
         self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY, self.ready_qos)
@@ -151,7 +154,7 @@ class LoopNode:
     def add_input(self, topic: Topic, codec: AnyCodec | None = None, lag: int = 0,
                   clock: bool = False, aligned: bool = True) -> None:
         """Subscribe raw to ``topic``; aligned inputs feed :meth:`on_sample`."""
-        codec = codec or Codec.of(topic.fields)
+        codec = codec or topic_codec(topic, self.n_outputs, self.n_inputs)
         name = topic.name
         if aligned:
             self.inputs.append(Input(topic, codec, lag, clock))
@@ -163,7 +166,7 @@ class LoopNode:
 
     def add_output(self, topic: Topic, codec: AnyCodec | None = None) -> None:
         """Advertise ``topic`` (raw publishing through ``codec``)."""
-        codec = codec or Codec.of(topic.fields)
+        codec = codec or topic_codec(topic, self.n_outputs, self.n_inputs)
         self.published[topic.name] = 0
         self._pubs[topic.name] = (
             self.node.create_publisher(self._msg_type, topic.name, self.pub_qos), codec)
@@ -201,6 +204,18 @@ class LoopNode:
         for option, why in list(choices.items())[self._logged_choices:]:
             self.log.info(f"sample {k}: chose {option} {why}")
         self._logged_choices = len(choices)
+
+    def values(self, topic: Topic, payload: np.ndarray) -> tuple[Any, ...]:
+        """``topic``'s fields in ``payload`` as the core blocks take them.
+
+        n = r = 1: floats, the numbers ``core.loop.run_loop`` hands the SISO blocks;
+        otherwise each field an array of its shape (a copy: a view into the received
+        bytes may be misaligned, and numpy then sums dot products in another order).
+        """
+        parts = self._codecs[topic.name].split(payload)
+        if self.siso:
+            return tuple(float(v.reshape(-1)[0]) for v in parts.values())
+        return tuple(np.array(v, dtype=float) for v in parts.values())
 
     def publish(self, name: str, k: int, payload: Sequence[float] | np.ndarray) -> None:
         """Publish sample ``k`` of output ``name``."""

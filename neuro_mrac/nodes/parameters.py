@@ -11,17 +11,25 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from neuro_mrac.core.config import did_you_mean, resolve
 from neuro_mrac.core.schema import SCHEMA, SHARED
 from neuro_mrac.errors import UsageError
 
-__all__ = ["PLUMBING_PARAMS", "declare_parameters", "descriptor", "given_value"]
+__all__ = ["PLUMBING_PARAMS", "SIZE_PARAMS", "declare_parameters", "descriptor",
+           "given_value", "node_sizes", "per_input"]
 
 # Parameters of the node plumbing itself (not of the experiment), on every node.
 PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
     "stall_timeout": (2.0, "seconds a lockstep sample may wait for its inputs before the "
                            "missing ones are logged"),
+    # The orchestrator hands every node the sizes the config's plant declares
+    # (core.sizes.plant_sizes); every topic field is sized by them (topics.py).
+    "n_outputs": (1, "n, the plant's outputs: y, r, yd, ym, y_hat have n entries"),
+    "n_inputs": (1, "r, the plant's inputs: u has r entries, dyhat_du is n x r"),
 }
+SIZE_PARAMS = ("n_outputs", "n_inputs")
 # Declared by rclpy itself on every node.
 RCLPY_PARAMS = frozenset({"use_sim_time", "start_type_description_service"})
 
@@ -55,6 +63,25 @@ def given_value(node: Any, name: str) -> Any:
     every node.
     """
     return getattr(node._parameter_overrides.get(name), "value", None)
+
+
+def node_sizes(node: Any, name: str) -> tuple[int, int]:
+    """``(n, r)`` from the declared plumbing parameters; one line if one is not a size."""
+    sizes = []
+    for pname in SIZE_PARAMS:
+        value = node.get_parameter(pname).value
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise UsageError(f"{name}: '{pname}' must be a positive integer, got {value!r}")
+        sizes.append(value)
+    return sizes[0], sizes[1]
+
+
+def per_input(value: float | list[float], r: int, siso: bool) -> float | np.ndarray:
+    """A per-input limit: the float for the SISO block, else r entries (a number repeated)."""
+    if siso:
+        return float(np.ravel(value)[0])
+    out = np.asarray(value, dtype=float).reshape(-1)
+    return np.full(r, out[0]) if out.size == 1 else out
 
 
 def declare_parameters(node: Any, name: str) -> dict[str, Any]:

@@ -15,6 +15,10 @@ Both modes: no valid command for ``watchdog_timeout`` s engages the watchdog
 ``graph/status`` and in the stats) until commands return; the end of the run
 and any shutdown apply safe_command too. ``plant_sim`` (a model) and
 ``plant_hw`` (a device driver) are the two subclasses.
+
+Sizes: y has n entries and u r (``n_outputs``, ``n_inputs``); u_min, u_max and
+safe_command are per input (a number: the same for every input), and a command
+is clamped input by input. For n = r = 1 every value is the float it always was.
 """
 
 from __future__ import annotations
@@ -32,9 +36,13 @@ from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.nodes.aligner import MAX_GAPS_KEPT
 from neuro_mrac.nodes.discovery import discovered_subscribers
 from neuro_mrac.nodes.loop_node import LoopNode
+from neuro_mrac.nodes.parameters import per_input
 from neuro_mrac.nodes.spinner import Periodic
 
-__all__ = ["PlantNode", "jitter_summary"]
+__all__ = ["PlantNode", "Signal", "as_report", "jitter_summary"]
+
+# A plant signal: a float for a 1 x 1 plant, else an array of its n or r entries.
+Signal = float | np.ndarray
 
 STATUS_PERIOD_S = 0.2
 WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
@@ -50,6 +58,23 @@ def jitter_summary(jitter_s: list[float]) -> dict[str, float]:
             "max_ms": float(a.max())}
 
 
+def as_report(value: Signal) -> float | list[float]:
+    """A signal for a JSON report: a float, or one float per entry."""
+    return float(value) if np.ndim(value) == 0 else [float(v) for v in np.ravel(value)]
+
+
+def _text(value: Signal) -> str:
+    return f"{value:g}" if np.ndim(value) == 0 else "[" + ", ".join(
+        f"{v:g}" for v in np.ravel(value)) + "]"
+
+
+def ran_away(y: Signal) -> bool:
+    """Whether y is not finite or beyond RUNAWAY_LIMIT (any entry)."""
+    if np.ndim(y) == 0:
+        return not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT
+    return not bool(np.all(np.isfinite(y))) or float(np.max(np.abs(y))) > RUNAWAY_LIMIT
+
+
 class PlantNode(LoopNode):
     """The plant contract: publishes plant/output, applies plant/command, reports status.
 
@@ -63,11 +88,11 @@ class PlantNode(LoopNode):
     def open_plant(self) -> None:
         """Build the plant (subclasses)."""
 
-    def plant_reset(self) -> float:
+    def plant_reset(self) -> Signal:
         """y(0) (subclasses)."""
         raise NotImplementedError
 
-    def plant_step(self, u: float) -> float | None:
+    def plant_step(self, u: Signal) -> Signal | None:
         """Apply u over one sample and return the next output (subclasses).
 
         The sample reports ``self.u_held`` (= u) as applied; a subclass that could
@@ -75,7 +100,7 @@ class PlantNode(LoopNode):
         """
         raise NotImplementedError
 
-    def command_accepted(self, u: float) -> None:
+    def command_accepted(self, u: Signal) -> None:
         """A realtime command arrived in time for its sample (hardware writes it now)."""
 
     def apply_safe(self) -> None:
@@ -87,8 +112,9 @@ class PlantNode(LoopNode):
         self.open_plant()
         self.n = samples_in_run(p)
         self.ts = float(p["sample_time"])
-        self.u_min, self.u_max = float(p["u_min"]), float(p["u_max"])
-        self.safe_command = float(p["safe_command"])
+        self.u_min, self.u_max, self.safe_command = (
+            per_input(p[key], self.n_inputs, self.siso)
+            for key in ("u_min", "u_max", "safe_command"))
         self.watchdog = float(p["watchdog_timeout"])
         self.add_input(topics.PLANT_COMMAND, aligned=False)
         self.add_output(topics.PLANT_OUTPUT)
@@ -98,8 +124,9 @@ class PlantNode(LoopNode):
         self.started = False
         self.done = False
         self.k = 0                 # index of the last output published
-        self.u_held = 0.0          # the command applied over [k-1, k)
-        self.pending: dict[int, float] = {}
+        # the command applied over [k-1, k)
+        self.u_held: Signal = 0.0 if self.siso else np.zeros(self.n_inputs)
+        self.pending: dict[int, Signal] = {}
         self.misses = 0
         self.miss_samples: list[int] = []   # the first misses, to see where they cluster
         self.clipped = 0
@@ -169,24 +196,24 @@ class PlantNode(LoopNode):
 
     def _begin(self) -> None:
         self.started = True
-        y0 = float(self.plant_reset())
+        y0 = self.plant_reset()
         self.t_start = self.last_command_t = time.monotonic()
         if self.done:   # the plant failed at its first reading
             return
         if self.mode == "realtime":
             self._tick_entry = self.every(self.ts, self._tick, start=self.t_start)
-            self._emit(0, y0, 0.0, self.t_start)
+            self._emit(0, y0, self.u_held, self.t_start)
         else:
-            self._emit(0, y0, 0.0, None)
+            self._emit(0, y0, self.u_held, None)
 
-    def _emit(self, k: int, y: float, u_applied: float, scheduled: float | None) -> None:
+    def _emit(self, k: int, y: Signal, u_applied: Signal, scheduled: float | None) -> None:
         self.k = k
         self.last_progress_t = time.monotonic()
         self.publish(topics.PLANT_OUTPUT.name, k, (y, u_applied))
         if scheduled is not None:
             self.jitter.append(time.monotonic() - scheduled)
-        if not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT:
-            self._finish(f"plant output ran away at sample {k} (y = {y!r})")
+        if ran_away(y):
+            self._finish(f"plant output ran away at sample {k} (y = {as_report(y)!r})")
 
     def _finish(self, failure: str | None = None) -> None:
         if self.done:
@@ -203,10 +230,17 @@ class PlantNode(LoopNode):
         self._status()
 
     # ------------------------------------------------------------ commands
-    def _command_value(self, u: float) -> float:
-        if not self.u_min <= u <= self.u_max:
+    def _command_value(self, u: Signal) -> Signal:
+        """The command clamped to [u_min, u_max] input by input (clamped anywhere: counted)."""
+        if self.siso:
+            if not self.u_min <= u <= self.u_max:
+                self.clipped += 1
+                u = saturate(u, self.u_min, self.u_max)
+            return u
+        inside = (self.u_min <= u) & (u <= self.u_max)
+        if not inside.all():
             self.clipped += 1
-            u = saturate(u, self.u_min, self.u_max)
+            u = np.minimum(self.u_max, np.maximum(self.u_min, u))
         return u
 
     def on_message(self, name: str, k: int, payload: np.ndarray) -> None:
@@ -222,7 +256,7 @@ class PlantNode(LoopNode):
                 self.drop(name, "stale" if k in self.pending else "future",
                           f"command for sample {k}, plant at sample {self.k}")
             else:
-                self.pending[k] = u = self._command_value(float(payload[0]))
+                self.pending[k] = u = self._command_value(self._command(payload))
                 self._command_arrived()
                 self.command_accepted(u)
             return
@@ -235,7 +269,7 @@ class PlantNode(LoopNode):
             self.drop(name, "stale" if k < self.k else "future",
                       f"command for sample {k}, plant waits for {self.k}")
             return
-        u = self._command_value(float(payload[0]))
+        u = self._command_value(self._command(payload))
         self.u_held = u
         self._command_arrived()
         if k >= self.n - 1:
@@ -243,7 +277,11 @@ class PlantNode(LoopNode):
             return
         self._step(k, u, None)
 
-    def _step(self, k: int, u: float, scheduled: float | None, publish: bool = True) -> bool:
+    def _command(self, payload: np.ndarray) -> Signal:
+        (u,) = self.values(topics.PLANT_COMMAND, payload)
+        return u
+
+    def _step(self, k: int, u: Signal, scheduled: float | None, publish: bool = True) -> bool:
         """Apply u(k) and publish y(k+1); False when the plant could not take the sample.
 
         ``publish`` False (a realtime catch-up) steps without publishing unless y(k+1)
@@ -252,7 +290,7 @@ class PlantNode(LoopNode):
         y = self.plant_step(u)
         if y is None:
             return False
-        if not publish and math.isfinite(y) and abs(y) <= RUNAWAY_LIMIT:
+        if not publish and not ran_away(y):
             self.k = k + 1
             return True
         self._emit(k + 1, y, self.u_held, scheduled)
@@ -311,7 +349,7 @@ class PlantNode(LoopNode):
         if self.watchdog_engagements == 1:
             self.log.warning(f"watchdog: no valid {topics.PLANT_COMMAND.name} for "
                              f"{silent:.3f} s (timeout {self.watchdog:g} s) at sample "
-                             f"{self.k}: applying safe_command = {self.safe_command:g} "
+                             f"{self.k}: applying safe_command = {_text(self.safe_command)} "
                              "(further engagements are only counted)")
         self._status()
 
@@ -338,10 +376,11 @@ class PlantNode(LoopNode):
         """Apply safe_command and say so: one log line, graph/status, the final stats."""
         self.u_held = self.safe_command
         self.apply_safe()
-        self.safe_stop = {"u_applied": self.safe_command, "k": self.k, "started": self.started}
-        self.log.info(f"stopping: applied safe_command = {self.safe_command:g}")
+        safe = as_report(self.safe_command)
+        self.safe_stop = {"u_applied": safe, "k": self.k, "started": self.started}
+        self.log.info(f"stopping: applied safe_command = {_text(self.safe_command)}")
         report = {"node": self.NAME, "event": "safe_stop", "k": self.k, "done": self.done,
-                  "samples": self.n, "u_applied": self.safe_command, "safe": True}
+                  "samples": self.n, "u_applied": safe, "safe": True}
         try:
             self.publish_json(self.status_pub, report)
             self.status_pub.wait_for_all_acked(
@@ -368,7 +407,7 @@ class PlantNode(LoopNode):
         report = {"node": self.NAME, "k": self.k, "samples": self.n, "done": self.done,
                   "mode": self.mode, "deadline_misses": self.misses,
                   "wall_s": wall, "samples_per_s": samples / wall,
-                  "u_applied": self.u_held, "watchdog": self.watchdog_engaged,
+                  "u_applied": as_report(self.u_held), "watchdog": self.watchdog_engaged,
                   "watchdog_engagements": self.watchdog_engagements,
                   "safe": self.watchdog_engaged or self.done}
         if self.done:

@@ -15,6 +15,10 @@ doc/hardware.md): within it, the sample publishes the last reading with
 safe state is written (best effort), the run ends with a failure naming the driver,
 the operation and the device error, and the orchestrator exits 1. Realtime only:
 hardware does not wait for the controller.
+
+Sizes: ``driver.read()`` returns y of shape (n,) and ``driver.write(u)`` takes u of
+shape (r,) (``hardware.driver``), n and r the node's ``n_outputs``/``n_inputs``; a
+reading of another size is a device fault naming both sizes.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import numpy as np
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.hardware.driver import load_driver
-from neuro_mrac.nodes.plant import PlantNode
+from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
 
 __all__ = ["PlantHwNode", "latency_summary", "main", "one_line"]
@@ -63,7 +67,7 @@ class PlantHwNode(PlantNode):
                              "for a command); set mode: realtime")
         self.driver_name = str(p["driver"])
         self.driver = load_driver(self.driver_name)
-        self.y_last = 0.0
+        self.y_last: Signal = 0.0 if self.siso else np.zeros(self.n_outputs)
         self.io = {"read": [], "write": [], "write_safe": []}
         self.io_faults: list[dict[str, Any]] = []
         self.faulted = False          # the device failed; writes wait for a good reading
@@ -93,22 +97,30 @@ class PlantHwNode(PlantNode):
             if len(lat) < LATENCY_KEEP:
                 lat.append(time.perf_counter() - t0)
 
-    def plant_reset(self) -> float:
+    def _read(self) -> Signal:
+        """One reading of the n outputs (a float for one output)."""
+        y = np.asarray(self._timed("read", self.driver.read), dtype=float).reshape(-1)
+        if y.size != self.n_outputs:
+            raise ValueError(f"read returned {y.size} values; the plant has "
+                             f"{self.n_outputs} output{'s' if self.n_outputs != 1 else ''}")
+        return float(y[0]) if self.siso else y
+
+    def plant_reset(self) -> Signal:
         """y(0): the first reading (a fault here ends the run at once)."""
         try:
-            self.y_last = float(self._timed("read", self.driver.read)[0])
+            self.y_last = self._read()
         except Exception as exc:  # noqa: BLE001
             self._fail("read", exc)
             return self.y_last
         return self.y_last
 
-    def plant_step(self, u: float) -> float | None:
+    def plant_step(self, u: Signal) -> Signal | None:
         """y(k+1): a reading (u was written when it arrived)."""
         now = time.monotonic()
         if self.faulted and self.retries_left >= 0 and now >= self.reconnect_at:
             self._reconnect(now)
         try:
-            y = float(self._timed("read", self.driver.read)[0])
+            y = self._read()
         except Exception as exc:  # noqa: BLE001 - every driver error is a device fault
             return self._fault("read", exc)
         if self.faulted:
@@ -123,13 +135,13 @@ class PlantHwNode(PlantNode):
         self.y_last = y
         return y
 
-    def _write(self, u: float) -> None:
+    def _write(self, u: Signal) -> None:
         try:
-            self._timed("write", self.driver.write, np.array([u]))
+            self._timed("write", self.driver.write, np.array(u, dtype=float).reshape(-1))
         except Exception as exc:  # noqa: BLE001
             self._fault("write", exc)
 
-    def command_accepted(self, u: float) -> None:
+    def command_accepted(self, u: Signal) -> None:
         """A command in time for its sample: to the actuators now."""
         if not self.faulted and not self.done:
             self._write(u)
@@ -146,7 +158,7 @@ class PlantHwNode(PlantNode):
                 self.log.error(f"driver {self.driver_name}: write_safe failed: {one_line(exc)}")
 
     # ------------------------------------------------------------ faults
-    def _fault(self, op: str, exc: BaseException) -> float | None:
+    def _fault(self, op: str, exc: BaseException) -> Signal | None:
         """A device fault at this sample: within the policy hold, past it fail."""
         first = not self.faulted
         self.faulted = True

@@ -2,16 +2,21 @@
 
 The contract (start, lockstep and realtime sampling, limits, invalid commands,
 watchdog, status, safe stop) is :class:`neuro_mrac.nodes.plant.PlantNode`; this
-node only steps a ``core.plants`` model once per sample.
+node only steps a ``core.plants`` model once per sample: a 1 x 1 plant with floats
+(as ``core.loop.run_loop``), a vector-form plant with arrays of its n outputs and
+r inputs (it declares them; they must be the sizes the node was started with).
 """
 
 from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from neuro_mrac.core import seeds
 from neuro_mrac.core.plants import make_plant
-from neuro_mrac.nodes.plant import PlantNode
+from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
 
 __all__ = ["PlantSimNode", "main"]
@@ -26,14 +31,26 @@ class PlantSimNode(PlantNode):
         """The model named by ``model``, with the plant's own seeded generator."""
         p = self.params
         self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
+        cls = type(self.plant)
+        sizes = getattr(cls, "sizes", None)
+        declared = (sizes(p) if callable(sizes) else
+                    (getattr(cls, "n_outputs", 1), getattr(cls, "n_inputs", 1)))
+        if tuple(declared) != (self.n_outputs, self.n_inputs):
+            raise UsageError(f"plant_sim: model {p['model']!r} has n = {declared[0]} outputs "
+                             f"and r = {declared[1]} inputs; the node was started with "
+                             f"n_outputs = {self.n_outputs}, n_inputs = {self.n_inputs}")
 
-    def plant_reset(self) -> float:
+    def plant_reset(self) -> Signal:
         """y(0) of the model."""
-        return float(self.plant.reset())
+        if self.siso:
+            return float(self.plant.reset())
+        return np.asarray(self.plant.reset(), dtype=float).reshape(self.n_outputs)
 
-    def plant_step(self, u: float) -> float:
+    def plant_step(self, u: Signal) -> Signal:
         """One model step."""
-        return float(self.plant.step(u))
+        if self.siso:
+            return float(self.plant.step(u))
+        return np.asarray(self.plant.step(u), dtype=float).reshape(self.n_outputs)
 
 
 def main(args: list[str] | None = None) -> None:

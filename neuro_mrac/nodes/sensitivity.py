@@ -41,14 +41,14 @@ class SensitivityNode(LoopNode):
         # A view into the received bytes may be misaligned, and numpy then sums the dot
         # products in another order (last-bit differences from the in-process loop).
         weights = np.array(inputs[topics.IDENTIFIER_WEIGHTS.name], dtype=float)
-        u = float(inputs[topics.PLANT_COMMAND.name][0])
+        (u,) = self.values(topics.PLANT_COMMAND, inputs[topics.PLANT_COMMAND.name])
         jac = self.sens.jacobian(weights, u, shapes)
         self.publish(topics.SENSITIVITY.name, k, (jac,))
 
 
 def check_u_slot(codec: Codec, payload: np.ndarray) -> str | None:
     """The weights message's u_slot checked against its own regressor's length."""
-    return u_slot_error(payload[-4:], codec.shapes[4][0])
+    return u_slot_error(codec.split(payload)["u_slot"], codec.shapes[4][0])
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,7 +1,8 @@
 """Where a run's trajectory comes from: the recorded bag, or the orchestrator's own capture.
 
-Both give ``signals(n) -> {topic: (n, fields) array}``, row k = sample k, NaN where
-nothing arrived; the summary scores them with ``core.loop.Trajectory``.
+Both give ``signals(n) -> {topic: (n, columns) array}``, row k = sample k, NaN where
+nothing arrived, each field at its size for the plant's n outputs and r inputs (the
+columns of ``topics.columns``); the summary scores them with ``core.loop.Trajectory``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.bag.reader import read_bag
-from neuro_mrac.wire import Codec, WireError
+from neuro_mrac.wire import WireError, topic_codec
 
 __all__ = ["BagSource", "CAPTURE_TOPICS", "LiveCapture", "TrajectorySource"]
 
@@ -45,22 +46,26 @@ def _rows(n: int, width: int, k: np.ndarray, values: np.ndarray) -> np.ndarray:
 class BagSource:
     """Signals from a recorded bag, through the bag layer's reader."""
 
-    def __init__(self, bag_path: Path) -> None:
+    def __init__(self, bag_path: Path, sizes: tuple[int, int] = (1, 1)) -> None:
         self.bag_path = bag_path
+        self.width = {t.name: topic_codec(t, *sizes).payload_size for t in CAPTURE_TOPICS}
 
     def signals(self, n: int) -> dict[str, np.ndarray]:
         """Read every loop topic of the bag into per-sample rows."""
         bag = read_bag(self.bag_path, [t.name for t in CAPTURE_TOPICS])
         out = {}
         for t in CAPTURE_TOPICS:
-            if not bag.has_topic(t.name):
-                out[t.name] = np.full((n, len(t.fields)), np.nan)
+            width = self.width[t.name]
+            data = bag.topic(t.name) if bag.has_topic(t.name) else None
+            if data is None or not len(data):
+                out[t.name] = np.full((n, width), np.nan)
                 continue
-            data = bag.topic(t.name)
             cols = np.column_stack([np.asarray(data.column(f), dtype=float).reshape(len(data), -1)
-                                    for f in t.fields]) if len(data) else np.empty((0, 0))
-            out[t.name] = _rows(n, len(t.fields), data.k, cols) if len(data) else \
-                np.full((n, len(t.fields)), np.nan)
+                                    for f in t.fields])
+            if cols.shape[1] != width:
+                raise ValueError(f"{t.name}: {cols.shape[1]} columns recorded, the plant's "
+                                 f"sizes give {width}")
+            out[t.name] = _rows(n, width, data.k, cols)
         return out
 
 
@@ -71,10 +76,11 @@ class LiveCapture:
     a sample wins (a later one with the same k is a stray and is only counted).
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, sizes: tuple[int, int] = (1, 1)) -> None:
         self.n = n
-        self.codecs = {t.name: Codec.of(t.fields) for t in CAPTURE_TOPICS}
-        self.rows = {t.name: np.full((n, len(t.fields)), np.nan) for t in CAPTURE_TOPICS}
+        self.codecs = {t.name: topic_codec(t, *sizes) for t in CAPTURE_TOPICS}
+        self.rows = {t.name: np.full((n, self.codecs[t.name].payload_size), np.nan)
+                     for t in CAPTURE_TOPICS}
         self.seen = {t.name: np.zeros(n, dtype=bool) for t in CAPTURE_TOPICS}
         self.received = {t.name: 0 for t in CAPTURE_TOPICS}
         self.invalid = {t.name: 0 for t in CAPTURE_TOPICS}

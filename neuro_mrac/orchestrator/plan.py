@@ -56,6 +56,8 @@ class GraphPlan:
         exp = self.config.experiment
         self.exp = exp
         self.samples = self.config.samples
+        # (n, r): the config plant's outputs and inputs; every node is started with them
+        self.sizes = (getattr(self.config, "n_outputs", 1), getattr(self.config, "n_inputs", 1))
         self.pipelined = bool(exp["pipelined"])
         self.external_plant = exp["plant"] == "external"
         self.hardware_plant = exp["plant"] == "hardware"
@@ -110,6 +112,8 @@ class GraphPlan:
             else:
                 continue    # not a parameter of this node (it would refuse it)
             cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        if self.sizes != (1, 1):   # SISO: the plumbing defaults (and the commands of old)
+            cmd += ["-p", f"n_outputs:={self.sizes[0]}", "-p", f"n_inputs:={self.sizes[1]}"]
         return cmd
 
     def child_env(self, domain: int) -> dict[str, str]:

@@ -68,7 +68,8 @@ class GraphRun:
     shm: dict[str, set[str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.capture = LiveCapture(self.plan.samples) if self.plan.live_capture else None
+        self.capture = (LiveCapture(self.plan.samples, self.plan.sizes)
+                        if self.plan.live_capture else None)
         self.supervisor = Supervisor(self.capture)
         self.domain = -1
         self.t_start: float | None = None

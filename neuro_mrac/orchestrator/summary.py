@@ -108,7 +108,7 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
     if samples > 0 and rec.failure is None and rec.interrupted is None:
         sources: list[tuple[str, TrajectorySource]] = []
         if plan.record and plan.bag_path is not None:
-            sources.append(("bag", BagSource(plan.bag_path)))
+            sources.append(("bag", BagSource(plan.bag_path, plan.sizes)))
         if rec.capture is not None:
             sources.insert(0 if plan.args.trajectory else len(sources),
                            ("live", rec.capture))
