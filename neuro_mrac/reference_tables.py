@@ -30,13 +30,17 @@ def render_tables() -> str:
     """The topic tables and one parameter table per node, in Markdown."""
     out = ["## Topics", "",
            "Every data topic is `std_msgs/msg/Float64MultiArray`, `data[0]` = k, one layout "
-           "dimension per field. QoS: reliable, volatile, keep-last "
+           "dimension per field; a field's size for a plant of n outputs and r inputs in "
+           "brackets (`topics.columns`: `y.0`, `y.1`, ..., one column each; n = r = 1: one "
+           "column of the field's name). QoS: reliable, volatile, keep-last "
            f"{topics.LOOP_QOS['depth']} (writers keep {topics.WRITER_DEPTH}).", "",
            "| topic | publisher | subscribers | fields after k | meaning |",
            "|---|---|---|---|---|"]
     for t in topics.DATA_TOPICS:
+        fields = ", ".join(f if size in ("1", "var") else f"{f} [{size}]"
+                           for f, size in zip(t.fields, t.sizes, strict=True))
         out.append(f"| `{t.name}` | {t.publisher} | {', '.join(t.subscribers)} | "
-                   f"{', '.join(t.fields)} | {t.meaning.replace('|', '/')} |")
+                   f"{fields} | {t.meaning.replace('|', '/')} |")
     out += ["", "Supervisory topics (`std_msgs/msg/String`, one JSON object, reliable, "
             f"transient_local, depth {topics.READY_QOS['depth']}):", "",
             "| topic | publisher | subscribers | content |", "|---|---|---|---|",

@@ -47,7 +47,20 @@ CONNECT_TIMEOUT_S = 10
 
 
 def tracks(summary: dict[str, Any]) -> bool:
-    """Not diverged, and rmse_last_third <= TRACKING_FRACTION * yd's peak-to-peak."""
+    """Not diverged, and rmse_last_third <= TRACKING_FRACTION * yd's peak-to-peak.
+
+    A run of n outputs (a summary with ``outputs``): every output's rmse_last_third
+    within TRACKING_FRACTION of its own yd peak-to-peak, not diverged, and no input
+    chattering (``core.metrics.summarize_vector``).
+    """
+    if "outputs" in summary:
+        return (not summary.get("diverged", True)
+                and all(_within(o) for o in summary["outputs"])
+                and not any(i["chattering"] for i in summary.get("inputs", ())))
+    return _within(summary)
+
+
+def _within(summary: dict[str, Any]) -> bool:
     rmse = summary.get("rmse_last_third", float("nan"))
     return (not summary.get("diverged", True) and math.isfinite(rmse)
             and rmse <= TRACKING_FRACTION * float(summary["yd_peak_to_peak"]))

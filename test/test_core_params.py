@@ -18,7 +18,10 @@ CORE = Path(params.__file__).resolve().parent
 RAW = {"config.py", "kernel.py"}
 
 
-def schema_type(default) -> str:
+def schema_type(spec) -> str:
+    default = spec.default
+    if spec.per_entry is not None:
+        return "Entries"    # a number, or one per output / input
     if isinstance(default, list):
         return "tuple[str, ...]" if default and isinstance(default[0], str) else \
             "tuple[float, ...]"
@@ -29,7 +32,7 @@ def schema_type(default) -> str:
 def test_fields_are_the_sections_keys_with_their_types(record):
     """a record's fields are its SCHEMA section's keys, in order, typed as SCHEMA types them."""
     got = [(f.name, f.type) for f in dataclasses.fields(record)]
-    want = [(k, schema_type(p.default)) for k, p in SCHEMA[record.SECTION].items()]
+    want = [(k, schema_type(p)) for k, p in SCHEMA[record.SECTION].items()]
     assert got == want
 
 

@@ -87,7 +87,12 @@ def square_matrix(where: str, values: tuple[float, ...] | list[float]) -> np.nda
 
 
 def is_stable(A: np.ndarray, B: np.ndarray) -> bool:
-    """Whether ``e(k+1) = A e(k) + B e(k-1)`` is asymptotically stable."""
+    """Whether ``e(k+1) = A e(k) + B e(k-1)`` is asymptotically stable (eq 12).
+
+    The eigenvalues of the 2n x 2n companion matrix ``[[A, B], [I, 0]]`` of the
+    state ``(e(k), e(k-1))`` must lie inside the unit disc; for n = 1 they are the
+    roots of ``z^2 - A z - B``.
+    """
     n = len(A)
     companion = np.block([[A, B], [np.eye(n), np.zeros((n, n))]])
     return bool(np.max(np.abs(np.linalg.eigvals(companion))) < 1.0)
@@ -115,7 +120,7 @@ class AugmentedOutput:
         self.a, self.b = float(self.A[0, 0]), float(self.B[0, 0])
         self.e_prev_scalar = 0.0
         # A e(k) and B e(k-1) of the last update: the terms eq 15 is written in.
-        self.terms: tuple[float, float] = (0.0, 0.0)
+        self.terms: tuple[Any, Any] = (0.0, 0.0)
         self._fresh = False
 
     def resync(self) -> None:
@@ -142,6 +147,8 @@ class AugmentedOutput:
             self.e_prev = e
         ym = augmented_output(np.atleast_1d(np.asarray(yd_next, dtype=float)), e, self.e_prev,
                               self.A, self.B)
-        self.terms = (float((self.A @ e)[0]), float((self.B @ self.e_prev)[0]))
+        a_e, b_e = self.A @ e, self.B @ self.e_prev
+        # n > 1: the terms are n-vectors (augmented_output's A_e, B_e_prev fields).
+        self.terms = (float(a_e[0]), float(b_e[0])) if self.n == 1 else (a_e, b_e)
         self.e_prev = e
         return float(ym[0]) if self.n == 1 and np.ndim(y) == 0 else ym

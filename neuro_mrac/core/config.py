@@ -13,6 +13,7 @@ naming the key, and ``resolve`` fills one section's defaults.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ from neuro_mrac.core.plants import check_lti
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.core.schema import CONFIG_FACTS, SCHEMA, SHARED, ConfigError, Param
+from neuro_mrac.core.sizes import check_sizes
 
 __all__ = [
     "Config", "check_value", "did_you_mean", "from_dict", "load_config", "non_fact_keys",
@@ -47,7 +49,17 @@ def non_fact_keys(raw: dict[str, Any]) -> list[str]:
 
 
 def check_value(where: str, name: str, spec: Param, value: Any) -> Any:
-    """Validate one value against its spec; return it coerced to the spec's type."""
+    """Validate one value against its spec; return it coerced to the spec's type.
+
+    A ``per_entry`` parameter also takes a list, each entry checked as the number
+    would be (its length is checked against the plant's sizes by ``core.sizes``).
+    """
+    if spec.per_entry is not None and isinstance(value, list | tuple):
+        if not value:
+            raise ConfigError(f"{where}: '{name}' must be a number or a non-empty list of "
+                              "numbers, got []")
+        one = dataclasses.replace(spec, per_entry=None)
+        return [check_value(where, f"{name}[{i}]", one, v) for i, v in enumerate(value)]
     kind = spec.kind
     if kind is bool:
         if not isinstance(value, bool):
@@ -138,13 +150,20 @@ def parse_param(text: str) -> tuple[str, Any]:
 
 
 def _check_cross(where: str, p: dict[str, Any]) -> None:
-    """The constraints between one node's own parameters (a node checks them too)."""
-    if "u_min" in p and p["u_min"] >= p["u_max"]:
+    """The constraints between one node's own parameters (a node checks them too).
+
+    Per-entry lists are checked entry by entry once the sizes are known (``core.sizes``).
+    """
+    listed = any(isinstance(p.get(k), list) for k in ("u_min", "u_max", "safe_command",
+                                                       "y_min", "y_max"))
+    if listed:
+        pass
+    elif "u_min" in p and p["u_min"] >= p["u_max"]:
         raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
-    if "y_min" in p and p["y_min"] > p["y_max"]:
+    elif "y_min" in p and p["y_min"] > p["y_max"]:
         raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
                           f"{p['y_max']}")
-    if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
+    elif "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
         raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
                           f"[u_min, u_max]")
     if "lti_num" in p and p["model"] == "lti":
@@ -156,7 +175,7 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
         raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
 
 
-def _check_experiment(where: str, sections: dict[str, dict[str, Any]]) -> None:
+def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -> None:
     """The constraints between sections, and each block's own, before anything runs."""
     sens, ctrl = sections["sensitivity"], sections["controller"]
     if sens["gate_error_ratio"] > 0.0 and sens["gate_timeout"] != ctrl["warmup_max"]:
@@ -166,7 +185,7 @@ def _check_experiment(where: str, sections: dict[str, dict[str, Any]]) -> None:
                           f"must equal controller 'warmup_max' = {ctrl['warmup_max']:g} "
                           "(or turn the gate off: gate_error_ratio 0)")
     try:
-        ReferenceModel.from_params(sections["reference_model"])
+        ReferenceModel.from_params(sections["reference_model"], n)
         AugmentedOutput.from_params(sections["augmented_output"])
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
@@ -179,6 +198,8 @@ class Config:
     path: Path | None
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)
     text: str = ""
+    n_outputs: int = 1      # n, the plant's outputs (core.sizes)
+    n_inputs: int = 1       # r, its inputs
 
     @property
     def name(self) -> str:
@@ -254,8 +275,9 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
             if key in schema:
                 given[key] = value  # the command line wins over a node section too
         resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
-    _check_experiment(where_file, resolved)
-    return Config(path, resolved, text)
+    n, r = check_sizes(where_file, resolved)
+    _check_experiment(where_file, resolved, n)
+    return Config(path, resolved, text, n, r)
 
 
 def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:

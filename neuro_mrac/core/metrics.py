@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["RUNAWAY_FACTOR", "eq15_summary", "last_third", "settled_tracking", "summarize"]
+__all__ = ["CHATTER_FRACTION", "RUNAWAY_FACTOR", "eq15_summary", "last_third",
+           "settled_tracking", "summarize", "summarize_vector"]
 
 # |y| beyond this many times the reference's own range (plus margin) is a runaway.
 RUNAWAY_FACTOR = 100.0
+# An input chatters when its mean |u(k+1) - u(k)| over the last third exceeds this fraction
+# of its actuator span (u_max - u_min): bang-bang between the limits on 1 % of the samples.
+CHATTER_FRACTION = 0.01
 
 
 def last_third(x: np.ndarray) -> np.ndarray:
@@ -76,6 +82,60 @@ def summarize(
         ei = last_third(y - np.asarray(y_hat, dtype=float))
         ei = ei[np.isfinite(ei)]
         out["identifier_rmse_last_third"] = _rms(ei)
+    return out
+
+
+def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
+                     y_hat: np.ndarray | None = None, sample_time: float = 1e-3,
+                     u_range: tuple[np.ndarray, np.ndarray] | None = None
+                     ) -> dict[str, Any]:
+    """:func:`summarize` for n outputs and r inputs: per output, per input and overall.
+
+    Parameters
+    ----------
+    y, yd, y_hat : arrays (N, n); u : array (N, r)
+    u_range : (u_min, u_max) per input, optional
+        For ``chattering``: an input whose mean step |u(k+1) - u(k)| over the last third
+        exceeds CHATTER_FRACTION of its span.
+
+    Returns
+    -------
+    The overall figures of :func:`summarize` (rmse, rmse_last_third,
+    identifier_rmse_last_third and yd_peak_to_peak the worst output's, the largest
+    max_abs_error_last_third and u total variation, diverged if any output did), plus
+    ``outputs``: one :func:`summarize`-like dict per output, and ``inputs``: per input
+    ``u_total_variation_per_s_last_third`` and ``chattering``.
+    """
+    n, r = y.shape[1], u.shape[1]
+    outputs = []
+    for i in range(n):
+        one = summarize(y[:, i], yd[:, i], u[:, 0] if r == 1 else np.zeros(len(y)),
+                        None if y_hat is None else y_hat[:, i], sample_time)
+        outputs.append({k: v for k, v in one.items()
+                        if k not in ("u_total_variation_per_s_last_third", "samples")})
+    inputs = []
+    for j in range(r):
+        u3 = last_third(u[:, j])
+        tv = float(np.sum(np.abs(np.diff(u3))) / (len(u3) * sample_time)) if len(u3) > 1 \
+            else 0.0
+        span = float(u_range[1][j] - u_range[0][j]) if u_range is not None else np.inf
+        inputs.append({"u_total_variation_per_s_last_third": tv,
+                       "chattering": bool(tv * sample_time > CHATTER_FRACTION * span)})
+    worst = max(range(n), key=lambda i: (np.nan_to_num(outputs[i]["rmse_last_third"],
+                                                       nan=np.inf)))
+    out: dict[str, Any] = {
+        "samples": int(len(y)),
+        "rmse": max(o["rmse"] for o in outputs),
+        "rmse_last_third": outputs[worst]["rmse_last_third"],
+        "max_abs_error_last_third": max(o["max_abs_error_last_third"] for o in outputs),
+        "identifier_rmse_last_third": max(o["identifier_rmse_last_third"] for o in outputs),
+        "u_total_variation_per_s_last_third": max(i["u_total_variation_per_s_last_third"]
+                                                  for i in inputs),
+        "yd_peak_to_peak": outputs[worst]["yd_peak_to_peak"],
+        "diverged": bool(any(o["diverged"] for o in outputs) or not np.isfinite(u).all()),
+        "outputs": outputs,
+        "inputs": inputs,
+    }
     return out
 
 

@@ -187,6 +187,30 @@ class MLP:
         self.velocity -= g
         self.params += self.velocity
 
+    def normalised_step_matrix(self, error: np.ndarray, gain: np.ndarray, step: float,
+                               delta: float, momentum: float) -> None:
+        """``normalised_step`` for a vector error through a matrix gain (n errors, m outputs).
+
+        Notes
+        -----
+        ``F = |error - gain d out|^2`` with ``gain`` n x m: the eq 8 gradient is
+        ``-2 G^T gain^T error``, ``G = d out / d w`` (m x P), and the NLMS rate
+        divides it by ``2 (delta + |gain G|_F^2)``. ``|gain G|_F^2 = sum(gain^T gain *
+        Gram)`` with ``Gram = <g_j, g_l> = |aa|^2 I + |xa|^2 S S^T``, ``S = W2 diag(1 -
+        a1∘a1)``, so it costs one backward pass. For n = m = 1 this is ``normalised_step``.
+        The numpy reference only (a network built with ``compiled=False``).
+        """
+        s = gain.T @ error
+        S = self.W2 * self.d1
+        gram = float(self.xa @ self.xa) * (S @ S.T) + float(self.aa @ self.aa) * np.eye(
+            self.n_out)
+        norm = delta + float(np.sum((gain.T @ gain) * gram))
+        g = self.backward(s if self.n_out > 1 else float(s[0]))
+        g *= (1.0 - momentum) * step / norm
+        self.velocity *= momentum
+        self.velocity += g
+        self.params += self.velocity
+
     def input_jacobian(self) -> np.ndarray:
         """``d out / d x`` at the last forward pass, shape ``(n_out, n_in)`` (section 2.6).
 

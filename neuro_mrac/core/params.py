@@ -17,11 +17,13 @@ from typing import Any, ClassVar, TypeVar
 from neuro_mrac.core.schema import ConfigError
 
 __all__ = [
-    "AugmentedParams", "ControllerParams", "IdentifierParams", "PlantParams",
+    "AugmentedParams", "ControllerParams", "Entries", "IdentifierParams", "PlantParams",
     "ReferenceParams", "SectionParams", "SensitivityParams",
 ]
 
 S = TypeVar("S", bound="SectionParams")
+# A per-entry parameter (``Param.per_entry``): a number for every entry, or one per entry.
+Entries = float | tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class PlantParams(SectionParams):
         The stds of D1 and D2 of eq 37-38 and how long each value is held.
     capacity, dead_band : float
         ``two_tank_rig``: the fill tank and the DC pump's dead band (section 5.5.1).
+    channels, coupling : int, float
+        ``decoupled``: N outputs and inputs, and the weak coupling between them.
     autostart, watchdog_timeout
         The plant contract (doc/plant_contract.md).
     sample_time, seed, duration, mode, u_min, u_max, safe_command, input_delay
@@ -79,7 +83,7 @@ class PlantParams(SectionParams):
     SECTION: ClassVar[str] = "plant_sim"
 
     model: str
-    y0: float
+    y0: Entries
     disturbance_amplitude: float
     disturbance_period: float
     lti_num: tuple[float, ...]
@@ -89,15 +93,17 @@ class PlantParams(SectionParams):
     noise_hold: float
     capacity: float
     dead_band: float
+    channels: int
+    coupling: float
     autostart: bool
     watchdog_timeout: float
     sample_time: float
     seed: int
     duration: float
     mode: str
-    u_min: float
-    u_max: float
-    safe_command: float
+    u_min: Entries
+    u_max: Entries
+    safe_command: Entries
     input_delay: int
 
 
@@ -123,6 +129,8 @@ class ReferenceParams(SectionParams):
         ``static_sin``: yd = gain sin(r).
     ss_A, ss_B, ss_C : tuple of float
         ``state_space``: eq 6's A (n x n, row-major), B, C.
+    yd0 : float or tuple of float
+        ``difference``: where the model rests at k = 0 (one per output, or one for all).
     sample_time, duration, mode
         Shared values (``/**``).
     """
@@ -144,6 +152,7 @@ class ReferenceParams(SectionParams):
     ss_A: tuple[float, ...]  # noqa: N815 (the SCHEMA key, after eq 6's A)
     ss_B: tuple[float, ...]  # noqa: N815
     ss_C: tuple[float, ...]  # noqa: N815
+    yd0: Entries
     sample_time: float
     duration: float
     mode: str
@@ -204,10 +213,10 @@ class IdentifierParams(SectionParams):
     u_taps: int
     learning_rate: float
     momentum: float
-    y_offset: float
-    y_scale: float
-    u_offset: float
-    u_scale: float
+    y_offset: Entries
+    y_scale: Entries
+    u_offset: Entries
+    u_scale: Entries
     init_scale: float
     u_normalisation: str
     rate_normalisation: bool
@@ -220,10 +229,10 @@ class IdentifierParams(SectionParams):
     sample_time: float
     seed: int
     mode: str
-    u_min: float
-    u_max: float
-    y_min: float
-    y_max: float
+    u_min: Entries
+    u_max: Entries
+    y_min: Entries
+    y_max: Entries
     input_delay: int
 
     @property
@@ -311,15 +320,15 @@ class ControllerParams(SectionParams):
     momentum: float
     warmup: float
     excitation: str
-    excitation_amplitude: float
-    excitation_center: float
+    excitation_amplitude: Entries
+    excitation_center: Entries
     excitation_hold: int
-    r_offset: float
-    r_scale: float
-    y_offset: float
-    y_scale: float
-    u_offset: float
-    u_scale: float
+    r_offset: Entries
+    r_scale: Entries
+    y_offset: Entries
+    y_scale: Entries
+    u_offset: Entries
+    u_scale: Entries
     init_scale: float
     u_normalisation: str
     rate_normalisation: bool
@@ -348,11 +357,11 @@ class ControllerParams(SectionParams):
     seed: int
     mode: str
     pipelined: bool
-    u_min: float
-    u_max: float
-    safe_command: float
-    y_min: float
-    y_max: float
+    u_min: Entries
+    u_max: Entries
+    safe_command: Entries
+    y_min: Entries
+    y_max: Entries
     input_delay: int
 
     @property

@@ -12,6 +12,11 @@ A plant is anything with this shape (see ``Plant``)::
 seeded from the experiment seed. Name it in a config as
 ``model: "package.module:MyPlant"``. The built-in plants below implement the
 same interface, built from the section as a typed record (``PlantParams``).
+
+That is the 1 x 1 form. The vector form, for n outputs and r inputs (sizes as
+python-control names them): class attributes ``n_outputs``, ``n_inputs`` (or a
+class method ``sizes(params) -> (n, r)``), ``reset() -> ndarray (n,)`` and
+``step(u: ndarray (r,)) -> ndarray (n,)``; see ``core.vector_plants``.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import numpy as np
 
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import PLANT_MODELS, SCHEMA, ConfigError
+from neuro_mrac.core.vector_plants import Decoupled
 
 __all__ = [
     "BUILT_IN", "LTI", "BandLimitedNoise", "DeadZone", "Delay", "Example1", "Example2",
@@ -437,7 +443,7 @@ BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
     "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
-    "delay": Delay,
+    "delay": Delay, "decoupled": Decoupled,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 

@@ -2,6 +2,13 @@
 
 The reference model is driven by k alone (it does not see y), so the
 reference-model node can run a sample ahead of the plant.
+
+For a plant of n > 1 outputs there is one reference per output: r, yd, yd(k+1)
+are n-vectors and each output goes through its own copy of the model (the same
+coefficients, its own state, starting at its own ``yd0``). ``steps`` takes
+``levels`` as n-vectors one after the other (level j of output i at index
+j n + i, a flat list as a ROS parameter must be); ``sin``, ``example3`` and
+``example4`` give every output the same r(t).
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import numpy as np
 
 from neuro_mrac.core.params import ReferenceParams
 from neuro_mrac.core.schema import ConfigError
+from neuro_mrac.core.sizes import entries
 
 __all__ = ["ReferenceModel", "reference_input"]
 
@@ -52,12 +60,16 @@ class ReferenceModel:
     """
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> ReferenceModel:
-        """The model of a resolved ``reference_model`` section (``Config.params``)."""
-        return cls(ReferenceParams.of(params))
+    def from_params(cls, params: Mapping[str, Any], n: int = 1) -> ReferenceModel:
+        """The model of a resolved ``reference_model`` section for ``n`` outputs."""
+        return cls(ReferenceParams.of(params), n)
 
-    def __init__(self, params: ReferenceParams) -> None:
+    def __init__(self, params: ReferenceParams, n: int = 1) -> None:
         self.params = params
+        self.n = n
+        if n > 1:
+            self._init_vector(params, n)
+            return
         self.ts = params.sample_time
         self.kind = params.model
         self.k = 0
@@ -77,7 +89,7 @@ class ReferenceModel:
                     raise ConfigError(f"reference_model: '{key}' needs at least one entry")
             depth = max(len(params.a), len(params.a_after))
             rdepth = max(len(params.b), len(params.b_after))
-            self.yd_hist = [0.0] * max(depth, 1)   # yd(k), yd(k-1), ...
+            self.yd_hist = [params.yd0] * max(depth, 1)   # yd(k), yd(k-1), ...
             self.r_hist = [0.0] * max(rdepth, 1)   # r(k), r(k-1), ...
         self.yd = self._output_at(0)
         self.r_next = reference_input(params, 0.0)
@@ -98,10 +110,56 @@ class ReferenceModel:
             return p.a_after, p.b_after
         return p.a, p.b
 
-    def sample(self, k: int) -> tuple[float, float, float]:
-        """``(r(k), yd(k), yd(k+1))`` for the next sample index (must equal the count so far)."""
+    def _init_vector(self, params: ReferenceParams, n: int) -> None:
+        """The n-output model: one copy of the scalar model per output."""
+        self.ts, self.kind, self.k = params.sample_time, params.model, 0
+        self.levels = np.asarray(params.levels, dtype=float).reshape(-1, n)
+        depth = max(len(params.a), len(params.a_after), 1)
+        rdepth = max(len(params.b), len(params.b_after), 1)
+        yd0 = entries(params.yd0, n)
+        self.yd_hist = [yd0.copy() for _ in range(depth)]
+        self.r_hist = [np.zeros(n) for _ in range(rdepth)]
+        self.yd = self._vector_output(0) if self.kind != "difference" else yd0.copy()
+
+    def _vector_input(self, t: float) -> np.ndarray:
+        if self.params.signal == "steps":
+            step = int(t / self.params.step_period + 1e-9) % len(self.levels)
+            return self.levels[step].copy()
+        return np.full(self.n, reference_input(self.params, t))
+
+    def _vector_output(self, k: int) -> np.ndarray:
+        r = self._vector_input(k * self.ts)
+        return self.params.gain * np.sin(r) if self.kind == "static_sin" else r
+
+    def _sample_vector(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = self._vector_input(k * self.ts)
+        yd = self.yd
+        if self.kind == "difference":
+            a, b = self._coefficients(k)
+            self.r_hist.insert(0, r)
+            self.r_hist.pop()
+            yd_next = np.zeros(self.n)
+            for ai, yi in zip(a, self.yd_hist, strict=False):
+                yd_next += ai * yi
+            for bj, rj in zip(b, self.r_hist, strict=False):
+                yd_next += bj * rj
+            self.yd_hist.insert(0, yd_next)
+            self.yd_hist.pop()
+        else:
+            yd_next = self._vector_output(k + 1)
+        self.yd = yd_next
+        self.k += 1
+        return r, yd, yd_next
+
+    def sample(self, k: int) -> tuple[Any, Any, Any]:
+        """``(r(k), yd(k), yd(k+1))`` for the next sample index (must equal the count so far).
+
+        Floats for one output, n-vectors for n.
+        """
         if k != self.k:
             raise ValueError(f"reference sample {k} requested, expected {self.k}")
+        if self.n > 1:
+            return self._sample_vector(k)
         r = reference_input(self.params, k * self.ts)
         yd = self.yd
         if self.kind == "difference":

@@ -34,6 +34,9 @@ class Param:
     maximum: float | None = None
     choices: tuple[str, ...] | None = None
     shared: bool = False  # lives in `/**`: every node that declares it reads the same value
+    # "n" (one per plant output) or "r" (one per input): a number means the same for every
+    # entry, a list gives one per entry (checked against the plant's sizes at load).
+    per_entry: str | None = None
 
     @property
     def kind(self) -> type:
@@ -41,8 +44,8 @@ class Param:
 
 
 def _p(default: Any, description: str, lo: float | None = None, hi: float | None = None,
-       choices: tuple[str, ...] | None = None) -> Param:
-    return Param(default, description, lo, hi, choices)
+       choices: tuple[str, ...] | None = None, per_entry: str | None = None) -> Param:
+    return Param(default, description, lo, hi, choices, per_entry=per_entry)
 
 
 # Values every node may read; one copy in `/**`.
@@ -56,14 +59,17 @@ SHARED: dict[str, Param] = {
                   choices=("lockstep", "realtime")),
     "pipelined": Param(False, "the controller learns with the Jacobian of sample k-2 instead "
                        "of k-1, so it never waits for the sensitivity", shared=True),
-    "u_min": Param(-1e3, "actuator lower limit", -1e9, 1e9, shared=True),
-    "u_max": Param(1e3, "actuator upper limit", -1e9, 1e9, shared=True),
-    "safe_command": Param(0.0, "command applied when the controller or the link fails",
-                          -1e9, 1e9, shared=True),
+    "u_min": Param(-1e3, "actuator lower limit (per input: a number, or one per input)",
+                   -1e9, 1e9, shared=True, per_entry="r"),
+    "u_max": Param(1e3, "actuator upper limit (per input)", -1e9, 1e9, shared=True,
+                   per_entry="r"),
+    "safe_command": Param(0.0, "command applied when the controller or the link fails "
+                          "(per input)", -1e9, 1e9, shared=True, per_entry="r"),
     "y_min": Param(0.0, "expected lower end of the plant output (Remark 2 normalisation "
-                   "of y and r when y_max > y_min; equal: not given)", -1e9, 1e9, shared=True),
-    "y_max": Param(0.0, "expected upper end of the plant output (see y_min)", -1e9, 1e9,
-                   shared=True),
+                   "of y and r when y_max > y_min; equal: not given; per output)", -1e9, 1e9,
+                   shared=True, per_entry="n"),
+    "y_max": Param(0.0, "expected upper end of the plant output (see y_min; per output)",
+                   -1e9, 1e9, shared=True, per_entry="n"),
     "input_delay": Param(0, "known dead time in whole samples d: u(k) first reaches "
                          "y(k+1+d)", 0, 1000, shared=True),
 }
@@ -102,13 +108,18 @@ TIMEOUT_MIN_SAMPLES = 200
 WINDOW_MIN_SAMPLES = 100
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
-                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay")
+                "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay",
+                "decoupled")
 
 _NETWORK_NORMALISATION = {
-    "y_offset": _p(0.0, "plant output normalisation offset (Remark 2)", -1e9, 1e9),
-    "y_scale": _p(1.0, "plant output normalisation scale (Remark 2)", 1e-12, 1e9),
-    "u_offset": _p(0.0, "command normalisation offset (Remark 2)", -1e9, 1e9),
-    "u_scale": _p(1.0, "command normalisation scale (Remark 2)", 1e-12, 1e9),
+    "y_offset": _p(0.0, "plant output normalisation offset (Remark 2; per output)", -1e9, 1e9,
+                   per_entry="n"),
+    "y_scale": _p(1.0, "plant output normalisation scale (Remark 2; per output)", 1e-12, 1e9,
+                  per_entry="n"),
+    "u_offset": _p(0.0, "command normalisation offset (Remark 2; per input)", -1e9, 1e9,
+                   per_entry="r"),
+    "u_scale": _p(1.0, "command normalisation scale (Remark 2; per input)", 1e-12, 1e9,
+                  per_entry="r"),
     "init_scale": _p(1.0, "initial weights uniform in +-init_scale/sqrt(fan_in)", 0.0, 100.0),
 }
 
@@ -142,7 +153,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "plant_sim": {
         "model": _p("example1", "built-in plant (" + ", ".join(PLANT_MODELS) + ") or a user "
                     "plant 'package.module:Class'"),
-        "y0": _p(0.0, "initial output y(0)", -1e9, 1e9),
+        "y0": _p(0.0, "initial output y(0) (per output)", -1e9, 1e9, per_entry="n"),
         "disturbance_amplitude": _p(0.0, "example3: D ~ U(-a, a) added to y(k+1)", 0.0, 1e9),
         "disturbance_period": _p(3.0, "example3: seconds between redraws of D", 1e-6, 1e9),
         "lti_num": _p([2.0, 0.0], "lti: numerator of G(s), highest power first"),
@@ -155,6 +166,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          1e-6, 1e3),
         "capacity": _p(10.0, "two_tank_rig: fill-tank capacity (gallons)", 1e-6, 1e9),
         "dead_band": _p(1.0, "two_tank_rig: DC pump dead band (V)", 0.0, 10.0),
+        "channels": _p(2, "decoupled: N, the outputs and inputs (N copies of y(k+1) = "
+                       "0.9 y(k) + 0.1 u(k))", 1, 64),
+        "coupling": _p(0.0, "decoupled: c, each copy also gets c times the mean of the other "
+                       "inputs", -1.0, 1.0),
         **_PLANT_CONTRACT,
         **{k: SHARED[k] for k in ("sample_time", "seed", "duration", "mode", "u_min", "u_max",
                                   "safe_command", "input_delay")},
@@ -202,7 +217,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                                              "steps")),
         "amplitude": _p(1.0, "sin: amplitude of r", -1e9, 1e9),
         "frequency": _p(1.0, "sin: angular frequency of r (rad/s)", 0.0, 1e9),
-        "levels": _p([1.0], "steps: levels r takes in turn"),
+        "levels": _p([1.0], "steps: levels r takes in turn (n outputs: n-vectors one after "
+                     "the other, level j of output i at index j n + i)"),
         "step_period": _p(2.0, "steps: seconds each level is held", 1e-6, 1e9),
         "model": _p("difference", "reference model: difference (eq 19/20, optionally switching),"
                     " static_sin (yd = gain sin r, eq 28/32), identity (yd = r), state_space "
@@ -217,6 +233,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "ss_A": _p([0.5], "state_space: A (n x n, row-major)"),
         "ss_B": _p([0.5], "state_space: B (n x 1)"),
         "ss_C": _p([1.0], "state_space: C (1 x n)"),
+        "yd0": _p(0.0, "difference: the model rests at yd0 at k = 0 (per output)", -1e9, 1e9,
+                  per_entry="n"),
         **{k: SHARED[k] for k in ("sample_time", "duration", "mode")},
     },
     "augmented_output": {
@@ -278,12 +296,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "excitation": _p("uniform", "warm-up excitation: uniform (new value every hold) or "
                          "prbs (+-amplitude)", choices=("uniform", "prbs")),
         "excitation_amplitude": _p(1.0, "warm-up excitation amplitude around "
-                                   "excitation_center", 0.0, 1e9),
+                                   "excitation_center (per input)", 0.0, 1e9, per_entry="r"),
         "excitation_center": _p(0.0, "warm-up excitation centre (0 with u normalised from the "
-                                "actuator range: the range's centre)", -1e9, 1e9),
+                                "actuator range: the range's centre; per input)", -1e9, 1e9,
+                                per_entry="r"),
         "excitation_hold": _p(1, "samples each excitation value is held", 1, 1000000),
-        "r_offset": _p(0.0, "reference normalisation offset (Remark 2)", -1e9, 1e9),
-        "r_scale": _p(1.0, "reference normalisation scale (Remark 2)", 1e-12, 1e9),
+        "r_offset": _p(0.0, "reference normalisation offset (Remark 2; per output)", -1e9, 1e9,
+                       per_entry="n"),
+        "r_scale": _p(1.0, "reference normalisation scale (Remark 2; per output)", 1e-12, 1e9,
+                      per_entry="n"),
         **_NETWORK_NORMALISATION,
         **_ROBUST_COMMON,
         "init_output_scale": _p(0.0, "initial output-layer weights multiplied by this (0: "

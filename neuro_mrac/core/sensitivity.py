@@ -19,9 +19,25 @@ from neuro_mrac.core.params import SensitivityParams
 from neuro_mrac.core.schema import TIMEOUT_MIN_SAMPLES, samples_of_seconds
 
 __all__ = [
-    "Sensitivity", "Shapes", "controller_error_gradient", "identifier_jacobian",
-    "u_slot_error", "weights_shapes_error",
+    "Sensitivity", "Shapes", "VectorSensitivity", "controller_error_gradient",
+    "identifier_jacobian", "identifier_jacobian_matrix", "u_slot_error", "weights_shapes_error",
 ]
+
+
+def identifier_jacobian_matrix(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
+                               slots: np.ndarray, u_scale: np.ndarray,
+                               y_scale: np.ndarray) -> np.ndarray:
+    """``J = d y_hat / d u`` (n x r) for a normalised regressor whose entries ``slots`` are u.
+
+    Notes
+    -----
+    Back-propagated through NNI (section 2.6, Fig. 8), every output at once:
+    ``d out / d x[slots] = W2 diag(1 - a1∘a1) W1[:, slots]``, de-normalised as
+    ``J_ij = y_scale_i / u_scale_j d out_i / d x_slot_j``. For n = r = 1 it is
+    :func:`identifier_jacobian`.
+    """
+    a1 = np.tanh(W1 @ x + b1)
+    return (y_scale[:, None] * ((W2 * (1.0 - a1 * a1)) @ W1[:, slots])) / u_scale[None, :]
 
 
 def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
@@ -79,8 +95,15 @@ def u_slot_error(meta: np.ndarray | list[float], n: int) -> str | None:
     return None
 
 
-def controller_error_gradient(eps: float, jacobian: float) -> float:
-    """``dF_c/du(k)`` for ``F_c = eps(k+1)^2`` (eq 7, 11): ``-2 eps(k+1) dy_hat(k+1)/du(k)``."""
+def controller_error_gradient(eps: float | np.ndarray, jacobian: float | np.ndarray
+                              ) -> float | np.ndarray:
+    """``dF_c/du(k)`` for ``F_c = eps(k+1)^T eps(k+1)`` (eq 7, 11): ``-2 J^T eps(k+1)``.
+
+    ``J = dy_hat(k+1)/du(k)``: a float for one output and input (then ``-2 eps J``),
+    else the n x r matrix with ``eps`` an n-vector (the result an r-vector).
+    """
+    if isinstance(jacobian, np.ndarray):
+        return -2.0 * (jacobian.T @ eps)
     return -2.0 * eps * jacobian
 
 
@@ -205,6 +228,60 @@ class Sensitivity:
             if math.isfinite(err):
                 self._err2 += f * (err * err - self._err2)
                 self._dy2 += f * (dy * dy - self._dy2)
+        self._count += 1
+        self._past.append((pred_next, yn))
+        if ((self._count > self._min_count
+             and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
+                or 0 < self.gate_timeout <= self._count):
+            self.gate_open = True
+
+
+class VectorSensitivity(Sensitivity):
+    """``Sensitivity`` for an identifier of n outputs and r inputs: J(k) is n x r.
+
+    The payload's blocks are W1 (h, nx), b1 (h,), W2 (n, h), b2 (n,), x (nx,) and the
+    meta block (r u slots, r u offsets, r u scales, n y scales); y_i(k) sits at entry
+    i ny of x (ny = the first slot / n). The gate compares the RMS over the outputs of
+    the normalised one-step error with that of the outputs' own change.
+    """
+
+    def __init__(self, params: SensitivityParams) -> None:
+        super().__init__(params)
+        n = 1
+        self._past = deque([(np.full(n, np.nan), np.full(n, np.nan))])
+
+    def jacobian(self, weights_payload: np.ndarray, u: np.ndarray,   # type: ignore[override]
+                 shapes: Shapes) -> np.ndarray:
+        """dy_hat(k+1)/du(k), n x r, from one weights payload and u(k) (r,)."""
+        (h, nx), _, (n, _), _, _, (nm,) = shapes
+        r = (nm - n) // 3
+        i = h * nx
+        W1 = weights_payload[:i].reshape(h, nx)
+        b1 = weights_payload[i:i + h]
+        W2 = weights_payload[i + h:i + h + n * h].reshape(n, h)
+        b2 = weights_payload[i + h + n * h:i + h + n * h + n]
+        j = i + h + n * h + n
+        x = weights_payload[j:j + nx].copy()
+        meta = weights_payload[j + nx:]
+        slots = meta[:r].astype(int)
+        u_offset, u_scale, y_scale = meta[r:2 * r], meta[2 * r:3 * r], meta[3 * r:]
+        x[slots] = (np.asarray(u, dtype=float) - u_offset) / u_scale
+        if not self.gate_open:
+            yn = x[(slots[0] // n) * np.arange(n)]
+            self._score_vector(yn, W2 @ np.tanh(W1 @ x + b1) + b2)
+            if not self.gate_open:
+                return np.zeros((n, r))
+        return identifier_jacobian_matrix(W1, b1, W2, x, slots, u_scale, y_scale)
+
+    def _score_vector(self, yn: np.ndarray, pred_next: np.ndarray) -> None:
+        """``_score`` with the mean over the outputs of the squared errors and changes."""
+        pred, y_prev = self._past.popleft()
+        if self._count > 0 and pred.shape == yn.shape:
+            f = self._forget
+            err2, dy2 = float(np.mean((yn - pred) ** 2)), float(np.mean((yn - y_prev) ** 2))
+            if math.isfinite(err2):
+                self._err2 += f * (err2 - self._err2)
+                self._dy2 += f * (dy2 - self._dy2)
         self._count += 1
         self._past.append((pred_next, yn))
         if ((self._count > self._min_count

@@ -68,6 +68,10 @@ def main(args: argparse.Namespace) -> int:
     # parameter of the same name stays as its section says.
     config = load_config(args.config, {k: v for k, v in overrides.items()
                                        if k not in PLUMBING_PARAMS})
+    if config.n_outputs > 1 or config.n_inputs > 1:
+        raise UsageError(f"{args.config}: the node graph runs single-input single-output "
+                         f"configs; n = {config.n_outputs}, r = {config.n_inputs} runs with "
+                         "`neuro-mrac sim`")
     if config.experiment["plant"] == "hardware" and config.experiment["mode"] != "realtime":
         raise UsageError(f"{args.config}: plant: hardware runs in realtime mode only "
                          f"(mode is {config.experiment['mode']})")

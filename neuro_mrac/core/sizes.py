@@ -1,0 +1,138 @@
+"""The loop's sizes: n plant outputs and r inputs, derived from the plant, checked at load.
+
+A plant declares its sizes (``n_outputs``, ``n_inputs`` class attributes, or a
+``sizes(params)`` class method where they depend on its parameters, as
+``decoupled``'s N does); a plant without them is a 1 x 1 plant. Every parameter
+marked ``per_entry`` in ``core.schema`` is a number (the same for every output or
+input) or a list of one number per entry; ``check_sizes`` checks every such list,
+eq 4's A and B (n x n) and the reference's levels against (n, r), and refuses the
+options that have no vector form yet, each with one line naming the key. For
+n = r = 1 a one-entry list becomes its number, so the SISO blocks see exactly the
+floats they always did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from neuro_mrac.core.plants import load_plant_class
+from neuro_mrac.core.schema import SCHEMA, ConfigError
+
+__all__ = ["REFUSED_VECTOR", "check_sizes", "entries", "plant_sizes"]
+
+# (section, key) -> why it is refused for n, r > 1 at a value other than its default.
+REFUSED_VECTOR: dict[tuple[str, str], str] = {
+    ("controller", "input_delay"): "dead time has no vector form yet (one d for every "
+                                   "input-output pair)",
+}
+
+
+def entries(value: float | tuple[float, ...] | list[float], count: int) -> np.ndarray:
+    """A per-entry parameter as ``count`` floats: a number repeated, or the list as given.
+
+    Examples
+    --------
+    >>> entries(2.0, 3).tolist(), entries((1.0, 2.0), 2).tolist()
+    ([2.0, 2.0, 2.0], [1.0, 2.0])
+    """
+    if isinstance(value, int | float):
+        return np.full(count, float(value))
+    out = np.asarray(value, dtype=float)
+    if out.shape != (count,):
+        raise ConfigError(f"{len(out)} entries given where {count} are needed")
+    return out
+
+
+def plant_sizes(params: Mapping[str, Any]) -> tuple[int, int]:
+    """``(n, r)`` of the ``plant_sim`` section's model (a plant without sizes: 1 x 1)."""
+    cls = load_plant_class(params["model"])
+    sizes = getattr(cls, "sizes", None)
+    n, r = (sizes(params) if callable(sizes)
+            else (getattr(cls, "n_outputs", 1), getattr(cls, "n_inputs", 1)))
+    for name, v in (("n_outputs", n), ("n_inputs", r)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+            raise ConfigError(f"plant_sim: {params['model']!r} declares {name} = {v!r}; "
+                              "expected a positive integer")
+    return int(n), int(r)
+
+
+def _count(kind: str, n: int, r: int) -> tuple[int, str]:
+    return (n, "output") if kind == "n" else (r, "input")
+
+
+def _sized(where: str, node: str, p: dict[str, Any], n: int, r: int) -> None:
+    """Every per-entry value of one section: one per entry, or a number; SISO: a number."""
+    for key, spec in SCHEMA[node].items():
+        if spec.per_entry is None or isinstance(p[key], int | float):
+            continue
+        count, what = _count(spec.per_entry, n, r)
+        if len(p[key]) != count:
+            raise ConfigError(f"{where}: {node}: '{key}' has {len(p[key])} entries; the plant "
+                              f"has {count} {what}{'s' if count != 1 else ''} (a number: the "
+                              f"same for every {what})")
+        p[key] = p[key][0] if count == 1 else list(p[key])
+
+
+def _check_ranges(where: str, node: str, p: dict[str, Any], n: int, r: int) -> None:
+    """u_min < u_max and safe_command within them, input by input; y_min <= y_max."""
+    if "y_min" in p and not np.all(entries(p["y_min"], n) <= entries(p["y_max"], n)):
+        raise ConfigError(f"{where}: {node}: 'y_min' = {p['y_min']} must not be above "
+                          f"'y_max' = {p['y_max']} for any output")
+    if "u_min" not in p:
+        return
+    lo, hi = entries(p["u_min"], r), entries(p["u_max"], r)
+    if not np.all(lo < hi):
+        raise ConfigError(f"{where}: {node}: 'u_min' = {p['u_min']} must be below 'u_max' = "
+                          f"{p['u_max']} for every input")
+    if "safe_command" in p:
+        safe = entries(p["safe_command"], r)
+        if not np.all((lo <= safe) & (safe <= hi)):
+            raise ConfigError(f"{where}: {node}: 'safe_command' = {p['safe_command']} is "
+                              "outside [u_min, u_max]")
+
+
+def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, int]:
+    """``(n, r)`` of a resolved experiment, every size checked (sections normalised in place).
+
+    Raises
+    ------
+    ConfigError
+        A list of the wrong length, an A or B that is not n x n, levels that are not
+        n-vectors, or an option refused for n, r > 1: one line naming the key.
+    """
+    plant = sections["plant_sim"]
+    simulated = sections["orchestrator"]["plant"] == "sim"
+    try:
+        n, r = plant_sizes(plant) if simulated else (1, 1)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    for node, p in sections.items():
+        _sized(where, node, p, n, r)
+        _check_ranges(where, node, p, n, r)
+    aug = sections["augmented_output"]
+    for key in ("A", "B"):
+        side = int(round(len(aug[key]) ** 0.5))
+        # Not a square at all: AugmentedOutput says so ("must hold n*n numbers").
+        if side * side == len(aug[key]) and side != n:
+            raise ConfigError(f"{where}: augmented_output: '{key}' is {side} x {side}; eq 4 "
+                              f"needs it n x n = {n} x {n} ({n * n} number"
+                              f"{'s' if n != 1 else ''}, row-major) for a plant of n = {n} "
+                              f"output{'s' if n != 1 else ''}")
+    ref = sections["reference_model"]
+    if n > 1 and ref["signal"] == "steps" and len(ref["levels"]) % n:
+        raise ConfigError(f"{where}: reference_model: 'levels' has {len(ref['levels'])} "
+                          f"entries, not a whole number of {n}-vectors (one level per output "
+                          "after another)")
+    if n > 1 and ref["model"] == "state_space":
+        raise ConfigError(f"{where}: reference_model: model 'state_space' is single-output "
+                          f"(ss_C is 1 x n); n = {n}: use difference, static_sin or identity, "
+                          "applied to every output")
+    if n > 1 or r > 1:
+        for (node, key), why in REFUSED_VECTOR.items():
+            if sections[node][key] != SCHEMA[node][key].default:
+                raise ConfigError(f"{where}: {node}: '{key}' = {sections[node][key]!r} is "
+                                  f"refused for n = {n}, r = {r}: {why}")
+    return n, r

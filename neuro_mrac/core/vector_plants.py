@@ -1,0 +1,85 @@
+"""Vector-form plants, and the adapter that gives a 1 x 1 plant the vector form.
+
+The vector form (``core.plants`` describes both forms): class attributes
+``n_outputs`` and ``n_inputs`` (or a ``sizes(params)`` class method where they
+depend on the parameters), ``reset() -> ndarray (n,)`` and
+``step(u: ndarray (r,)) -> ndarray (n,)``. The loop calls a plant with arrays
+only when it declares sizes; ``as_vector`` wraps any other plant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from neuro_mrac.core.params import PlantParams
+
+__all__ = ["Decoupled", "ScalarAdapter", "as_vector", "declares_sizes"]
+
+
+def declares_sizes(plant: Any) -> bool:
+    """Whether ``plant`` is of the vector form (it declares its sizes)."""
+    cls = type(plant)
+    return callable(getattr(cls, "sizes", None)) or hasattr(cls, "n_outputs")
+
+
+class ScalarAdapter:
+    """A 1 x 1 plant (``reset() -> float``, ``step(float) -> float``) in the vector form."""
+
+    n_outputs = 1
+    n_inputs = 1
+
+    def __init__(self, plant: Any) -> None:
+        self.plant = plant
+
+    def reset(self) -> np.ndarray:
+        """y(0) as a 1-vector."""
+        return np.array([float(self.plant.reset())])
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """The wrapped plant's step with the float u(k); y(k+1) as a 1-vector."""
+        return np.array([float(self.plant.step(float(u[0])))])
+
+
+def as_vector(plant: Any) -> Any:
+    """``plant`` itself when it declares sizes, else wrapped in a ``ScalarAdapter``."""
+    return plant if declares_sizes(plant) else ScalarAdapter(plant)
+
+
+class Decoupled:
+    """N stable first-order plants ``y_i(k+1) = 0.9 y_i(k) + 0.1 (u_i(k) + c m_i(k))``.
+
+    ``m_i`` is the mean of the other inputs and ``c`` = ``coupling`` (0: N independent
+    loops); N = ``channels``, so n = r = N. A synthetic vector plant for tests and
+    cost curves: its one-step Jacobian is 0.1 (I + c (ones - I) / (N - 1)).
+    """
+
+    POLE = 0.9
+    GAIN = 0.1
+
+    @classmethod
+    def sizes(cls, params: Mapping[str, Any]) -> tuple[int, int]:
+        """(N, N)."""
+        return int(params["channels"]), int(params["channels"])
+
+    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
+        self.channels = params.channels
+        self.coupling = params.coupling
+        y0 = params.y0
+        self.y0 = np.full(self.channels, y0) if isinstance(y0, float) else np.asarray(y0)
+        self.reset()
+
+    def reset(self) -> np.ndarray:
+        """Rest at y0."""
+        self.y = self.y0.astype(float).copy()
+        return self.y.copy()
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """One sample of every copy."""
+        u = np.asarray(u, dtype=float)
+        n = self.channels
+        others = (u.sum() - u) / (n - 1) if n > 1 else np.zeros(n)
+        self.y = self.POLE * self.y + self.GAIN * (u + self.coupling * others)
+        return self.y.copy()
