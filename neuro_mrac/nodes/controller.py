@@ -23,6 +23,7 @@ import numpy as np
 from neuro_mrac import topics
 from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.vector_controller import VectorController
 from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.parameters import per_input
 from neuro_mrac.nodes.process import run_node
@@ -31,14 +32,15 @@ __all__ = ["ControllerNode", "main"]
 
 
 class ControllerNode(LoopNode):
-    """Adapter over ``core.controller.Controller``."""
+    """Adapter over ``core.controller.Controller`` (n = r = 1) or ``VectorController``."""
 
     NAME = "controller"
 
     def setup(self) -> None:
         """Build the controller block and its links."""
         p = self.params
-        self.ctrl = Controller.from_params(p, p["seed"])
+        self.ctrl = (Controller.from_params(p, p["seed"]) if self.siso else
+                     VectorController.from_params(p, p["seed"], self.n_outputs, self.n_inputs))
         # per input (a number: the same for every input); floats for the SISO block
         self.u_min, self.u_max, self.safe_command = (
             per_input(p[key], self.n_inputs, self.siso)

@@ -15,6 +15,8 @@ import numpy as np
 
 from neuro_mrac.core import seeds
 from neuro_mrac.core.plants import make_plant
+from neuro_mrac.core.schema import ConfigError
+from neuro_mrac.core.sizes import plant_sizes
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
@@ -30,15 +32,15 @@ class PlantSimNode(PlantNode):
     def open_plant(self) -> None:
         """The model named by ``model``, with the plant's own seeded generator."""
         p = self.params
-        self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
-        cls = type(self.plant)
-        sizes = getattr(cls, "sizes", None)
-        declared = (sizes(p) if callable(sizes) else
-                    (getattr(cls, "n_outputs", 1), getattr(cls, "n_inputs", 1)))
-        if tuple(declared) != (self.n_outputs, self.n_inputs):
+        try:
+            declared = plant_sizes(p)
+        except ConfigError as exc:
+            raise UsageError(f"plant_sim: {exc}") from None
+        if declared != (self.n_outputs, self.n_inputs):
             raise UsageError(f"plant_sim: model {p['model']!r} has n = {declared[0]} outputs "
                              f"and r = {declared[1]} inputs; the node was started with "
                              f"n_outputs = {self.n_outputs}, n_inputs = {self.n_inputs}")
+        self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
 
     def plant_reset(self) -> Signal:
         """y(0) of the model."""

@@ -40,7 +40,7 @@ class ReferenceModelNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block and its links."""
-        self.ref = ReferenceModel.from_params(self.params)
+        self.ref = ReferenceModel.from_params(self.params, self.n_outputs)
         self.n = samples_in_run(self.params)
         self.next_k = 0
         # realtime is paced by the clock, not by CPU: a steady one message per sample

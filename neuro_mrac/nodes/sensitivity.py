@@ -1,7 +1,9 @@
 """sensitivity: J(k) = dy_hat(k+1)/du(k) from the identifier's W(k), x(k) and u(k).
 
 Both inputs exist before y(k+1) does, so this runs beside the plant step
-instead of after it.
+instead of after it. n = r = 1: ``core.sensitivity.Sensitivity`` (J a float);
+otherwise ``VectorSensitivity`` (J n x r) over the vector identifier's weights,
+whose meta block is (r u slots, r u offsets, r u scales, n y scales).
 """
 
 from __future__ import annotations
@@ -11,13 +13,20 @@ import sys
 import numpy as np
 
 from neuro_mrac import topics
-from neuro_mrac.core.sensitivity import Sensitivity, u_slot_error, weights_shapes_error
+from neuro_mrac.core.sensitivity import (
+    Sensitivity,
+    Shapes,
+    VectorSensitivity,
+    u_slot_error,
+    weights_shapes_error,
+)
 from neuro_mrac.nodes.codec import LayoutCodec
 from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.process import run_node
 from neuro_mrac.wire import Codec
 
-__all__ = ["SensitivityNode", "check_u_slot", "main"]
+__all__ = ["SensitivityNode", "check_u_slot", "main", "vector_meta_error",
+           "vector_shapes_error"]
 
 
 class SensitivityNode(LoopNode):
@@ -27,10 +36,22 @@ class SensitivityNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block; the weight shapes are taken from the first weights message."""
-        self.sens = Sensitivity.from_params(self.params)
+        n, r = self.n_outputs, self.n_inputs
+        if self.siso:
+            self.sens = Sensitivity.from_params(self.params)
+            shapes_error, payload_error = weights_shapes_error, check_u_slot
+        else:
+            self.sens = VectorSensitivity.from_params(self.params)
+
+            def shapes_error(shapes: Shapes) -> str | None:
+                return vector_shapes_error(shapes, n, r)
+
+            def payload_error(codec: Codec, payload: np.ndarray) -> str | None:
+                return vector_meta_error(codec.split(payload)["u_slot"],
+                                         codec.shapes[4][0], n, r)
         self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"),
-                                         check_shapes=weights_shapes_error,
-                                         check_payload=check_u_slot)
+                                         check_shapes=shapes_error,
+                                         check_payload=payload_error)
         self.add_input(topics.IDENTIFIER_WEIGHTS, self.weights_codec, clock=True)
         self.add_input(topics.PLANT_COMMAND)
         self.add_output(topics.SENSITIVITY)
@@ -49,6 +70,37 @@ class SensitivityNode(LoopNode):
 def check_u_slot(codec: Codec, payload: np.ndarray) -> str | None:
     """The weights message's u_slot checked against its own regressor's length."""
     return u_slot_error(codec.split(payload)["u_slot"], codec.shapes[4][0])
+
+
+def vector_shapes_error(shapes: Shapes, n: int, r: int) -> str | None:
+    """What is wrong with a vector identifier's block shapes for n outputs, r inputs, or None.
+
+    W1 (h, nx), b1 (h,), W2 (n, h), b2 (n,), the regressor (nx,), meta (3 r + n,).
+    """
+    if len(shapes) != 6:
+        return f"{len(shapes)} blocks, expected 6 (W1, b1, W2, b2, regressor, u_slot)"
+    w1, b1, w2, b2, x, meta = (tuple(int(v) for v in s) for s in shapes)
+    if len(w1) != 2 or min(w1) < 1:
+        return f"W1 has shape {w1}, expected (hidden, inputs)"
+    h, nx = w1
+    want = {"b1": ((h,), b1), "W2": ((n, h), w2), "b2": ((n,), b2), "regressor": ((nx,), x),
+            "u_slot": ((3 * r + n,), meta)}
+    for name, (expect, got) in want.items():
+        if got != expect:
+            return f"{name} has shape {got}, expected {expect} with W1 {w1} (n = {n}, r = {r})"
+    return None
+
+
+def vector_meta_error(meta: np.ndarray, nx: int, n: int, r: int) -> str | None:
+    """The vector meta block checked: r integer slots of the nx-entry regressor, scales > 0."""
+    if not np.isfinite(meta).all():
+        return f"u_slot {meta.tolist()} is not finite"
+    slots, u_scale, y_scale = meta[:r], meta[2 * r:3 * r], meta[3 * r:]
+    if not (np.all(slots == np.round(slots)) and np.all((slots >= 0) & (slots < nx))):
+        return f"u_slot indices {slots.tolist()} are not indices into the {nx}-entry regressor"
+    if not (np.all(u_scale > 0.0) and np.all(y_scale > 0.0)):
+        return f"u_slot scales (u {u_scale.tolist()}, y {y_scale.tolist()}) must be positive"
+    return None
 
 
 def main(args: list[str] | None = None) -> None:

@@ -57,7 +57,7 @@ class GraphPlan:
         self.exp = exp
         self.samples = self.config.samples
         # (n, r): the config plant's outputs and inputs; every node is started with them
-        self.sizes = (getattr(self.config, "n_outputs", 1), getattr(self.config, "n_inputs", 1))
+        self.sizes = (self.config.n_outputs, self.config.n_inputs)
         self.pipelined = bool(exp["pipelined"])
         self.external_plant = exp["plant"] == "external"
         self.hardware_plant = exp["plant"] == "hardware"

@@ -18,6 +18,7 @@ import numpy as np
 
 from neuro_mrac import registry, topics
 from neuro_mrac.core.loop import Trajectory
+from neuro_mrac.core.sizes import entries
 from neuro_mrac.errors import UsageError
 from neuro_mrac.orchestrator.capture import (
     CAPTURE_TOPICS,
@@ -120,8 +121,13 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
             except (UsageError, OSError, ValueError) as exc:
                 out.setdefault("metrics_errors", []).append(f"{name}: {exc}")
     if signals is not None:
+        n, r = plan.sizes
+        # MIMO: per output and overall, with each input's range (as `neuro-mrac sim`)
+        c = plan.config.params("controller")
+        u_range = None if (n, r) == (1, 1) else (entries(c["u_min"], r),
+                                                 entries(c["u_max"], r))
         traj = Trajectory(float(exp["sample_time"]), signals, samples, plant_wall,
-                          out["failure"])
+                          out["failure"], n_outputs=n, n_inputs=r, u_range=u_range)
         # nodes never publish NaN: a NaN row is a sample that is not there
         metrics = traj.summary(missing="skip")
         out["gaps"] = signal_gaps(signals, samples)
