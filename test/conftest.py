@@ -384,6 +384,12 @@ def domain():
     yield from _private_domain()
 
 
+@pytest.fixture(scope="module")
+def module_domain():
+    """A private ROS domain for one run that a module's tests share."""
+    yield from _private_domain()
+
+
 @pytest.fixture
 def domain2():
     """A second private ROS domain (for two graphs at once)."""

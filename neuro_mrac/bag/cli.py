@@ -54,6 +54,9 @@ def info_dict(path: str) -> dict:
                    for t, n in sorted(bag.counts.items())],
         "samples": {t: ([int(d.k.min()), int(d.k.max())] if len(d) else None)
                     for t, d in sorted(bag.topics.items())},
+        # each field's shape per message, from the layout (y (n,), dyhat_du (n, r), ...)
+        "fields": {t: {f: list(s) for f, s in d.shapes.items()}
+                   for t, d in sorted(bag.topics.items())},
         "version": prov.get("version"),
         "seed": prov.get("seed"),
         "config_path": prov.get("config_path") or None,
@@ -88,6 +91,11 @@ def _info(args: argparse.Namespace) -> int:
         ks = d["samples"].get(t["name"])
         span = f"  k {ks[0]}..{ks[1]}" if ks else ""
         print(f"  {t['name']:<{width}}  {t['type']:<32} {t['count']:>8}{span}")
+        fields = d["fields"].get(t["name"])
+        if fields:
+            print(f"  {'':<{width}}  " + " ".join(
+                name + ("" if shape == [1] else "(" + "x".join(map(str, shape)) + ")")
+                for name, shape in fields.items()))
     return EXIT_OK
 
 

@@ -5,7 +5,11 @@ y(k) from ``plant/output`` (field ``y``), yd(k) from ``reference`` (``yd``),
 u(k) from ``plant/command`` (``u``), and y_hat(k) from ``identifier/prediction``
 message k-1 (field ``y_hat_next``: the prediction of y(k) made at k-1). The
 metrics are :func:`neuro_mrac.core.metrics.summarize` of these arrays, so a
-report equals the summary of the run that recorded the bag.
+report equals the summary of the run that recorded the bag. A plant of n outputs
+and r inputs gives y, yd, y_hat of (N, n) and u of (N, r) (the layout says so):
+the metrics are then ``summarize_vector``'s (per output in ``outputs``, per input
+in ``inputs``, and overall), with the actuator range of the stored controller
+parameters, and the plot has one panel per output and one per input.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.bag.reader import Bag, TopicData, read_bag
-from neuro_mrac.core.metrics import eq15_summary, summarize
+from neuro_mrac.core.metrics import eq15_summary, summarize, summarize_vector
+from neuro_mrac.core.sizes import entries
 from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.topics import (
     CONTROLLER_STATUS,
@@ -40,8 +45,8 @@ def _by_k(data: TopicData, field: str) -> tuple[np.ndarray, np.ndarray]:
     A later message with the same k is a stray (a resent or replayed sample).
     """
     v = data.column(field)
-    if v.ndim != 1:
-        raise UsageError(f"field {field!r} of {data.name} is not a scalar")
+    if v.ndim not in (1, 2):
+        raise UsageError(f"field {field!r} of {data.name} is neither a scalar nor a vector")
     ku, idx = np.unique(data.k, return_index=True)
     return ku, v[idx]
 
@@ -68,7 +73,8 @@ def trajectories(
     -------
     dict with arrays of equal length N over the samples k that have y, yd and u:
     ``k`` (int64), ``t`` = k * Ts, ``y``, ``yd``, ``u``, ``y_hat`` (NaN where no
-    prediction of y(k) was recorded, always at the first sample).
+    prediction of y(k) was recorded, always at the first sample); (N,) for one
+    output or input, (N, n) and (N, r) for more.
     """
     if not isinstance(bag, Bag):
         bag = read_bag(bag, topics=_TOPICS)
@@ -77,7 +83,7 @@ def trajectories(
     kd, yd = _by_k(bag.topic(REFERENCE.name), "yd")
     ku, u = _by_k(bag.topic(PLANT_COMMAND.name), "u")
     k = np.intersect1d(np.intersect1d(ky, kd), ku)
-    y_hat = np.full(len(k), np.nan)
+    y_hat = np.full((len(k),) + y.shape[1:], np.nan)
     if bag.has_topic(IDENTIFIER_PREDICTION.name):
         kp, p = _by_k(bag.topic(IDENTIFIER_PREDICTION.name), "y_hat_next")
         # Prediction message j carries y_hat(j+1).
@@ -101,7 +107,13 @@ def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str,
         bag = read_bag(bag, topics=_TOPICS)
     ts = float(sample_time) if sample_time else bag_sample_time(bag)
     arr = trajectories(bag, ts)
-    out: dict[str, Any] = dict(summarize(arr["y"], arr["yd"], arr["u"], arr["y_hat"], ts))
+    if arr["y"].ndim == 1 and arr["u"].ndim == 1:
+        out: dict[str, Any] = dict(summarize(arr["y"], arr["yd"], arr["u"], arr["y_hat"], ts))
+    else:
+        n, r = (len(arr["k"]), -1), (len(arr["k"]), -1)
+        out = summarize_vector(arr["y"].reshape(n), arr["yd"].reshape(n), arr["u"].reshape(r),
+                               arr["y_hat"].reshape(n), ts,
+                               _u_range(bag, arr["u"].reshape(r).shape[1]))
     k = arr["k"]
     status = bag.topic(CONTROLLER_STATUS.name) if bag.has_topic(CONTROLLER_STATUS.name) \
         else None
@@ -129,13 +141,31 @@ def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str,
     return out
 
 
+def _u_range(bag: Bag, r: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(u_min, u_max) per input from the stored controller parameters, if any."""
+    ctrl = (bag.provenance.get("node_parameters") or {}).get("controller") or {}
+    if "u_min" not in ctrl or "u_max" not in ctrl:
+        return None
+    try:
+        return entries(ctrl["u_min"], r), entries(ctrl["u_max"], r)
+    except (ValueError, TypeError):
+        return None
+
+
 def plot(arr: dict[str, np.ndarray], path: str | Path, title: str = "") -> None:
-    """Three stacked axes like the paper's figures: y and yd, e = yd - y, and u, over t."""
+    """Three stacked axes like the paper's figures: y and yd, e = yd - y, and u, over t.
+
+    For n outputs or r inputs > 1: one axis per output (y_i and yd_i), then one per
+    input (u_j).
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = arr["t"]
+    if arr["y"].ndim == 2 or arr["u"].ndim == 2:
+        _plot_vector(plt, arr, path, title)
+        return
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7), constrained_layout=True)
     axes[0].plot(t, arr["yd"], "--", color="tab:red", lw=1.2, label="$y_d$ (reference model)")
     axes[0].plot(t, arr["y"], color="tab:blue", lw=1.0, label="$y$ (plant)")
@@ -157,6 +187,44 @@ def plot(arr: dict[str, np.ndarray], path: str | Path, title: str = "") -> None:
         raise UsageError(f"cannot write plot {path}: {exc}") from None
     finally:
         plt.close(fig)
+
+
+def _plot_vector(plt: Any, arr: dict[str, np.ndarray], path: str | Path, title: str) -> None:
+    """One axis per output (y_i against yd_i) and one per input (u_j)."""
+    t = arr["t"]
+    y, yd = arr["y"].reshape(len(t), -1), arr["yd"].reshape(len(t), -1)
+    u = arr["u"].reshape(len(t), -1)
+    n, r = y.shape[1], u.shape[1]
+    fig, axes = plt.subplots(n + r, 1, sharex=True, figsize=(8, 2.2 * (n + r) + 0.6),
+                             constrained_layout=True)
+    for i in range(n):
+        axes[i].plot(t, yd[:, i], "--", color="tab:red", lw=1.2, label=f"$y_{{d,{i + 1}}}$")
+        axes[i].plot(t, y[:, i], color="tab:blue", lw=1.0, label=f"$y_{i + 1}$")
+        axes[i].set_ylabel(f"output {i + 1}")
+        axes[i].legend(loc="upper right", fontsize=8)
+    for j in range(r):
+        axes[n + j].plot(t, u[:, j], color="tab:green", lw=1.0)
+        axes[n + j].set_ylabel(f"$u_{j + 1}$")
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, lw=0.4, alpha=0.5)
+    if title:
+        axes[0].set_title(title)
+    try:
+        fig.savefig(path, dpi=120)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"cannot write plot {path}: {exc}") from None
+    finally:
+        plt.close(fig)
+
+
+def _clean(v: Any) -> Any:
+    """NaN/Inf to None, through the per-output lists."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def _fmt(v: Any) -> str:
@@ -189,11 +257,13 @@ def main(args: argparse.Namespace) -> int:
                 "yd_peak_to_peak", "diverged", "eq15_held_fraction"):
         if key in res:
             print(f"  {key:<36} {_fmt(res[key])}")
+    for i, one in enumerate(res.get("outputs") or []):
+        print(f"  output {i + 1}: rmse_last_third {_fmt(one['rmse_last_third'])}, "
+              f"yd_peak_to_peak {_fmt(one['yd_peak_to_peak'])}, diverged {one['diverged']}")
     if args.json:
         try:
             # NaN is not JSON: an undefined metric is written as null.
-            clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                     for k, v in res.items()}
+            clean = _clean(res)
             Path(args.json).write_text(json.dumps(clean, indent=2, sort_keys=True) + "\n")
         except OSError as exc:
             raise UsageError(f"cannot write {args.json}: {exc.strerror}") from None
