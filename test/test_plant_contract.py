@@ -17,11 +17,11 @@ PLANT = [str(ROOT / ".venv" / "lib" / "neuro_mrac" / "plant_sim"), "--ros-args",
 BROKEN = [sys.executable, str(ROOT / "test" / "broken_plant.py")]
 
 
-def check(domain: int, plant: list[str], tmp_path, mode: str | None = None
+def check(domain: int, plant: list[str], tmp_path, mode: str | None = None, config=RIG
           ) -> tuple[int, dict, str]:
     """Run check-plant; (exit code, its JSON, its stdout)."""
     out = tmp_path / "check.json"
-    cmd = [sys.executable, "-m", "neuro_mrac.cli", "check-plant", "--config", str(RIG),
+    cmd = [sys.executable, "-m", "neuro_mrac.cli", "check-plant", "--config", str(config),
            "--domain-id", str(domain), "--json", str(out)]
     if mode:
         cmd += ["--mode", mode]
@@ -50,6 +50,43 @@ def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):
     # the rig config's watchdog is 0.2 s: engaged no earlier, and promptly after it
     assert 0.2 <= wd["applied_s"] <= 0.3 and 0.2 <= wd["report_s"] <= 0.3, wd
     assert text.count("PASS ") == len(v)
+
+
+MIMO = """\
+/**:
+  ros__parameters:
+    sample_time: 0.01
+    duration: 5.0
+    mode: lockstep
+    u_min: [-5.0, -4.0]
+    u_max: [5.0, 3.0]
+    safe_command: [0.0, 1.0]
+plant_sim:
+  ros__parameters:
+    model: decoupled
+    channels: 2
+    watchdog_timeout: 0.2
+augmented_output:
+  ros__parameters:
+    A: [0.01, 0.0, 0.0, 0.01]
+    B: [0.001, 0.0, 0.0, 0.001]
+reference_model:
+  ros__parameters:
+    signal: steps
+    levels: [1.0, 0.5]
+"""
+
+
+def test_vector_plant_honours_the_contract_input_by_input(safety_domain, tmp_path):
+    """a 2 x 2 plant (its sizes handed to it by check-plant): limits and safe_command per input."""
+    config = tmp_path / "decoupled2.yaml"
+    config.write_text(MIMO)
+    plant = [PLANT[0], "--ros-args", "--params-file", str(config)]
+    rc, res, text = check(safety_domain, plant, tmp_path, config=config)
+    assert rc == 0, text
+    assert all(verdicts(res).values()), text
+    assert "applied as [5, 3] and [-5, -4]" in text, text
+    assert "safe_command [0, 1]" in text, text
 
 
 def test_plant_without_watchdog_or_safe_stop_fails(safety_domain, tmp_path):

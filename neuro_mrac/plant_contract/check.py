@@ -32,7 +32,8 @@ class ContractCheck:
                           ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         plant = PlantProcess(self.cmd, env, logs)
         probe = Probe(self.domain, realtime_ts=(self.spec.sample_time
-                                                if self.spec.mode == "realtime" else 0.0))
+                                                if self.spec.mode == "realtime" else 0.0),
+                      sizes=(self.spec.n_outputs, self.spec.n_inputs))
         clauses = Clauses(self.spec, probe, plant, self.ready_timeout)
         try:
             clauses.run_all()

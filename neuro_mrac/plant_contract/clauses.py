@@ -4,13 +4,14 @@ Handshake (the process runs, reports ready with the plant links, stays quiet bef
 ``graph/start``), then per mode: lockstep (one step per command, limits, invalid
 commands, watchdog, resume) or realtime (rate, applied commands, limits, invalid
 commands, watchdog, resume); then the status fields and the safe stop on SIGINT.
-Each clause is one :class:`~neuro_mrac.plant_contract.spec.Result`.
+Each clause is one :class:`~neuro_mrac.plant_contract.spec.Result`. For a plant of
+r inputs every command has r entries and is compared entry by entry (``same``);
+the limits clause drives every input past both of its own limits at once.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import signal
 import subprocess
@@ -30,10 +31,13 @@ from neuro_mrac.plant_contract.spec import (
     START_TIMEOUT_S,
     STEP_TIMEOUT_S,
     STOP_TIMEOUT_S,
-    TOL,
     WATCHDOG_MARGIN_S,
     Result,
+    Signal,
     Spec,
+    key,
+    same,
+    text,
 )
 
 __all__ = ["Clauses"]
@@ -102,12 +106,12 @@ class Clauses:
             None, [], ["k", *topics.PLANT_OUTPUT.fields])
         return self.clause(
             "start", good,
-            f"y(0) = {first.y:.6g} after {first.t - t_start:.3f} s, layout {layout}"
+            f"y(0) = {text(first.y)} after {first.t - t_start:.3f} s, layout {layout}"
             if good else f"no valid y(0) within {START_TIMEOUT_S:g} s of graph/start "
                          f"(outputs {[o.k for o in pr.outputs[:3]]}, invalid {pr.invalid[:3]})")
 
     # ------------------------------------------------------------ lockstep
-    def step(self, k: int, u: float, raw: bytes | None = None) -> Output | None:
+    def step(self, k: int, u: Signal, raw: bytes | None = None) -> Output | None:
         """Send u(k) (or ``raw``) and wait for y(k+1); return it, or None."""
         pr = self.probe
         if raw is None:
@@ -128,7 +132,7 @@ class Clauses:
         for i in range(LOCKSTEP_STEPS):
             u = a if i % 2 == 0 else b
             o = self.step(k, u)
-            if o is None or abs(o.u_applied - u) > TOL or not math.isfinite(o.y):
+            if o is None or not same(o.u_applied, u) or not np.isfinite(o.y).all():
                 bad.append((k, u, o))
                 break
             k += 1
@@ -145,19 +149,20 @@ class Clauses:
         # limits
         over = self.step(k, s.u_max + abs(s.u_max - s.u_min))
         under = over and self.step(k + 1, s.u_min - abs(s.u_max - s.u_min))
-        ok = over is not None and under is not None and abs(over.u_applied - s.u_max) <= TOL \
-            and abs(under.u_applied - s.u_min) <= TOL
-        self.clause("limits", ok, f"out-of-range commands applied as {over.u_applied:g} and "
-                    f"{under.u_applied:g} (limits {s.u_min:g}, {s.u_max:g})" if ok else
-                    f"got {over} / {under}, expected u_applied {s.u_max:g} / {s.u_min:g}")
+        ok = over is not None and under is not None and same(over.u_applied, s.u_max) \
+            and same(under.u_applied, s.u_min)
+        self.clause("limits", ok, f"out-of-range commands applied as {text(over.u_applied)} "
+                    f"and {text(under.u_applied)} (limits {text(s.u_min)}, {text(s.u_max)})"
+                    if ok else f"got {over} / {under}, expected u_applied {text(s.u_max)} / "
+                    f"{text(s.u_min)}")
         k += 2
         # invalid commands
         n_before = len(pr.outputs)
-        self.step(k, 0.0, nan_command(k))
+        self.step(k, 0.0, nan_command(k, s.n_inputs))
         self.step(k, 0.0, short_command(k))
         nothing = len(pr.outputs) == n_before and not pr.invalid
         o = self.step(k, a)
-        ok = nothing and o is not None and abs(o.u_applied - a) <= TOL
+        ok = nothing and o is not None and same(o.u_applied, a)
         self.clause("rejects_invalid", ok,
                     "NaN and wrong-length u(k) ignored (no step); the next valid u(k) applied"
                     if ok else f"after invalid commands: {len(pr.outputs) - n_before} outputs "
@@ -168,7 +173,7 @@ class Clauses:
         o = self.step(k, b)
         t_res = time.monotonic()
         pr.spin(0.1)
-        resumed = o is not None and abs(o.u_applied - b) <= TOL and not any(
+        resumed = o is not None and same(o.u_applied, b) and not any(
             d.get("watchdog") for d in pr.statuses_since(t_res))
         self.clause("resume", resumed, "the next command stepped the plant and released the "
                     "watchdog" if resumed else f"after the watchdog: {o}, statuses "
@@ -194,11 +199,11 @@ class Clauses:
                     f" (Ts {1e3 * s.sample_time:g} ms), consecutive k" if len(ts) else
                     "no samples")
         applied = [(o, pr.sent.get(o.k - 1)) for o in outs[1:]]
-        match = [abs(o.u_applied - c[1]) <= TOL for o, c in applied if c is not None]
+        match = [same(o.u_applied, c[1]) for o, c in applied if c is not None]
         frac = float(np.mean(match)) if match else 0.0
         # a sample that did not apply its command held the one before (or the safe one)
-        held = all(abs(o.u_applied - c[1]) <= TOL or abs(o.u_applied - p.u_applied) <= TOL
-                   or abs(o.u_applied - s.safe_command) <= TOL
+        held = all(same(o.u_applied, c[1]) or same(o.u_applied, p.u_applied)
+                   or same(o.u_applied, s.safe_command)
                    for (o, c), p in zip(applied, outs, strict=False) if c is not None)
         self.measured["realtime_applied_fraction"] = frac
         self.clause("realtime_applies", frac >= REALTIME_MATCH and held,
@@ -209,29 +214,32 @@ class Clauses:
         plan["u"] = lambda k: s.u_max + 1.0 if (k // 20) % 2 == 0 else s.u_min - 1.0
         t0 = time.monotonic()
         pr.spin(0.1)
-        seen = {round(o.u_applied, 9) for o in pr.outputs if o.t > t0 + 0.01}
-        allowed = {round(v, 9) for v in (s.u_max, s.u_min, a, b, s.safe_command)}
-        ok = seen <= allowed and round(s.u_max, 9) in seen and round(s.u_min, 9) in seen
-        self.clause("limits", ok, f"out-of-range commands applied as {sorted(seen)}")
+        seen = {key(o.u_applied) for o in pr.outputs if o.t > t0 + 0.01}
+        allowed = {key(v) for v in (s.u_max, s.u_min, a, b, s.safe_command)}
+        ok = seen <= allowed and key(s.u_max) in seen and key(s.u_min) in seen
+        self.clause("limits", ok, f"out-of-range commands applied as "
+                    f"{sorted(v[0] if len(v) == 1 else v for v in seen)}")
         # invalid commands: NaN then wrong length, while the plant holds b
         plan["u"] = lambda k: b
         pr.spin(0.05)
         bad_kinds = iter([nan_command, short_command] * 20)
 
         def invalid(k: int) -> None:
-            pr.send_raw(next(bad_kinds, nan_command)(k))
+            kind = next(bad_kinds, nan_command)
+            pr.send_raw(kind(k, s.n_inputs) if kind is nan_command else kind(k))
         plan["u"] = None
         pr.responder = lambda k: invalid(k)
         t0 = time.monotonic()
         pr.spin(0.04)
         during = [o for o in pr.outputs if o.t > t0 + 0.002]
-        held = bool(during) and all(abs(o.u_applied - b) <= TOL for o in during) \
+        held = bool(during) and all(same(o.u_applied, b) for o in during) \
             and not pr.invalid
         self.clause("rejects_invalid", held,
                     f"{len(during)} samples under NaN/wrong-length commands kept u_applied = "
-                    f"{b:g} (the last valid command)" if held else
+                    f"{text(b)} (the last valid command)" if held else
                     f"u_applied under invalid commands: "
-                    f"{sorted({o.u_applied for o in during})[:5]}, invalid {pr.invalid[:3]}")
+                    f"{sorted({key(o.u_applied) for o in during})[:5]}, "
+                    f"invalid {pr.invalid[:3]}")
         pr.responder = None
         self.watchdog()
         plan["u"] = lambda k: a
@@ -239,12 +247,12 @@ class Clauses:
         t_res = time.monotonic()
         pr.spin(0.3)
         back = [o for o in pr.outputs if o.t > t_res + 0.05]
-        frac = float(np.mean([abs(o.u_applied - a) <= TOL for o in back])) if back else 0.0
+        frac = float(np.mean([same(o.u_applied, a) for o in back])) if back else 0.0
         resumed = frac >= REALTIME_MATCH and not (pr.statuses_since(t_res + 0.05) or [{}])[
             -1].get("watchdog")
         self.clause("resume", resumed, "commands applied again, watchdog released"
                     if resumed else
-                    f"after resuming: u_applied {[o.u_applied for o in back[-3:]]}")
+                    f"after resuming: u_applied {[text(o.u_applied) for o in back[-3:]]}")
         pr.responder = None
 
     # ------------------------------------------------------------ both modes
@@ -260,8 +268,7 @@ class Clauses:
 
         def reported() -> dict[str, Any] | None:
             return next((d for d in pr.statuses_since(t_last) if d.get("watchdog") is True
-                         and abs(float(d.get("u_applied", math.nan)) - s.safe_command) <= TOL),
-                        None)
+                         and same(d.get("u_applied"), s.safe_command)), None)
         t_rep: list[float] = []
         limit = s.watchdog_timeout + WATCHDOG_MARGIN_S
 
@@ -275,11 +282,10 @@ class Clauses:
         if s.mode == "realtime":
             pr.spin(max(0.0, t_last + limit + 0.05 - time.monotonic()))
             first = next((o for o in pr.outputs[n_before:]
-                          if abs(o.u_applied - s.safe_command) <= TOL), None)
+                          if same(o.u_applied, s.safe_command)), None)
             applied_s = first.t - t_last if first else None
             later = [o for o in pr.outputs[n_before:] if first and o.t > first.t]
-            steady = bool(later) and all(abs(o.u_applied - s.safe_command) <= TOL
-                                         for o in later)
+            steady = bool(later) and all(same(o.u_applied, s.safe_command) for o in later)
         else:
             steady = len(pr.outputs) == n_before   # lockstep: no step without a command
             applied_s = report_s
@@ -288,7 +294,7 @@ class Clauses:
         ok = report_s is not None and report_s <= limit and applied_s is not None and \
             applied_s <= limit and steady
         self.clause("watchdog", ok,
-                    f"last command -> safe_command {s.safe_command:g} applied after "
+                    f"last command -> safe_command {text(s.safe_command)} applied after "
                     f"{applied_s:.3f} s, reported after {report_s:.3f} s "
                     f"(timeout {s.watchdog_timeout:g} s)" if ok else
                     f"timeout {s.watchdog_timeout:g} s: report after {report_s}, applied after "
@@ -317,9 +323,9 @@ class Clauses:
             os.killpg(self.plant.proc.pid, signal.SIGINT)
 
         def said() -> bool:
-            return any(d.get("event") == "safe_stop" and d.get("safe") is True and abs(
-                float(d.get("u_applied", math.nan)) - s.safe_command) <= TOL
-                for d in pr.statuses_since(t0))
+            return any(d.get("event") == "safe_stop" and d.get("safe") is True
+                       and same(d.get("u_applied"), s.safe_command)
+                       for d in pr.statuses_since(t0))
         reported = pr.spin_until(lambda: said() or not self.plant.alive(), STOP_TIMEOUT_S)
         reported = said() or pr.spin_until(said, QUIET_S)   # the report may trail the exit
         with contextlib.suppress(subprocess.TimeoutExpired):
@@ -328,7 +334,7 @@ class Clauses:
         wall = time.monotonic() - t0
         self.measured["safe_stop_s"] = wall
         self.clause("safe_stop", reported and rc == 0,
-                    f"SIGINT: safe_command {s.safe_command:g} reported, exit 0 after "
+                    f"SIGINT: safe_command {text(s.safe_command)} reported, exit 0 after "
                     f"{wall:.2f} s" if reported and rc == 0 else
                     f"SIGINT: safe-stop report {'seen' if reported else 'missing'}, exit code "
                     f"{rc} after {wall:.2f} s")

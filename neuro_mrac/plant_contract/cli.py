@@ -1,6 +1,9 @@
 """``neuro-mrac check-plant``: its arguments, and the entry point that runs the check.
 
-Exit 0 only if every clause passes, 1 if one fails, 2 for bad input.
+Exit 0 only if every clause passes, 1 if one fails, 2 for bad input. The config's
+plant gives the sizes checked (n outputs, r inputs); a plant command with
+``--ros-args`` is started with them (``-p n_outputs:=N -p n_inputs:=R``) when they
+are not 1.
 """
 
 from __future__ import annotations
@@ -51,9 +54,12 @@ def main(args: argparse.Namespace) -> int:
                       else topics.PLANT_OUTPUT.publisher)
     if args.mode and "--ros-args" in cmd:
         cmd += ["-p", f"mode:={args.mode}"]
+    sizes = (config.n_outputs, config.n_inputs)
+    if sizes != (1, 1) and "--ros-args" in cmd:   # as `neuro-mrac run` starts its nodes
+        cmd += ["-p", f"n_outputs:={sizes[0]}", "-p", f"n_inputs:={sizes[1]}"]
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
-    spec = Spec.of(p)
+    spec = Spec.of(p, *sizes)
     need = spec.samples_needed()
     if spec.samples < need:
         raise UsageError(f"{args.config}: the run is {spec.samples} samples, the check needs "

@@ -4,7 +4,8 @@
 wait for all of them before it reports ready), follows ``graph/ready`` and
 ``graph/status``, sends ``graph/start`` and the commands, and can answer each output
 with a command (``responder``). Tests use it to watch a running graph too. rclpy is
-imported when a probe is made, so the package imports without ROS.
+imported when a probe is made, so the package imports without ROS. ``sizes`` (n, r)
+sizes the messages: y of n entries, u of r (floats for n = r = 1).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from typing import Any
 
 from neuro_mrac import registry, topics
 from neuro_mrac.nodes.qos import qos_profile
-from neuro_mrac.wire import Codec, WireError, parse
+from neuro_mrac.plant_contract.spec import Signal
+from neuro_mrac.wire import Codec, WireError, parse, topic_codec
 
 __all__ = ["OUTPUT_SUBSCRIBERS", "Output", "Probe", "nan_command", "short_command"]
 
@@ -35,8 +37,8 @@ class Output:
 
     t: float
     k: int
-    y: float
-    u_applied: float
+    y: Signal
+    u_applied: Signal
 
 
 @dataclass
@@ -49,10 +51,11 @@ class Probe:
     layouts: list[list[str]] = field(default_factory=list)
     statuses: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     ready: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    sent: dict[int, tuple[float, float]] = field(default_factory=dict)
+    sent: dict[int, tuple[float, Signal]] = field(default_factory=dict)
     last_send_t: float = 0.0
-    responder: Callable[[int], float | None] | None = None
+    responder: Callable[[int], Signal | None] | None = None
     realtime_ts: float = 0.0          # > 0: skip answering stale outputs (realtime mode)
+    sizes: tuple[int, int] = (1, 1)   # (n, r): the plant's outputs and inputs
     stale_outputs: int = 0
     _best_offset: float = math.inf
 
@@ -69,8 +72,8 @@ class Probe:
                                       enable_rosout=False, start_parameter_services=False)
         self._string = String
         loop_qos, ready_qos = qos_profile(topics.LOOP_QOS), qos_profile(topics.READY_QOS)
-        self.codec = Codec.of(topics.PLANT_OUTPUT.fields)
-        self.cmd_codec = Codec.of(topics.PLANT_COMMAND.fields)
+        self.codec = topic_codec(topics.PLANT_OUTPUT, *self.sizes)
+        self.cmd_codec = topic_codec(topics.PLANT_COMMAND, *self.sizes)
         self.cmd_pub = self.node.create_publisher(Float64MultiArray, topics.PLANT_COMMAND.name,
                                                   loop_qos)
         self.start_pub = self.node.create_publisher(String, topics.GRAPH_START,
@@ -112,7 +115,11 @@ class Probe:
         if len(self.layouts) < 3:
             with contextlib.suppress(WireError):
                 self.layouts.append([d[0] for d in parse(raw)[0]])
-        self.outputs.append(Output(t, k, float(v[0]), float(v[1])))
+        y, u_applied = self.codec.split(v).values()
+        if self.sizes == (1, 1):
+            self.outputs.append(Output(t, k, float(y[0]), float(u_applied[0])))
+        else:
+            self.outputs.append(Output(t, k, y.copy(), u_applied.copy()))
         if self.realtime_ts:
             # A realtime controller answers the newest sample, not a backlog: an output
             # that arrived more than half a sample later than the best-seen arrival
@@ -149,7 +156,7 @@ class Probe:
         return True
 
     # ------------------------------------------------------------ sending
-    def send(self, k: int, u: float) -> None:
+    def send(self, k: int, u: Signal) -> None:
         """Publish the command u(k)."""
         self.cmd_pub.publish(self.cmd_codec.encode(k, (u,)))
         self.last_send_t = time.monotonic()
@@ -175,9 +182,9 @@ class Probe:
         return [d for tt, d in self.statuses if tt >= t]
 
 
-def nan_command(k: int) -> bytes:
-    """u(k) = NaN, otherwise well formed."""
-    return Codec.of(topics.PLANT_COMMAND.fields).encode(k, (math.nan,))
+def nan_command(k: int, r: int = 1) -> bytes:
+    """u(k) = NaN (every one of its r entries), otherwise well formed."""
+    return topic_codec(topics.PLANT_COMMAND, 1, r).encode(k, [math.nan] * r)
 
 
 def short_command(k: int) -> bytes:
