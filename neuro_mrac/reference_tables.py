@@ -29,10 +29,15 @@ def _fmt(value: object) -> str:
 def render_tables() -> str:
     """The topic tables and one parameter table per node, in Markdown."""
     out = ["## Topics", "",
-           "Every data topic is `std_msgs/msg/Float64MultiArray`, `data[0]` = k, one layout "
-           "dimension per field; a field's size for a plant of n outputs and r inputs in "
-           "brackets (`topics.columns`: `y.0`, `y.1`, ..., one column each; n = r = 1: one "
-           "column of the field's name). QoS: reliable, volatile, keep-last "
+           "Every data topic is `std_msgs/msg/Float64MultiArray`, `data[0]` = k, then each "
+           "field's entries (a matrix row-major); a field's size for a plant of n outputs "
+           "and r inputs in brackets (`topics.columns`: `y.0`, `y.1`, ..., one column each; "
+           "n = r = 1: one column of the field's name). The layout has one dimension per "
+           "array dimension of each field (ROS's size/stride: `(y, n, n)`, "
+           "`(dyhat_du, n, n*r), (dyhat_du[1], r, r)`; a (1, h) `W2` is `(W2, 1, h), "
+           "(W2[1], h, h)`, an (h,) field `(name, h, h)`; `neuro_mrac/wire.py`); the older "
+           "layout of one dimension per field still decodes. QoS: reliable, volatile, "
+           "keep-last "
            f"{topics.LOOP_QOS['depth']} (writers keep {topics.WRITER_DEPTH}).", "",
            "| topic | publisher | subscribers | fields after k | meaning |",
            "|---|---|---|---|---|"]

@@ -181,12 +181,7 @@ def plot(arr: dict[str, np.ndarray], path: str | Path, title: str = "") -> None:
         ax.grid(True, lw=0.4, alpha=0.5)
     if title:
         axes[0].set_title(title)
-    try:
-        fig.savefig(path, dpi=120)
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"cannot write plot {path}: {exc}") from None
-    finally:
-        plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _plot_vector(plt: Any, arr: dict[str, np.ndarray], path: str | Path, title: str) -> None:
@@ -210,6 +205,10 @@ def _plot_vector(plt: Any, arr: dict[str, np.ndarray], path: str | Path, title: 
         ax.grid(True, lw=0.4, alpha=0.5)
     if title:
         axes[0].set_title(title)
+    _save(plt, fig, path)
+
+
+def _save(plt: Any, fig: Any, path: str | Path) -> None:
     try:
         fig.savefig(path, dpi=120)
     except (OSError, ValueError) as exc:

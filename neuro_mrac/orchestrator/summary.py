@@ -245,6 +245,9 @@ def format_run_summary(summary: dict[str, Any]) -> str:
                 "eq15_held_fraction"):
         if key in summary:
             head[key] = summary[key]
+    if summary.get("outputs"):   # MIMO: the overall rmse_last_third is the worst of these
+        head["rmse_last_third_per_output"] = ", ".join(
+            f"{o['rmse_last_third']:.6g}" for o in summary["outputs"])
     io = summary.get("plant_io") or {}
     if io.get("read"):
         head["device_read_ms"] = f"p50 {io['read']['p50_ms']:.2f}, p99 {io['read']['p99_ms']:.2f}"
