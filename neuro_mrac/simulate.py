@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from neuro_mrac.core.config import load_config, parse_param
 from neuro_mrac.core.loop import Trajectory, run_loop
 from neuro_mrac.errors import EXIT_FAILED, EXIT_OK
@@ -54,14 +56,22 @@ def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """The summary as aligned ``key  value`` lines."""
+    """The summary as aligned ``key  value`` lines (per output: ``outputs[i].key``)."""
     lines = []
     for key in SUMMARY_ORDER + tuple(k for k in summary if k not in SUMMARY_ORDER):
         if key not in summary:
             continue
         v = summary[key]
-        lines.append(f"  {key:<36} {v:.6g}" if isinstance(v, float) else f"  {key:<36} {v}")
+        if isinstance(v, list):
+            lines += [_line(f"{key}[{i}].{k}", x) for i, one in enumerate(v)
+                      for k, x in one.items()]
+        else:
+            lines.append(_line(key, v))
     return "\n".join(lines)
+
+
+def _line(key: str, v: Any) -> str:
+    return f"  {key:<36} {v:.6g}" if isinstance(v, float) else f"  {key:<36} {v}"
 
 
 def plot_trajectory(t: Any, y: Any, yd: Any, u: Any, path: str | Path, title: str = "") -> None:
@@ -71,13 +81,21 @@ def plot_trajectory(t: Any, y: Any, yd: Any, u: Any, path: str | Path, title: st
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6.5), constrained_layout=True)
-    axes[0].plot(t, yd, "--", color="tab:orange", lw=1.2, label="yd (reference model)")
-    axes[0].plot(t, y, color="tab:blue", lw=1.0, label="y (plant)")
+    # One line per output and input for a plant of several (columns of y, yd, u).
+    ys, yds, us = (a.reshape(len(t), -1) for a in map(np.asarray, (y, yd, u)))
+    one = ys.shape[1] == 1 and us.shape[1] == 1
+    for i in range(ys.shape[1]):
+        tag = "" if one else f"_{i}"
+        axes[0].plot(t, yds[:, i], "--", color="tab:orange" if one else None, lw=1.2,
+                     label=f"yd{tag} (reference model)")
+        axes[0].plot(t, ys[:, i], color="tab:blue" if one else None, lw=1.0,
+                     label=f"y{tag} (plant)")
+        axes[1].plot(t, yds[:, i] - ys[:, i], color="tab:red" if one else None, lw=0.8)
     axes[0].set_ylabel("output")
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].plot(t, yd - y, color="tab:red", lw=0.8)
     axes[1].set_ylabel("e = yd - y")
-    axes[2].plot(t, u, color="tab:green", lw=0.8)
+    for j in range(us.shape[1]):
+        axes[2].plot(t, us[:, j], color="tab:green" if one else None, lw=0.8)
     axes[2].set_ylabel("u")
     axes[2].set_xlabel("t (s)")
     for ax in axes:
