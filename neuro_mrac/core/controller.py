@@ -76,12 +76,23 @@ from neuro_mrac.core.schema import (
 )
 from neuro_mrac.core.sensitivity import controller_error_gradient
 
-__all__ = ["FEEDBACK_INIT_SCALE", "UNSTABLE_RADIUS", "Controller", "Excitation"]
+__all__ = ["FEEDBACK_INIT_SCALE", "UNSTABLE_RADIUS", "Controller", "Excitation",
+           "feedback_choice"]
 
 # feedback_detection: NNC's first-layer weights on its y and u taps are multiplied by this
 # when the warm-up shows an unstable plant, and the spectral radius from which it is.
 FEEDBACK_INIT_SCALE = 0.1
 UNSTABLE_RADIUS = 1.0
+
+
+def feedback_choice(radius: float, samples: int) -> str:
+    """The log line of feedback_detection's choice for the ARX spectral ``radius``."""
+    if radius >= UNSTABLE_RADIUS:
+        return (f"y and u taps' first-layer weights x {FEEDBACK_INIT_SCALE:g}: ARX spectral "
+                f"radius {radius:.4g} >= {UNSTABLE_RADIUS:g} over the first {samples} samples "
+                "(the plant is unstable)")
+    return (f"as drawn: ARX spectral radius {radius:.4g} < {UNSTABLE_RADIUS:g} over the "
+            f"first {samples} samples")
 
 
 class Excitation:
@@ -299,14 +310,7 @@ class Controller:
         n = len(self._probe)
         if radius >= UNSTABLE_RADIUS:
             self.net.W1[:, :self.ny + self.nu] *= FEEDBACK_INIT_SCALE
-            self.choices["feedback_init"] = (
-                f"y and u taps' first-layer weights x {FEEDBACK_INIT_SCALE:g}: ARX spectral "
-                f"radius {radius:.4g} >= {UNSTABLE_RADIUS:g} over the first {n} samples "
-                "(the plant is unstable)")
-        else:
-            self.choices["feedback_init"] = (
-                f"as drawn: ARX spectral radius {radius:.4g} < {UNSTABLE_RADIUS:g} over the "
-                f"first {n} samples")
+        self.choices["feedback_init"] = feedback_choice(radius, n)
 
     def _reexcite(self, k: int, u: float) -> None:
         """Back to the warm-up from sample k+1: the command sat at a limit too long.

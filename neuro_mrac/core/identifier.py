@@ -248,6 +248,10 @@ class Identifier:
         if not math.isfinite(y_hat):
             self._fail(f"identifier prediction became non-finite at sample {self.k}")
             return False
+        return self._guard_weights()
+
+    def _guard_weights(self) -> bool:
+        """The weight-norm half of the guard (every NORM_CHECK_EVERY samples), and the snapshot."""
         p = self.net.params
         if self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0:
             norm2 = float(np.dot(p, p))

@@ -223,11 +223,19 @@ class Sensitivity:
         """
         pred, y_prev = self._past.popleft()
         if self._count > 0:
-            f = self._forget
             err, dy = yn - pred, yn - y_prev
             if math.isfinite(err):
-                self._err2 += f * (err * err - self._err2)
-                self._dy2 += f * (dy * dy - self._dy2)
+                self._update_gate(err * err, dy * dy)
+        self._advance_gate(pred_next, yn)
+
+    def _update_gate(self, err2: float, dy2: float) -> None:
+        """The running means of the squared one-step error and the squared change."""
+        f = self._forget
+        self._err2 += f * (err2 - self._err2)
+        self._dy2 += f * (dy2 - self._dy2)
+
+    def _advance_gate(self, pred_next: Any, yn: Any) -> None:
+        """Keep this sample's prediction; open the gate once the error is small or at timeout."""
         self._count += 1
         self._past.append((pred_next, yn))
         if ((self._count > self._min_count
@@ -247,8 +255,7 @@ class VectorSensitivity(Sensitivity):
 
     def __init__(self, params: SensitivityParams) -> None:
         super().__init__(params)
-        n = 1
-        self._past = deque([(np.full(n, np.nan), np.full(n, np.nan))])
+        self._past = deque([(np.array([np.nan]), np.array([np.nan]))])   # no prediction yet
 
     def jacobian(self, weights_payload: np.ndarray, u: np.ndarray,   # type: ignore[override]
                  shapes: Shapes) -> np.ndarray:
@@ -277,14 +284,7 @@ class VectorSensitivity(Sensitivity):
         """``_score`` with the mean over the outputs of the squared errors and changes."""
         pred, y_prev = self._past.popleft()
         if self._count > 0 and pred.shape == yn.shape:
-            f = self._forget
             err2, dy2 = float(np.mean((yn - pred) ** 2)), float(np.mean((yn - y_prev) ** 2))
             if math.isfinite(err2):
-                self._err2 += f * (err2 - self._err2)
-                self._dy2 += f * (dy2 - self._dy2)
-        self._count += 1
-        self._past.append((pred_next, yn))
-        if ((self._count > self._min_count
-             and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
-                or 0 < self.gate_timeout <= self._count):
-            self.gate_open = True
+                self._update_gate(err2, dy2)
+        self._advance_gate(pred_next, yn)

@@ -43,7 +43,7 @@ import numpy as np
 
 from neuro_mrac.core import seeds
 from neuro_mrac.core.augmented import eq15_margin
-from neuro_mrac.core.controller import FEEDBACK_INIT_SCALE, UNSTABLE_RADIUS
+from neuro_mrac.core.controller import FEEDBACK_INIT_SCALE, UNSTABLE_RADIUS, feedback_choice
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY, PROBE_SAMPLES
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.params import ControllerParams
@@ -222,17 +222,10 @@ class VectorController:
         """Weak initial feedback paths when the warm-up's vector ARX fit is unstable."""
         self.detect_feedback = False
         _, radius = arx_fit(np.asarray(self._probe_y), np.asarray(self._probe_u))
-        count = len(self._probe_y)
         if radius >= UNSTABLE_RADIUS:
             p = self.params
             self.net.W1[:, :self.n * p.y_taps + self.r * p.u_taps] *= FEEDBACK_INIT_SCALE
-            self.choices["feedback_init"] = (
-                f"y and u taps' first-layer weights x {FEEDBACK_INIT_SCALE:g}: ARX spectral "
-                f"radius {radius:.4g} >= {UNSTABLE_RADIUS:g} over the first {count} samples")
-        else:
-            self.choices["feedback_init"] = (
-                f"as drawn: ARX spectral radius {radius:.4g} < {UNSTABLE_RADIUS:g} over the "
-                f"first {count} samples")
+        self.choices["feedback_init"] = feedback_choice(radius, len(self._probe_y))
 
     def learn(self, e: np.ndarray, eps: np.ndarray, J: np.ndarray) -> None:
         """One step of NNC at x_c(k-1) for eps(k) and J(k-1) (eq 7, 8, 11)."""

@@ -29,11 +29,10 @@ import numpy as np
 from neuro_mrac.core import seeds
 from neuro_mrac.core.identifier import (
     INCREMENT_POLE,
-    NORM_CHECK_EVERY,
     PROBE_SAMPLES,
     SKIP_GAIN,
-    SNAPSHOT_EVERY,
     UNBOUNDED,
+    Identifier,
 )
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.params import ControllerParams, IdentifierParams
@@ -180,16 +179,7 @@ class VectorIdentifier:
         if not np.all(np.isfinite(y_hat)):
             self._fail(f"identifier prediction became non-finite at sample {self.k}")
             return False
-        p = self.net.params
-        if self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0:
-            norm2 = float(np.dot(p, p))
-            if not norm2 <= self.weight_limit * self.weight_limit:
-                self._fail(f"identifier weights ran away at sample {self.k} "
-                           f"(|w|^2 = {norm2:.3g})")
-                return False
-        if self.k % SNAPSHOT_EVERY == 0:
-            self._healthy[:] = p
-        return True
+        return Identifier._guard_weights(self)  # type: ignore[arg-type]
 
     @property
     def regressor(self) -> np.ndarray:
