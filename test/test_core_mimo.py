@@ -17,7 +17,7 @@ from neuro_mrac.core.sensitivity import VectorSensitivity, controller_error_grad
 from neuro_mrac.core.vector_controller import VectorController, floored_pinv
 from neuro_mrac.core.vector_identifier import VectorIdentifier, arx_fit
 from neuro_mrac.core.vector_plants import Decoupled, ScalarAdapter, as_vector
-from neuro_mrac.sweep import tracks
+from neuro_mrac.sweep import sweep, tracks
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -225,3 +225,39 @@ def test_node_graph_refuses_a_mimo_config(tmp_path, capsys):
     assert err.endswith("the node graph runs single-input single-output configs; n = 2, "
                         "r = 2 runs with `neuro-mrac sim`"), err
     assert "\n" not in err
+
+
+@pytest.mark.parametrize("section, values", [
+    ("controller", {"step_rule": "gradient"}),
+    ("controller", {"step_rule": "gradient", "rate_normalisation": False, "rate_a0": 0.01}),
+    ("controller", {"stability_check": True, "jacobian_floor_window": 2.0}),
+    ("controller", {"updates_per_sample": 3, "excitation": "prbs", "jacobian_min": 0.05}),
+    ("controller", {"limit_reexcite": 0.0, "anti_windup": False, "feedback_detection": False}),
+    ("identifier", {"predict_increment": True, "increment_scale": 0.5}),
+    ("identifier", {"rate_normalisation": False, "learning_rate": 0.05,
+                    "increment_detection": False}),
+    ("sensitivity", {"gate_error_ratio": 0.0}),
+    ("/**", {"pipelined": True, "u_min": [-10.0, -5.0], "u_max": [10.0, 5.0],
+             "y_min": [-3.0, -3.0], "y_max": 3.0}),
+])
+def test_every_option_runs_in_vector_form(section, values):
+    """each robustness option away from its default runs the vector loop to the end with
+    finite signals (no option takes a SISO-only path for n = r = 2)."""
+    c = config_of(DECOUPLED, **{section: values, "/**": {"duration": 20.0,
+                                                         **(values if section == "/**"
+                                                            else {})}})
+    traj = run_loop(c, record_weights=False)
+    assert traj.failure is None
+    assert np.all(np.isfinite(traj.y)) and np.all(np.isfinite(traj.u))
+    assert np.all(traj.u >= np.asarray(c.params("controller")["u_min"]))
+
+
+def test_sweep_json_carries_every_output(tmp_path):
+    """the sweep's runs carry `outputs` (per output) beside the overall figures."""
+    path = tmp_path / "dec.yaml"
+    path.write_text(yaml.safe_dump(DECOUPLED))
+    result = sweep(path, [0], duration=30.0, jobs=1)
+    run = result["runs"][0]
+    assert [set(o) >= {"rmse_last_third", "rmse", "yd_peak_to_peak"} for o in run["outputs"]] \
+        == [True, True]
+    assert run["rmse_last_third"] == max(o["rmse_last_third"] for o in run["outputs"])
