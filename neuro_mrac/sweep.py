@@ -270,7 +270,8 @@ def main(args: argparse.Namespace) -> int:
     paths = args.config
     where = f", on {args.scheduler}" if args.scheduler else ""
     print(f"neuro-mrac sweep {' '.join(paths)} (seeds {args.seeds}{where}; tracks = not "
-          f"diverged and rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak)")
+          f"diverged and rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak; several "
+          "outputs: each within its own, no input chattering)")
     if len(paths) == 1:
         result = sweep(paths[0], seeds, args.duration, args.jobs, args.scheduler, overrides)
         print(format_table(result))
