@@ -6,11 +6,15 @@ y, r, yd, ym, y_hat of 2 entries, u of 2, dyhat_du 2 x 2 on the wire.
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_orchestrator
+from conftest import ros_env, run_orchestrator
 
 from neuro_mrac import topics
 from neuro_mrac.bag.reader import read_bag
@@ -195,8 +199,6 @@ def test_the_summary_json_is_clean(mimo_run):
 
 def test_a_realtime_mimo_run_is_refused_in_one_line(tmp_path):
     """the vector blocks have no realtime resync: `run --mode realtime` says so, exit 2."""
-    import subprocess
-    import sys
     config = tmp_path / "decoupled2.yaml"
     config.write_text(CONFIG)
     r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(config), "--mode",
@@ -205,3 +207,32 @@ def test_a_realtime_mimo_run_is_refused_in_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "lockstep mode only" in lines[0], r.stderr
+
+
+def test_lockstep_replay_into_a_sized_identifier_reproduces_its_weights(mimo_run,
+                                                                         module_domain,
+                                                                         tmp_path):
+    """the bag's plant/output replayed into an identifier started with n = r = 2: same W(k)."""
+    cfg, _, _, _, bag_path = mimo_run
+    env = ros_env(module_domain)
+    node = subprocess.Popen([sys.executable, "-m", "neuro_mrac.nodes.identifier", "--ros-args",
+                             "--params-file", str(cfg.path), "-p", f"n_outputs:={N}", "-p",
+                             f"n_inputs:={N}"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out = tmp_path / "answers"
+        res = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "replay", str(bag_path),
+                              "--lockstep", "--topics", topics.PLANT_OUTPUT.name,
+                              "--await-topic", topics.IDENTIFIER_WEIGHTS.name,
+                              "--await-ready", "identifier", "--record", str(out)],
+                             env=env, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        _, err = node.communicate(timeout=20)
+    assert "Traceback" not in err
+    a = read_bag(bag_path).topic(topics.IDENTIFIER_WEIGHTS.name)
+    b = read_bag(out).topic(topics.IDENTIFIER_WEIGHTS.name)
+    assert np.array_equal(a.k, b.k) and a.shapes == b.shapes
+    for name in a.fields:
+        np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=0, atol=TOL)

@@ -6,9 +6,11 @@ called once per sample ``k`` with the payloads of every input that sample
 needs. The base class
 
 * declares the node's parameters from SCHEMA (:mod:`neuro_mrac.nodes.parameters`);
-* subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`; a message
-  that fails validation is dropped, counted per (topic, cause) and logged once
-  per cause;
+* subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`, each
+  field at its size for the plant's n outputs and r inputs (the plumbing parameters
+  ``n_outputs``, ``n_inputs``; :meth:`LoopNode.values` hands the fields to the core
+  blocks as floats for n = r = 1, arrays otherwise); a message that fails validation
+  is dropped, counted per (topic, cause) and logged once per cause;
 * aligns inputs per sample (:class:`~neuro_mrac.nodes.aligner.Aligner`): in
   ``lockstep`` a sample runs only when all its inputs arrived, a wait longer than
   ``stall_timeout`` is logged with the names of the missing inputs, and an input

@@ -68,7 +68,7 @@ def _text(value: Signal) -> str:
         f"{v:g}" for v in np.ravel(value)) + "]"
 
 
-def ran_away(y: Signal) -> bool:
+def _ran_away(y: Signal) -> bool:
     """Whether y is not finite or beyond RUNAWAY_LIMIT (any entry)."""
     if np.ndim(y) == 0:
         return not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT
@@ -212,7 +212,7 @@ class PlantNode(LoopNode):
         self.publish(topics.PLANT_OUTPUT.name, k, (y, u_applied))
         if scheduled is not None:
             self.jitter.append(time.monotonic() - scheduled)
-        if ran_away(y):
+        if _ran_away(y):
             self._finish(f"plant output ran away at sample {k} (y = {as_report(y)!r})")
 
     def _finish(self, failure: str | None = None) -> None:
@@ -290,7 +290,7 @@ class PlantNode(LoopNode):
         y = self.plant_step(u)
         if y is None:
             return False
-        if not publish and not ran_away(y):
+        if not publish and not _ran_away(y):
             self.k = k + 1
             return True
         self._emit(k + 1, y, self.u_held, scheduled)
