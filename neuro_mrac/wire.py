@@ -16,7 +16,7 @@ its name, each later one ``name[axis]``. So ``y`` of n outputs is
 ``("W2", 1, h), ("W2[1]", h, h)`` is told apart from an (h,) one ``("W2", h, h)``.
 
 Older messages and bags (before the vector fields) carry one dimension per field,
-``(name, entries, row length)``: a 1-D field's is the same as today's, and a
+``(name, entries, row length)``: a 1-D field's dim is the same in both, and a
 matrix's (``stride`` below ``size``) reads as (size / stride, stride); both are
 still accepted (:func:`field_shapes`, :meth:`Codec.decode`).
 """

@@ -216,14 +216,16 @@ def test_floored_pseudo_inverse():
     np.testing.assert_allclose(floored_pinv(J, 0.0), np.linalg.inv(J))
 
 
-def test_node_graph_refuses_a_mimo_config(tmp_path, capsys):
-    """neuro-mrac run of a MIMO config: one line at load, exit 2, nothing started."""
+def test_node_graph_refuses_a_realtime_mimo_config(tmp_path, capsys):
+    """neuro-mrac run of a MIMO config in realtime: one line at load, exit 2, nothing started.
+
+    (In lockstep the graph runs it: test_graph_mimo.)
+    """
     path = tmp_path / "dec.yaml"
     path.write_text(yaml.safe_dump(DECOUPLED))
-    assert cli_main(["run", str(path)]) == 2
+    assert cli_main(["run", str(path), "--mode", "realtime"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.endswith("the node graph runs single-input single-output configs; n = 2, "
-                        "r = 2 runs with `neuro-mrac sim`"), err
+    assert "n = 2, r = 2 runs as a node graph in lockstep mode only" in err, err
     assert "\n" not in err
 
 
