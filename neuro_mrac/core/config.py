@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from neuro_mrac.core.augmented import AugmentedOutput
-from neuro_mrac.core.plants import check_lti
+from neuro_mrac.core.plants import BUILT_IN, check_lti, make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.core.schema import CONFIG_FACTS, SCHEMA, SHARED, ConfigError, Param
@@ -185,6 +186,9 @@ def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -
                           f"must equal controller 'warmup_max' = {ctrl['warmup_max']:g} "
                           "(or turn the gate off: gate_error_ratio 0)")
     try:
+        if sections["plant_sim"]["model"] in BUILT_IN:
+            # A built-in plant checks its own parameters when it is built (cheap, no I/O).
+            make_plant(sections["plant_sim"], np.random.default_rng(0))
         ReferenceModel.from_params(sections["reference_model"], n)
         AugmentedOutput.from_params(sections["augmented_output"])
     except ConfigError as exc:

@@ -16,7 +16,8 @@ same interface, built from the section as a typed record (``PlantParams``).
 That is the 1 x 1 form. The vector form, for n outputs and r inputs (sizes as
 python-control names them): class attributes ``n_outputs``, ``n_inputs`` (or a
 class method ``sizes(params) -> (n, r)``), ``reset() -> ndarray (n,)`` and
-``step(u: ndarray (r,)) -> ndarray (n,)``; see ``core.vector_plants``.
+``step(u: ndarray (r,)) -> ndarray (n,)``; see ``core.vector_plants``
+(``decoupled``) and ``core.quadruple_tank``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
+from neuro_mrac.core.quadruple_tank import QuadrupleTank
 from neuro_mrac.core.schema import PLANT_MODELS, SCHEMA, ConfigError
 from neuro_mrac.core.vector_plants import Decoupled
 
@@ -355,13 +358,9 @@ class Tank:
 
     def step(self, u: float) -> float:
         """Hold u for one sample (RK4 sub-steps), level clamped to the tank."""
-        h, dt = self.h, self.dt
+        h = self.h
         for _ in range(self.substeps):
-            k1 = self.rate(h, u)
-            k2 = self.rate(h + 0.5 * dt * k1, u)
-            k3 = self.rate(h + 0.5 * dt * k2, u)
-            k4 = self.rate(h + dt * k3, u)
-            h = min(self.HEIGHT, max(0.0, h + dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0))
+            h = min(self.HEIGHT, max(0.0, rk4_step(lambda x: self.rate(x, u), h, self.dt)))
         self.h = h
         return h
 
@@ -443,7 +442,7 @@ BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
     "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
-    "delay": Delay, "decoupled": Decoupled,
+    "delay": Delay, "decoupled": Decoupled, "quadruple_tank": QuadrupleTank,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 
