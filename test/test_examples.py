@@ -3,7 +3,8 @@ seeds run here (the full sweeps over seeds 0-9 are in doc/results.md); the paper
 score as measured.
 
 Targets: Examples 1-3 rmse_last_third <= 0.03; Example 5 (noise-free) <= 5 % of the
-commanded volume range; Example 4 bounded, within 5 % of yd's range, smooth; each suite plant
+commanded volume range; Example 4 bounded, within 5 % of yd's range, smooth; Example 6 (the
+quadruple tank, 2 x 2) each output within 5 % of its own yd range; each suite plant
 tracks with u's total variation within its bound. Every run must also `track` in the
 sweep's sense (neuro_mrac.sweep.tracks).
 """
@@ -67,6 +68,16 @@ def test_example5_tracks_within_5_percent_of_the_volume_range(name):
     assert not s["diverged"], s["failure"]
     assert s["rmse_last_third"] <= 0.05 * s["yd_peak_to_peak"], s
     assert s["u_total_variation_per_s_last_third"] <= TV_LIMIT[name], s
+    assert tracks(s)
+
+
+def test_example6_quadruple_tank_tracks_every_output():
+    """Johansson's quadruple tank P- (2 x 2, facts only), seed 0, full duration: each output's
+    rmse_last_third within 5 % of its own yd range, no input chattering."""
+    s = summary(CONFIGS / "example6.yaml")
+    assert not s["diverged"], s["failure"]
+    assert [o["rmse_last_third"] <= 0.05 * o["yd_peak_to_peak"] for o in s["outputs"]] \
+        == [True, True], s
     assert tracks(s)
 
 

@@ -157,16 +157,8 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
     """
     listed = any(isinstance(p.get(k), list) for k in ("u_min", "u_max", "safe_command",
                                                        "y_min", "y_max"))
-    if listed:
-        pass
-    elif "u_min" in p and p["u_min"] >= p["u_max"]:
-        raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
-    elif "y_min" in p and p["y_min"] > p["y_max"]:
-        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
-                          f"{p['y_max']}")
-    elif "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
-        raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
-                          f"[u_min, u_max]")
+    if not listed:
+        _check_limits(where, p)
     if "lti_num" in p and p["model"] == "lti":
         try:
             check_lti(p["lti_num"], p["lti_den"], p["y0"])
@@ -174,6 +166,18 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
             raise ConfigError(f"{where}: {exc}") from None
     if p.get("signal") == "steps" and not p["levels"]:
         raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
+
+
+def _check_limits(where: str, p: dict[str, Any]) -> None:
+    """u_min < u_max, y_min <= y_max and safe_command within [u_min, u_max] (numbers)."""
+    if "u_min" in p and p["u_min"] >= p["u_max"]:
+        raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
+    if "y_min" in p and p["y_min"] > p["y_max"]:
+        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
+                          f"{p['y_max']}")
+    if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
+        raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
+                          f"[u_min, u_max]")
 
 
 def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -> None:

@@ -1,0 +1,42 @@
+# Example 6, P+ (not in the paper): Johansson's quadruple tank (IEEE TCST 8(3) 2000, eq 1),
+# a 2 x 2 plant, non-minimum-phase setting P+ (core/quadruple_tank.py: g1 + g2 < 1, a
+# right-half-plane transmission zero), from its operating point h = (12.6, 13.0, 4.8,
+# 4.9) cm at v = (3.15, 3.15) V; y = (h1, h2) in [0, 20] cm, the pumps
+# u = (v1, v2) in [0, 10] V, Ts = 0.1 s. Reference, each level held 200 s: h1 steps +3 cm
+# while h2 holds, then h2 -3 cm while h1 holds, then both (back, out again, back), each
+# output through its own first-order model of time constant 10 s: yd(k+1) = a yd(k) +
+# (1 - a) r(k), a = exp(-Ts / 10 s). A = 0.98 I, B = 0 (eq 4): the error of each output
+# decays with a 5 s time constant once eps is 0, faster than the reference model and
+# slow enough for pumps that fill 60-90 s tanks (0.1 I asks for the step in 0.1 s).
+# Facts only: every learning option at its default.
+/**:
+  ros__parameters:
+    sample_time: 0.1
+    seed: 0
+    duration: 1200.0
+    mode: lockstep
+    u_min: 0.0
+    u_max: 10.0
+    safe_command: 0.0
+    y_min: 0.0            # cm: the 20 cm tanks
+    y_max: 20.0
+plant_sim:
+  ros__parameters:
+    model: quadruple_tank
+    qt_setting: nonminimum_phase
+reference_model:
+  ros__parameters:
+    signal: steps         # (h1, h2) pairs in turn
+    levels: [12.6, 13.0, 15.6, 13.0, 15.6, 10.0, 12.6, 13.0, 15.6, 10.0, 12.6, 13.0]
+    step_period: 200.0
+    model: difference
+    a: [0.9900498337491681]
+    b: [0.009950166250831893]
+    yd0: [12.6, 13.0]
+augmented_output:
+  ros__parameters:
+    A: [0.98, 0.0, 0.0, 0.98]
+    B: [0.0, 0.0, 0.0, 0.0]
+orchestrator:
+  ros__parameters:
+    plant: sim
