@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from neuro_mrac.core.augmented import AugmentedOutput
-from neuro_mrac.core.plants import check_lti
+from neuro_mrac.core.plants import BUILT_IN, check_lti, make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.core.schema import CONFIG_FACTS, SCHEMA, SHARED, ConfigError, Param
@@ -156,16 +157,8 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
     """
     listed = any(isinstance(p.get(k), list) for k in ("u_min", "u_max", "safe_command",
                                                        "y_min", "y_max"))
-    if listed:
-        pass
-    elif "u_min" in p and p["u_min"] >= p["u_max"]:
-        raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
-    elif "y_min" in p and p["y_min"] > p["y_max"]:
-        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
-                          f"{p['y_max']}")
-    elif "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
-        raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
-                          f"[u_min, u_max]")
+    if not listed:
+        _check_limits(where, p)
     if "lti_num" in p and p["model"] == "lti":
         try:
             check_lti(p["lti_num"], p["lti_den"], p["y0"])
@@ -173,6 +166,18 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
             raise ConfigError(f"{where}: {exc}") from None
     if p.get("signal") == "steps" and not p["levels"]:
         raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
+
+
+def _check_limits(where: str, p: dict[str, Any]) -> None:
+    """u_min < u_max, y_min <= y_max and safe_command within [u_min, u_max] (numbers)."""
+    if "u_min" in p and p["u_min"] >= p["u_max"]:
+        raise ConfigError(f"{where}: 'u_min' = {p['u_min']} must be below 'u_max' = {p['u_max']}")
+    if "y_min" in p and p["y_min"] > p["y_max"]:
+        raise ConfigError(f"{where}: 'y_min' = {p['y_min']} must not be above 'y_max' = "
+                          f"{p['y_max']}")
+    if "safe_command" in p and not p["u_min"] <= p["safe_command"] <= p["u_max"]:
+        raise ConfigError(f"{where}: 'safe_command' = {p['safe_command']} is outside "
+                          f"[u_min, u_max]")
 
 
 def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -> None:
@@ -185,6 +190,9 @@ def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -
                           f"must equal controller 'warmup_max' = {ctrl['warmup_max']:g} "
                           "(or turn the gate off: gate_error_ratio 0)")
     try:
+        if sections["plant_sim"]["model"] in BUILT_IN:
+            # A built-in plant checks its own parameters when it is built (cheap, no I/O).
+            make_plant(sections["plant_sim"], np.random.default_rng(0))
         ReferenceModel.from_params(sections["reference_model"], n)
         AugmentedOutput.from_params(sections["augmented_output"])
     except ConfigError as exc:

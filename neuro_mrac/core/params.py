@@ -74,6 +74,9 @@ class PlantParams(SectionParams):
         ``two_tank_rig``: the fill tank and the DC pump's dead band (section 5.5.1).
     channels, coupling : int, float
         ``decoupled``: N outputs and inputs, and the weak coupling between them.
+    qt_setting, qt_gamma, qt_k, qt_h0, qt_substeps
+        ``quadruple_tank``: Johansson's setting and its overrides, the RK4 sub-steps
+        (``core.quadruple_tank``).
     autostart, watchdog_timeout
         The plant contract (doc/plant_contract.md).
     sample_time, seed, duration, mode, u_min, u_max, safe_command, input_delay
@@ -95,6 +98,11 @@ class PlantParams(SectionParams):
     dead_band: float
     channels: int
     coupling: float
+    qt_setting: str
+    qt_gamma: tuple[float, ...]
+    qt_k: tuple[float, ...]
+    qt_h0: tuple[float, ...]
+    qt_substeps: int
     autostart: bool
     watchdog_timeout: float
     sample_time: float
