@@ -1,7 +1,8 @@
 """A MIMO config as a lockstep node graph == ``neuro-mrac sim``, and its bag's vector fields.
 
 The plant is core's synthetic ``decoupled`` (N = 2 first-order copies, weakly coupled):
-y, r, yd, ym, y_hat of 2 entries, u of 2, dyhat_du 2 x 2 on the wire.
+y, r, yd, ym, y_hat of 2 entries, u of 2, dyhat_du 2 x 2 on the wire; Example 6 (the
+quadruple tank) is compared too, 4 s past its switch-in.
 """
 
 import json
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ros_env, run_orchestrator
+from conftest import find_config, ros_env, run_orchestrator
 
 from neuro_mrac import topics
 from neuro_mrac.bag.reader import read_bag
@@ -236,3 +237,31 @@ def test_lockstep_replay_into_a_sized_identifier_reproduces_its_weights(mimo_run
     assert np.array_equal(a.k, b.k) and a.shapes == b.shapes
     for name in a.fields:
         np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=0, atol=TOL)
+
+
+def test_example6_graph_equals_sim_past_switch_in(domain, tmp_path):
+    """Example 6 (the quadruple tank, P-): 4 s past switch-in, every signal and figure."""
+    config = find_config("example6")
+    if config is None:
+        pytest.skip("no config/**/example6.yaml in this tree")
+    duration = 24.0
+    cfg = load_config(config, {"duration": duration})
+    ref = run_loop(cfg, record_weights=False)
+    learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
+    assert learning.size
+    assert (cfg.samples - learning[0]) * cfg.experiment["sample_time"] >= PAST_SWITCH_IN_S
+    traj = tmp_path / "traj.npz"
+    rc, summary, err = run_orchestrator([config, "--duration", duration, "--no-bag",
+                                         "--trajectory", traj], domain, tmp_path, timeout=180)
+    assert rc == 0, err
+    assert summary["ok"] and summary["samples"] == cfg.samples, summary.get("reasons")
+    got = np.load(traj)
+    for topic, a in ref.signals.items():
+        b = got[topic.replace("/", ".")]
+        assert b.shape == a.shape and np.array_equal(np.isnan(a), np.isnan(b)), topic
+        assert np.nanmax(np.abs(a - b)) <= TOL, topic
+    want = ref.summary()
+    for key in ("wall_s", "samples_per_s", "failure", "samples", "choices"):
+        want.pop(key, None)
+    bad = {k: (summary[k], v) for k, v in want.items() if not close(v, summary[k])}
+    assert not bad, bad
