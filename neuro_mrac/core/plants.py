@@ -13,10 +13,11 @@ seeded from the experiment seed. Name it in a config as
 ``model: "package.module:MyPlant"``. The built-in plants below implement the
 same interface, built from the section as a typed record (``PlantParams``).
 
-That is the 1x1 form. A plant with n outputs and r inputs takes the vector form:
-class attributes ``n_outputs`` and ``n_inputs``, ``reset() -> np.ndarray`` of shape
-(n,), ``step(u)`` with ``u`` of shape (r,) returning y(k+1) of shape (n,); the
-built-in ``quadruple_tank`` (``core.quadruple_tank``) is one.
+That is the 1 x 1 form. The vector form, for n outputs and r inputs (sizes as
+python-control names them): class attributes ``n_outputs``, ``n_inputs`` (or a
+class method ``sizes(params) -> (n, r)``), ``reset() -> ndarray (n,)`` and
+``step(u: ndarray (r,)) -> ndarray (n,)``; see ``core.vector_plants``
+(``decoupled``) and ``core.quadruple_tank``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.quadruple_tank import QuadrupleTank
 from neuro_mrac.core.schema import PLANT_MODELS, SCHEMA, ConfigError
+from neuro_mrac.core.vector_plants import Decoupled
 
 __all__ = [
     "BUILT_IN", "LTI", "BandLimitedNoise", "DeadZone", "Delay", "Example1", "Example2",
@@ -440,7 +442,7 @@ BUILT_IN: dict[str, type] = {
     "example1": Example1, "example2": Example2, "example3": Example3, "lti": LTI,
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
     "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
-    "delay": Delay, "quadruple_tank": QuadrupleTank,
+    "delay": Delay, "decoupled": Decoupled, "quadruple_tank": QuadrupleTank,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from neuro_mrac import registry, topics
 from neuro_mrac.core.loop import Trajectory
+from neuro_mrac.core.sizes import entries
 from neuro_mrac.errors import UsageError
 from neuro_mrac.orchestrator.capture import (
     CAPTURE_TOPICS,
@@ -108,7 +109,7 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
     if samples > 0 and rec.failure is None and rec.interrupted is None:
         sources: list[tuple[str, TrajectorySource]] = []
         if plan.record and plan.bag_path is not None:
-            sources.append(("bag", BagSource(plan.bag_path)))
+            sources.append(("bag", BagSource(plan.bag_path, plan.sizes)))
         if rec.capture is not None:
             sources.insert(0 if plan.args.trajectory else len(sources),
                            ("live", rec.capture))
@@ -120,8 +121,13 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
             except (UsageError, OSError, ValueError) as exc:
                 out.setdefault("metrics_errors", []).append(f"{name}: {exc}")
     if signals is not None:
+        n, r = plan.sizes
+        # MIMO: per output and overall, with each input's range (as `neuro-mrac sim`)
+        c = plan.config.params("controller")
+        u_range = None if (n, r) == (1, 1) else (entries(c["u_min"], r),
+                                                 entries(c["u_max"], r))
         traj = Trajectory(float(exp["sample_time"]), signals, samples, plant_wall,
-                          out["failure"])
+                          out["failure"], n_outputs=n, n_inputs=r, u_range=u_range)
         # nodes never publish NaN: a NaN row is a sample that is not there
         metrics = traj.summary(missing="skip")
         out["gaps"] = signal_gaps(signals, samples)
@@ -239,6 +245,9 @@ def format_run_summary(summary: dict[str, Any]) -> str:
                 "eq15_held_fraction"):
         if key in summary:
             head[key] = summary[key]
+    if summary.get("outputs"):   # MIMO: the overall rmse_last_third is the worst of these
+        head["rmse_last_third_per_output"] = ", ".join(
+            f"{o['rmse_last_third']:.6g}" for o in summary["outputs"])
     io = summary.get("plant_io") or {}
     if io.get("read"):
         head["device_read_ms"] = f"p50 {io['read']['p50_ms']:.2f}, p99 {io['read']['p99_ms']:.2f}"
