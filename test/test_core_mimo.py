@@ -263,3 +263,12 @@ def test_sweep_json_carries_every_output(tmp_path):
     assert [set(o) >= {"rmse_last_third", "rmse", "yd_peak_to_peak"} for o in run["outputs"]] \
         == [True, True]
     assert run["rmse_last_third"] == max(o["rmse_last_third"] for o in run["outputs"])
+
+
+def test_a_sinusoid_drives_every_output_alike():
+    """signal: sin (its default levels are no n-vectors, and need not be) in a 2x2 loop."""
+    cfg = config_of(DECOUPLED, reference_model={"signal": "sin", "amplitude": 1.0,
+                                                "frequency": 0.5}, **{"/**": {"duration": 2.0}})
+    yd = run_loop(cfg, record_weights=False).yd
+    assert yd.shape == (40, 2) and np.array_equal(yd[:, 0], yd[:, 1])
+    assert np.ptp(yd[:, 0]) > 0.0

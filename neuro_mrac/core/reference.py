@@ -113,7 +113,9 @@ class ReferenceModel:
     def _init_vector(self, params: ReferenceParams, n: int) -> None:
         """The n-output model: one copy of the scalar model per output."""
         self.ts, self.kind, self.k = params.sample_time, params.model, 0
-        self.levels = np.asarray(params.levels, dtype=float).reshape(-1, n)
+        # steps: whole n-vectors (checked at load); any other signal drives every output
+        self.levels = (np.asarray(params.levels, dtype=float).reshape(-1, n)
+                       if params.signal == "steps" else np.zeros((0, n)))
         depth = max(len(params.a), len(params.a_after), 1)
         rdepth = max(len(params.b), len(params.b_after), 1)
         yd0 = entries(params.yd0, n)
