@@ -582,9 +582,12 @@ def _bare(k: float, values: list[float]) -> bytes:
 # Realtime tests hold the graph to the wall clock at Ts = 4-10 ms. Their figures (deadline
 # misses, resync times, tracking over a link) measure the machine as much as the code, so
 # they run only where the lockstep graph (Example 1, no bag) runs at least this fast:
-# machines these tests were written on ran it at 800-1200 samples/s; a 2-core host
-# starved of CPU (10^7 Python additions in 3.3-3.7 s instead of ~1 s) ran it at 210-240.
-REALTIME_MIN_LOCKSTEP_PER_S = 500.0
+# machines these tests were written on, and passed on, ran it at 800-1200 samples/s; a
+# 2-core host short of CPU (10^7 Python additions in 3.3-3.7 s instead of ~1 s) ran it at
+# 210-490, and on a fresh clone there, with the gate at 500 and a quiet moment letting the
+# measurement pass it, 8 realtime tests failed on deadline misses. The gate is the lowest
+# rate they were seen to pass at.
+REALTIME_MIN_LOCKSTEP_PER_S = 800.0
 _machine: dict[str, Any] = {}
 
 
