@@ -57,24 +57,25 @@ def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.nd
 Shapes = tuple[tuple[int, ...], ...]
 
 
-def weights_shapes_error(shapes: Shapes) -> str | None:
-    """What is wrong with a weights payload's block shapes, or None.
+def weights_shapes_error(shapes: Shapes, n: int = 1, r: int = 1) -> str | None:
+    """What is wrong with a weights payload's block shapes for n outputs, r inputs, or None.
 
-    The blocks are W1 (h, n), b1 (h,), W2 (1, h), b2 (1,), the regressor (n,) and
-    u_slot (4,): a single-output identifier (the plant is SISO) whose regressor
-    feeds W1.
+    The blocks are W1 (h, nx), b1 (h,), W2 (n, h), b2 (n,), the regressor (nx,) and
+    u_slot (3 r + n,) (for a SISO plant (4,): index, u offset, u scale, y scale); the
+    regressor feeds W1.
     """
     if len(shapes) != 6:
         return f"{len(shapes)} blocks, expected 6 (W1, b1, W2, b2, regressor, u_slot)"
     w1, b1, w2, b2, x, meta = (tuple(int(v) for v in s) for s in shapes)
     if len(w1) != 2 or min(w1) < 1:
         return f"W1 has shape {w1}, expected (hidden, inputs)"
-    h, n = w1
-    want = {"b1": ((h,), b1), "W2": ((1, h), w2), "b2": ((1,), b2), "regressor": ((n,), x),
-            "u_slot": ((4,), meta)}
+    h, nx = w1
+    want = {"b1": ((h,), b1), "W2": ((n, h), w2), "b2": ((n,), b2), "regressor": ((nx,), x),
+            "u_slot": ((3 * r + n,), meta)}
+    sizes = "" if n == r == 1 else f" (n = {n}, r = {r})"
     for name, (expect, got) in want.items():
         if got != expect:
-            return f"{name} has shape {got}, expected {expect} with W1 {w1}"
+            return f"{name} has shape {got}, expected {expect} with W1 {w1}{sizes}"
     return None
 
 

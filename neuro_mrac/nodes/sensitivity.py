@@ -25,8 +25,7 @@ from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.process import run_node
 from neuro_mrac.wire import Codec
 
-__all__ = ["SensitivityNode", "check_u_slot", "main", "vector_meta_error",
-           "vector_shapes_error"]
+__all__ = ["SensitivityNode", "check_u_slot", "main", "vector_meta_error"]
 
 
 class SensitivityNode(LoopNode):
@@ -44,7 +43,7 @@ class SensitivityNode(LoopNode):
             self.sens = VectorSensitivity.from_params(self.params)
 
             def shapes_error(shapes: Shapes) -> str | None:
-                return vector_shapes_error(shapes, n, r)
+                return weights_shapes_error(shapes, n, r)
 
             def payload_error(codec: Codec, payload: np.ndarray) -> str | None:
                 return vector_meta_error(codec.split(payload)["u_slot"],
@@ -70,25 +69,6 @@ class SensitivityNode(LoopNode):
 def check_u_slot(codec: Codec, payload: np.ndarray) -> str | None:
     """The weights message's u_slot checked against its own regressor's length."""
     return u_slot_error(codec.split(payload)["u_slot"], codec.shapes[4][0])
-
-
-def vector_shapes_error(shapes: Shapes, n: int, r: int) -> str | None:
-    """What is wrong with a vector identifier's block shapes for n outputs, r inputs, or None.
-
-    W1 (h, nx), b1 (h,), W2 (n, h), b2 (n,), the regressor (nx,), meta (3 r + n,).
-    """
-    if len(shapes) != 6:
-        return f"{len(shapes)} blocks, expected 6 (W1, b1, W2, b2, regressor, u_slot)"
-    w1, b1, w2, b2, x, meta = (tuple(int(v) for v in s) for s in shapes)
-    if len(w1) != 2 or min(w1) < 1:
-        return f"W1 has shape {w1}, expected (hidden, inputs)"
-    h, nx = w1
-    want = {"b1": ((h,), b1), "W2": ((n, h), w2), "b2": ((n,), b2), "regressor": ((nx,), x),
-            "u_slot": ((3 * r + n,), meta)}
-    for name, (expect, got) in want.items():
-        if got != expect:
-            return f"{name} has shape {got}, expected {expect} with W1 {w1} (n = {n}, r = {r})"
-    return None
 
 
 def vector_meta_error(meta: np.ndarray, nx: int, n: int, r: int) -> str | None:
