@@ -180,18 +180,27 @@ class Orchestrator:
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, start_new_session=True)
         self.err_lines: list[str] = []
+        self.err_times: list[float] = []    # time.monotonic() each stderr line arrived
         self._out: list[str] = []
         self._t_err = threading.Thread(target=self._read, args=(self.proc.stderr,
-                                                                self.err_lines), daemon=True)
+                                                                self.err_lines,
+                                                                self.err_times), daemon=True)
         self._t_out = threading.Thread(target=self._read, args=(self.proc.stdout, self._out),
                                        daemon=True)
         self._t_err.start()
         self._t_out.start()
 
     @staticmethod
-    def _read(stream, sink: list[str]) -> None:
+    def _read(stream, sink: list[str], times: list[float] | None = None) -> None:
         for line in stream:
+            if times is not None:
+                times.append(time.monotonic())
             sink.append(line)
+
+    def line_time(self, text: str) -> float | None:
+        """When the first stderr line containing ``text`` arrived (time.monotonic())."""
+        lines = zip(self.err_times, self.err_lines, strict=False)   # a line may be arriving
+        return next((t for t, ln in lines if text in ln), None)
 
     def wait_started(self, timeout: float = 30.0) -> None:
         """Until the orchestrator says the graph is running."""

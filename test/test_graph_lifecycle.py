@@ -17,6 +17,8 @@ from conftest import (
     sigkill,
 )
 
+from neuro_mrac.orchestrator.children import DEATH_STOP_S
+
 pytestmark = pytest.mark.ros
 
 
@@ -61,6 +63,15 @@ def test_ctrl_c_stops_everything(domain, tmp_path):
 
 
 def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
+    """A SIGKILLed node is seen at once and the failure stop keeps to its schedule.
+
+    The two parts are bounded separately, because only the stop depends on how much
+    CPU the other nodes get. Kill to exit measured 0.98-1.13 s on a quiet 2-core host
+    and with six busy processes beside it; 2.0-2.1 s with the whole graph held to
+    0.3 CPU (a cgroup quota), where nodes needed SIGTERM and SIGKILL; 3.3 s on a host
+    running the lockstep graph at 89 samples/s. Detection took 0.05-0.3 s in all of
+    them: one supervision poll (0.05 s) and the orchestrator's own wake-up.
+    """
     o = Orchestrator([find_config("example1"), "--duration", 60], domain, tmp_path)
     o.wait_started()
     time.sleep(0.5)
@@ -71,12 +82,18 @@ def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
     t0 = time.monotonic()
     rc = o.wait(30)
     elapsed = time.monotonic() - t0
-    print(f"killed node: run ended {elapsed:.2f} s after the kill")
     assert rc == 1, o.stderr
-    assert elapsed < 2.0, elapsed
     assert "node controller" in o.stderr and "exited with code -9" in o.stderr
-    assert not [p for p in others if alive(p)]
+    detected = o.line_time("stopping the graph: node controller")
+    assert detected is not None, o.stderr
     s = o.summary()
+    print(f"killed node: seen {detected - t0:.2f} s after the kill, stopped in "
+          f"{s['stop_s']:.2f} s, run ended {elapsed:.2f} s after the kill")
+    assert detected - t0 < 1.0, o.stderr
+    # SIGINT, then SIGTERM, then SIGKILL to every node at once; a SIGKILLed process
+    # is reaped within milliseconds, so 0.5 s over the two graces is the kill's share
+    assert s["stop_s"] < sum(DEATH_STOP_S) + 0.5, (s["stop_s"], s["stopped_with"])
+    assert not [p for p in others if alive(p)]
     assert "controller" in s["failure"] and not s["ok"]
 
 

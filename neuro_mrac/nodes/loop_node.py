@@ -44,7 +44,7 @@ from neuro_mrac.nodes.aligner import RESYNC_BACKLOG_S, Aligner, Input, LostError
 from neuro_mrac.nodes.codec import AnyCodec, LayoutCodec
 from neuro_mrac.nodes.discovery import expected_subscribers
 from neuro_mrac.nodes.parameters import declare_parameters, given_value, node_sizes
-from neuro_mrac.nodes.process import print_stats
+from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.spinner import (
     MAX_WAIT_S,
@@ -91,8 +91,6 @@ class LoopNode:
         self._rclpy = rclpy
         self._msg_type = Float64MultiArray
         self._string = String
-        self.node = Node(self.NAME, enable_rosout=False)
-        self.log = self.node.get_logger()
         self.loop_qos = qos_profile(topics.LOOP_QOS)
         # A reliable keep-last writer forgets samples beyond its depth whether or not every
         # reader has them: a recorder that falls 100 samples behind in a burst would lose
@@ -119,21 +117,25 @@ class LoopNode:
         self._stall_logged_k = -1
         self._logged_choices = 0
         self._batched = False   # realtime in the wait-set loop: resolve once per wake-up
-        self.params = declare_parameters(self.node, self.NAME)
-        self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
-        # n outputs and r inputs: every topic's fields at their sizes (wire.topic_codec)
-        self.n_outputs, self.n_inputs = node_sizes(self.node, self.NAME)
-        self.siso = self.n_outputs == 1 and self.n_inputs == 1
-        self.mode = str(self.params.get("mode", "lockstep"))
-        self.aligner: Aligner | None = None
-        self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY, self.ready_qos)
-        self.setup()
-        if self.inputs:
-            self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime",
-                                   backlog=self.resync_backlog(),
-                                   sample_time=self.sample_time())
-        self._ready_poll = self.every(READY_POLL_S, self._poll_ready)
-        self.every(0.5, self._check_stall)
+        self.node = Node(self.NAME, enable_rosout=False)
+        with destroyed_on_error(self.node):
+            self.log = self.node.get_logger()
+            self.params = declare_parameters(self.node, self.NAME)
+            self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
+            # n outputs and r inputs: every topic's fields at their sizes (wire.topic_codec)
+            self.n_outputs, self.n_inputs = node_sizes(self.node, self.NAME)
+            self.siso = self.n_outputs == 1 and self.n_inputs == 1
+            self.mode = str(self.params.get("mode", "lockstep"))
+            self.aligner: Aligner | None = None
+            self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY,
+                                                         self.ready_qos)
+            self.setup()
+            if self.inputs:
+                self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime",
+                                       backlog=self.resync_backlog(),
+                                       sample_time=self.sample_time())
+            self._ready_poll = self.every(READY_POLL_S, self._poll_ready)
+            self.every(0.5, self._check_stall)
 
     def sample_time(self) -> float:
         """Ts: this node's parameter, else the shared value handed to every node; 0: unknown."""

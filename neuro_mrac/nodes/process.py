@@ -20,17 +20,19 @@ crashed: its counters are still printed), 2 (bad parameters: one line on stderr)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import sys
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.middleware import use_middleware_profile
 
-__all__ = ["STATS_PREFIX", "NodeProcess", "StopSignals", "print_stats", "run_node"]
+__all__ = ["STATS_PREFIX", "NodeProcess", "StopSignals", "destroyed_on_error", "print_stats",
+           "run_node"]
 
 STATS_PREFIX = "NEURO_MRAC_STATS "
 
@@ -53,6 +55,22 @@ class NodeProcess(Protocol):
 def print_stats(stats: dict[str, Any]) -> None:
     """The one ``NEURO_MRAC_STATS {json}`` line of a process, on stdout."""
     print(STATS_PREFIX + json.dumps(stats, sort_keys=True), flush=True)
+
+
+@contextlib.contextmanager
+def destroyed_on_error(node: Any) -> Iterator[Any]:
+    """Destroy ``node`` (an rclpy node) if the block building around it raises.
+
+    A node whose construction failed (bad parameters, say) is otherwise left to the
+    garbage collector, which may finalise it after rclpy has shut down; on the way
+    out that ends the process with SIGSEGV instead of the node's exit code.
+    """
+    try:
+        yield node
+    except BaseException:
+        with contextlib.suppress(Exception):
+            node.destroy_node()
+        raise
 
 
 class StopSignals:

@@ -38,7 +38,7 @@ from typing import Any
 from neuro_mrac import topics
 from neuro_mrac.bag.writer import BagWriter, qos_profile_dict
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.process import print_stats, run_node
+from neuro_mrac.nodes.process import destroyed_on_error, print_stats, run_node
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.spinner import READY_POLL_S, Schedule, WaitSetSpinner, spin_with
 
@@ -316,7 +316,8 @@ def run(args: list[str] | None = None) -> int:
     """Init rclpy, record until SIGINT/SIGTERM, close the bag; return the exit code."""
     def build() -> Recorder:
         import rclpy
-        return Recorder(rclpy.create_node(NODE_NAME))
+        with destroyed_on_error(rclpy.create_node(NODE_NAME)) as node:
+            return Recorder(node)
     return run_node(build, NODE_NAME, args, middleware_profile=False)
 
 

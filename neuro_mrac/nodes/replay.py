@@ -35,7 +35,7 @@ from neuro_mrac import topics
 from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
 from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.process import print_stats
+from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_from_metadata, qos_profile
 from neuro_mrac.wire import WireError, parse
 
@@ -345,8 +345,8 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
         with rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO):
             for s in old:
                 signal.signal(s, on_signal)
-            node = rclpy.create_node(NODE_NAME)
-            rep = Replayer(node, plan, opts)
+            with destroyed_on_error(rclpy.create_node(NODE_NAME)) as node:
+                rep = Replayer(node, plan, opts)
             try:
                 if opts.lockstep or opts.wait_for_subscribers:
                     rep.wait_matched()

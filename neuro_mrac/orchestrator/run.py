@@ -117,19 +117,24 @@ class GraphRun:
             self.drain_capture()
         except RunFailedError as exc:
             self.failure = str(exc)
+            # said at once: stopping takes up to DEATH_STOP_S, the summary comes after
+            print(f"neuro-mrac run: stopping the graph: {self.failure.splitlines()[0]}",
+                  file=sys.stderr, flush=True)
         except InterruptedRunError as exc:
             interrupted = exc
         finally:
             signal.signal(signal.SIGINT, signal.SIG_IGN)   # stopping must not be cut short
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            t_stop = time.monotonic()
             how = self.stop(self.failure is None and interrupted is None)
+            stop_s = time.monotonic() - t_stop
             lock.release()
         # Signals stay ignored until the summary is out: a Ctrl-C that comes as the run
         # ends must not cost the summary of a run that was already stopped.
         try:
             summary = self.report(RunRecord(
                 plan, self.domain, self.children, self.supervisor.status, self.failure,
-                str(interrupted) if interrupted is not None else None, how,
+                str(interrupted) if interrupted is not None else None, how, stop_s,
                 time.monotonic() - t_begin, logs, self.cpu, self.capture))
         finally:
             for sig, handler in old_handlers.items():

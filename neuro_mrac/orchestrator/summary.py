@@ -48,6 +48,7 @@ class RunRecord:
     failure: str | None                 # why the run ended early (the orchestrator's view)
     interrupted: str | None             # the signal that stopped it (SIGINT, SIGTERM)
     stopped_with: dict[str, str]        # node -> the signal it ended on
+    stop_s: float                       # from the first stop signal to every process ended
     wall_total: float
     logs: Path
     cpu: dict[str, float | None] | None  # CPU seconds each process used in the run
@@ -79,6 +80,7 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
         "bag": str(plan.bag_path) if plan.bag_path else None,
         "logs": str(rec.logs),
         "stopped_with": rec.stopped_with,
+        "stop_s": rec.stop_s,
         "pids": {c.name: c.pid for c in rec.children},
         "cpu_s": rec.cpu,
         "rt_priority": {n: plan.rt_priority for n in plan.rt_nodes
