@@ -47,18 +47,22 @@ def identifier(n: int = 2, r: int = 2, **given) -> VectorIdentifier:
     p = resolve("identifier", {"u_min": -2.0, "u_max": 3.0, **given})
     ident = VectorIdentifier.from_params(p, 3, n, r)
     rng = np.random.default_rng(1)
-    ident.net.params[:] = rng.normal(0.0, 0.7, ident.net.size)
+    for net in ident.nets:
+        net.params[:] = rng.normal(0.0, 0.7, net.size)
     ident.Y[:] = rng.normal(size=ident.Y.shape)
     ident.U[:] = rng.normal(size=ident.U.shape)
     ident.U[:, 0] = 0.0
     return ident
 
 
+@pytest.mark.parametrize("networks", ["shared", "per_output"])
 @pytest.mark.parametrize("increment", [False, True])
-def test_jacobian_is_the_finite_difference_of_the_identifier(increment):
+def test_jacobian_is_the_finite_difference_of_the_identifier(increment, networks):
     """J = dyhat(k+1)/du(k), n x r from the weights payload, equals central differences of
-    NNI's de-normalised prediction in u (with and without the per-output skip units)."""
-    ident = identifier(predict_increment=increment, increment_scale=0.3, increment_detection=False)
+    NNI's de-normalised prediction in u (with and without the per-output skip units; one
+    network, or one per output carried as one block network)."""
+    ident = identifier(predict_increment=increment, increment_scale=0.3,
+                       increment_detection=False, networks=networks)
     sens = VectorSensitivity.from_params(resolve("sensitivity", {"gate_error_ratio": 0.0}))
     u = np.array([0.4, -1.1])
     J = sens.jacobian(ident.weights_payload(), u, ident.weights_shapes)
@@ -73,6 +77,44 @@ def test_jacobian_is_the_finite_difference_of_the_identifier(increment):
     fd = np.column_stack([(predict(u + h * e) - predict(u - h * e)) / (2 * h)
                           for e in np.eye(2)])
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_per_output_networks_learn_each_from_its_own_output():
+    """networks: per_output: n single-output networks; an error on output 0 alone moves
+    network 0 and leaves network 1 as it was, the payload's W2 stays block-diagonal, and
+    each network's prediction is the payload network's output row."""
+    ident = identifier(networks="per_output", increment_detection=False)
+    assert len(ident.nets) == 2 and all(net.n_out == 1 for net in ident.nets)
+    h = ident.params.hidden
+    assert ident.weights_shapes[:4] == ((2 * h, ident.nx), (2 * h,), (2, 2 * h), (2,))
+    with pytest.raises(AttributeError, match="per_output"):
+        ident.net   # noqa: B018 - the shared network's accessor refuses
+    before = [net.params.copy() for net in ident.nets]
+    x = ident.regressor
+    ident.predict(x)                        # the forward pass the step learns at
+    ident._learn(np.array([0.3, 0.0]))
+    assert not np.array_equal(ident.nets[0].params, before[0])
+    np.testing.assert_array_equal(ident.nets[1].params, before[1])
+    payload = ident.weights_payload()
+    sizes = [int(np.prod(s)) for s in ident.weights_shapes[:4]]
+    W1, b1, W2, b2 = (payload[a:a + n].reshape(shape) for a, n, shape in
+                      zip(np.cumsum([0, *sizes[:-1]]), sizes, ident.weights_shapes[:4],
+                          strict=True))
+    assert not W2[0, h:].any() and not W2[1, :h].any()
+    out = W2 @ np.tanh(W1 @ x + b1) + b2
+    np.testing.assert_allclose(ident.y_offset + ident.y_scale * out, ident.predict(x),
+                               rtol=1e-12)
+
+
+def test_per_output_is_the_shared_network_for_one_output():
+    """For n = 1 both choices are one network: the same predictions, bit for bit."""
+    a = identifier(1, 1, networks="shared", increment_detection=False)
+    b = identifier(1, 1, networks="per_output", increment_detection=False)
+    assert len(b.nets) == 1 and b.nets[0].n_out == 1
+    for k in range(50):
+        y, u = np.array([np.sin(0.1 * k)]), np.array([np.cos(0.07 * k)])
+        ya, yb = a.observe(y, u), b.observe(y, u)
+        assert (ya is None and yb is None) or np.array_equal(ya, yb)
 
 
 def test_controller_gradient_is_the_finite_difference_of_eps_squared():

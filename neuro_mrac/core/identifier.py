@@ -252,16 +252,22 @@ class Identifier:
 
     def _guard_weights(self) -> bool:
         """The weight-norm half of the guard (every NORM_CHECK_EVERY samples), and the snapshot."""
-        p = self.net.params
         if self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0:
-            norm2 = float(np.dot(p, p))
+            norm2 = self._weights_norm2()
             if not norm2 <= self.weight_limit * self.weight_limit:   # also catches NaN
                 self._fail(f"identifier weights ran away at sample {self.k} "
                            f"(|w|^2 = {norm2:.3g})")
                 return False
         if self.k % SNAPSHOT_EVERY == 0:
-            self._healthy[:] = p
+            self._snapshot()
         return True
+
+    def _weights_norm2(self) -> float:
+        p = self.net.params
+        return float(np.dot(p, p))
+
+    def _snapshot(self) -> None:
+        self._healthy[:] = self.net.params
 
     def resync(self) -> None:
         """Samples were skipped: the next ``observe`` neither scores nor learns.

@@ -195,6 +195,8 @@ class IdentifierParams(SectionParams):
     ----------
     hidden, y_taps, u_taps : int
         NNI's hidden tanh units and the taps y(k).., u(k).. of its regressor.
+    networks : str
+        For n outputs: ``shared`` (one network) or ``per_output`` (n networks).
     learning_rate, momentum : float
         alpha_i and gamma_i of eq 8 (with rate_normalisation: the NLMS step size).
     y_offset, y_scale, u_offset, u_scale : float
@@ -217,6 +219,7 @@ class IdentifierParams(SectionParams):
     SECTION: ClassVar[str] = "identifier"
 
     hidden: int
+    networks: str
     y_taps: int
     u_taps: int
     learning_rate: float

@@ -254,7 +254,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "identifier": {
-        "hidden": _p(5, "hidden tanh units of NNI", 1, 1000),
+        "hidden": _p(5, "hidden tanh units of NNI (per network)", 1, 1000),
+        "networks": _p("per_output", "n outputs (n > 1): per_output = n single-output "
+                       "networks of `hidden` units on the same regressor, each learning from "
+                       "its own output's error; shared = one network with n outputs "
+                       "(doc/results.md, Example 6, measures both)",
+                       choices=("per_output", "shared")),
         "y_taps": _p(3, "past outputs in the regressor: y(k) .. y(k-y_taps+1)", 1, 100),
         "u_taps": _p(2, "past commands in the regressor: u(k) .. u(k-u_taps+1)", 1, 100),
         "learning_rate": _p(0.1, "alpha_i of eq 8, paper 0.002 (with rate_normalisation: "

@@ -1,4 +1,4 @@
-"""NNI for a plant of n outputs and r inputs: one network with n outputs (section 2.3, 2.5).
+"""NNI for a plant of n outputs and r inputs (section 2.3, 2.5): one network or n of them.
 
 ``y_hat(k+1) = NNI(x(k))``, ``x(k) = [y_1(k) .. y_1(k-ny+1), .., y_n(k) .., u_1(k) ..
 u_1(k-nu+1), .., u_r(k) ..]``: the taps of every output, then of every input,
@@ -6,6 +6,13 @@ each signal normalised by its own offset and scale (Remark 2, one per entry),
 trained every sample on ``F_i = sum_i ((y_i(k+1) - y_hat_i(k+1)) / scale_i)^2``.
 With n = r = 1 this is ``core.identifier.Identifier``'s scheme; the SISO loop
 keeps that class, whose numbers the trajectory hashes pin.
+
+``networks``: ``shared`` is one network with n outputs (n x hidden output weights on
+one hidden layer); ``per_output`` is n single-output networks of ``hidden`` units each on
+the same regressor, each trained on its own output's error (its own NLMS step). Their
+payload is the one network they make together: the hidden layers stacked, W2
+block-diagonal, so the sensitivity and the wire do not tell them apart. For n = 1
+both are one network. ``doc/results.md`` (Example 6) measures the two.
 
 Every robustness option of the identifier, in its vector form:
 
@@ -131,18 +138,77 @@ class VectorIdentifier:
         # predicts y itself), so its output is (y_hat - y_offset) / y_scale whatever the
         # choice, and dy_hat/du through it is exact (the skip units read no u).
         self.skip = bool(params.predict_increment or self.detect)
-        h = params.hidden + (n if self.skip else 0)
+        h = params.hidden * (1 if self.shared else n) + (n if self.skip else 0)
         self.weights_shapes = ((h, self.nx), (h,), (n, h), (n,), (self.nx,), (3 * r + n,))
         self.u_slots = n * self.ny + self.nu * np.arange(r)
         self._meta = np.concatenate([self.u_slots, self.u_offset, self.u_scale, self.y_scale])
 
+    @property
+    def shared(self) -> bool:
+        """One network with n outputs (else one network per output)."""
+        return self.params.networks == "shared" or self.n == 1
+
     def _new_net(self) -> None:
         p = self.params
-        self.net = MLP(self.nx, p.hidden, self.n,
-                       seeds.generator(self._seed, seeds.IDENTIFIER_WEIGHTS), p.init_scale,
-                       compiled=False)
-        self.net.W2 *= p.init_output_scale
-        self._healthy = self.net.params.copy()
+        rng = seeds.generator(self._seed, seeds.IDENTIFIER_WEIGHTS)
+        # per output: each a SISO-sized network, so the compiled kernel runs it
+        self.nets = ([MLP(self.nx, p.hidden, self.n, rng, p.init_scale, compiled=False)]
+                     if self.shared else
+                     [MLP(self.nx, p.hidden, 1, rng, p.init_scale) for _ in range(self.n)])
+        for net in self.nets:
+            net.W2 *= p.init_output_scale
+        self._healthy = [net.params.copy() for net in self.nets]
+        self._out = np.zeros(self.n)
+
+    @property
+    def net(self) -> MLP:
+        """The network of ``networks: shared``."""
+        if not self.shared:
+            raise AttributeError("networks: per_output has one network per output (nets)")
+        return self.nets[0]
+
+    def _forward(self, x: np.ndarray) -> np.ndarray:
+        if self.shared:
+            return self.nets[0].forward(x)
+        for i, net in enumerate(self.nets):
+            self._out[i] = net.forward1(x)
+        return self._out
+
+    def _learn(self, err: np.ndarray) -> None:
+        """One eq 8 step on the normalised errors (n,), at the last forward pass."""
+        lr, mom = self.learning_rate, self.momentum
+        if self.shared:
+            if self.normalised:
+                self.nets[0].normalised_step_matrix(err, np.eye(self.n), lr, self.rate_delta,
+                                                    mom)
+            else:
+                self.nets[0].train_step(-2.0 * err, lr, mom)
+            return
+        for e, net in zip(err, self.nets, strict=True):
+            if self.normalised:
+                net.normalised_step(float(e), 1.0, lr, self.rate_delta, mom)
+            else:
+                net.train_step(-2.0 * float(e), lr, mom)
+
+    def _weights_norm2(self) -> float:
+        return float(sum(np.dot(net.params, net.params) for net in self.nets))
+
+    def _snapshot(self) -> None:
+        for net, healthy in zip(self.nets, self._healthy, strict=True):
+            healthy[:] = net.params
+
+    def _layers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """W1, b1, W2, b2 of the network the payload carries (per output: stacked)."""
+        if self.shared:
+            net = self.nets[0]
+            return net.W1, net.b1, net.W2, net.b2
+        h = self.params.hidden
+        w2 = np.zeros((self.n, self.n * h))
+        for i, net in enumerate(self.nets):
+            w2[i, i * h:(i + 1) * h] = net.W2[0]
+        return (np.vstack([net.W1 for net in self.nets]),
+                np.concatenate([net.b1 for net in self.nets]), w2,
+                np.concatenate([net.b2 for net in self.nets]))
 
     def _decide_increment(self) -> None:
         """Choose predict_increment per output from the warm-up's ARX fit (see the module)."""
@@ -163,14 +229,15 @@ class VectorIdentifier:
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """y_hat (n,) for a normalised regressor ``x`` (de-normalised)."""
-        out = self.net.forward(x)
+        out = self._forward(x)
         y_now = self.y_offset + self.y_scale * x[self.ny * np.arange(self.n)]
         return np.where(self.increment, y_now + self.out_scale * out,
                         self.y_offset + self.y_scale * out)
 
     def _fail(self, reason: str) -> None:
-        self.net.params[:] = self._healthy
-        self.net.velocity[:] = 0.0
+        for net, healthy in zip(self.nets, self._healthy, strict=True):
+            net.params[:] = healthy
+            net.velocity[:] = 0.0
         self.learning = False
         self.failure = self.failure or reason
 
@@ -206,11 +273,7 @@ class VectorIdentifier:
             err = (y - y_hat) / self.out_scale
             self.last_error = y - y_hat
             if self.learning and self._guard(y_hat) and np.all(np.isfinite(err)):
-                if self.normalised:
-                    self.net.normalised_step_matrix(err, np.eye(self.n), self.learning_rate,
-                                                    self.rate_delta, self.momentum)
-                else:
-                    self.net.train_step(-2.0 * err, self.learning_rate, self.momentum)
+                self._learn(err)
             self.Y[:, 1:] = self.Y[:, :-1]
             self.Y[:, 0] = yn
             self.U[:, 1:] = self.U[:, :-1]
@@ -225,18 +288,17 @@ class VectorIdentifier:
         ``out_scale_i / y_scale_i`` where output i predicts its increment, plus n skip
         units (unit i reads y_i(k), ``SKIP_GAIN``, and writes output i, ``1/SKIP_GAIN``).
         """
-        net, n, h = self.net, self.n, self.net.hidden
+        W1, b1, W2, b2 = self._layers()
+        n, h = self.n, len(b1)
         if not self.skip:
-            return np.concatenate([net.W1.ravel(), net.b1, net.W2.ravel(), net.b2, self.regressor,
-                                   self._meta])
+            return np.concatenate([W1.ravel(), b1, W2.ravel(), b2, self.regressor, self._meta])
         ratio = np.where(self.increment, self.out_scale / self.y_scale, 1.0)
         w1 = np.zeros((h + n, self.nx))
-        w1[:h] = net.W1
+        w1[:h] = W1
         w1[h + np.arange(n), self.ny * np.arange(n)] = np.where(self.increment, SKIP_GAIN, 0.0)
         w2 = np.zeros((n, h + n))
-        w2[:, :h] = net.W2 * ratio[:, None]
+        w2[:, :h] = W2 * ratio[:, None]
         w2[np.arange(n), h + np.arange(n)] = np.where(self.increment, 1.0 / SKIP_GAIN, 0.0)
-        b1 = np.concatenate([net.b1, np.zeros(n)])
-        return np.concatenate([w1.ravel(), b1, w2.ravel(), net.b2 * ratio, self.regressor,
-                               self._meta])
+        return np.concatenate([w1.ravel(), np.concatenate([b1, np.zeros(n)]), w2.ravel(),
+                               b2 * ratio, self.regressor, self._meta])
 
