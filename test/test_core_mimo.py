@@ -12,11 +12,18 @@ from neuro_mrac.core.augmented import AugmentedOutput, augmented_output, is_stab
 from neuro_mrac.core.config import from_dict, load_config, resolve
 from neuro_mrac.core.identifier import arx_poles
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.sensitivity import VectorSensitivity, controller_error_gradient
 from neuro_mrac.core.vector_controller import VectorController, floored_pinv
 from neuro_mrac.core.vector_identifier import VectorIdentifier, arx_fit
-from neuro_mrac.core.vector_plants import Decoupled, ScalarAdapter, as_vector
+from neuro_mrac.core.vector_plants import (
+    Decoupled,
+    ScalarAdapter,
+    ScalarView,
+    as_scalar,
+    as_vector,
+)
 from neuro_mrac.sweep import sweep, tracks
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -314,3 +321,22 @@ def test_a_sinusoid_drives_every_output_alike():
     yd = run_loop(cfg, record_weights=False).yd
     assert yd.shape == (40, 2) and np.array_equal(yd[:, 0], yd[:, 1])
     assert np.ptp(yd[:, 0]) > 0.0
+
+
+def test_a_one_by_one_plant_of_the_vector_form_runs_the_siso_loop():
+    """``decoupled`` with one channel (reset() -> shape (1,), step takes shape (1,)) is a
+    1 x 1 plant: the SISO loop steps it through ``as_scalar`` and tracks; the vector loop
+    runs it as it is, from the same start."""
+    cfg = config_of(DECOUPLED, plant_sim={"channels": 1},
+                    augmented_output={"A": [0.1], "B": [0.0]})
+    assert (cfg.n_outputs, cfg.n_inputs) == (1, 1)
+    siso = run_loop(cfg, record_weights=False)
+    assert siso.y.shape == (siso.samples,)
+    s = siso.summary()
+    assert not s["diverged"] and s["rmse_last_third"] < 0.05 * s["yd_peak_to_peak"], s
+    vec = run_loop(cfg, record_weights=False, vector=True)
+    np.testing.assert_array_equal(vec.y[:5], siso.y[:5])
+    view = as_scalar(Decoupled(PlantParams.of(resolve("plant_sim", {"model": "decoupled",
+                                                                   "channels": 1}))))
+    assert isinstance(view, ScalarView) and isinstance(view.reset(), float)
+    assert view.step(1.0) == pytest.approx(0.1)

@@ -70,6 +70,8 @@ RULES: tuple[Rule, ...] = (
          "-p bag_path:=bags/replayed-<n>", note="a listener on every topic"),
     Rule(r"bench/core_bench\.py", add="--duration 0.2 --repeat 1"),
     Rule(r"bench/bag_bench\.py", add="--seconds 0.5 --rates 1000"),
+    Rule(r"bench/cost_curve\.py", add="--duration 0.05 --repeat 1 --no-graph",
+         note="~4 min with the graph runs"),
     Rule(r"bench/graph_bench\.py", add="--help", note="~30 s even at --duration 0.3"),
     Rule(r"^ros2 run neuro_mrac ", sub=(r"^ros2 run neuro_mrac (\w+)", r".venv/lib/neuro_mrac/\1"),
          note="ros2cli is not installed: the same executables, as the README says"),

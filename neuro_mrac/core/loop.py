@@ -42,7 +42,7 @@ from neuro_mrac.core.sensitivity import Sensitivity, VectorSensitivity
 from neuro_mrac.core.sizes import entries
 from neuro_mrac.core.vector_controller import VectorController
 from neuro_mrac.core.vector_identifier import VectorIdentifier
-from neuro_mrac.core.vector_plants import as_vector
+from neuro_mrac.core.vector_plants import as_scalar, as_vector
 
 __all__ = ["RUNAWAY_LIMIT", "LoopBlocks", "Trajectory", "run_loop", "run_vector_loop"]
 
@@ -67,7 +67,8 @@ class LoopBlocks:
         p = config.params
         seed = config.experiment["seed"]
         return cls(
-            plant=make_plant(p("plant_sim"), seeds.generator(seed, seeds.DISTURBANCE)),
+            plant=as_scalar(make_plant(p("plant_sim"),
+                                       seeds.generator(seed, seeds.DISTURBANCE))),
             reference=ReferenceModel.from_params(p("reference_model")),
             augmented=AugmentedOutput.from_params(p("augmented_output")),
             identifier=Identifier.from_params(p("identifier"), seed),

@@ -16,7 +16,8 @@ import numpy as np
 
 from neuro_mrac.core.params import PlantParams
 
-__all__ = ["Decoupled", "ScalarAdapter", "as_vector", "declares_sizes"]
+__all__ = ["Decoupled", "ScalarAdapter", "ScalarView", "as_scalar", "as_vector",
+           "declares_sizes"]
 
 
 def declares_sizes(plant: Any) -> bool:
@@ -46,6 +47,31 @@ class ScalarAdapter:
 def as_vector(plant: Any) -> Any:
     """``plant`` itself when it declares sizes, else wrapped in a ``ScalarAdapter``."""
     return plant if declares_sizes(plant) else ScalarAdapter(plant)
+
+
+class ScalarView:
+    """A 1 x 1 plant of the vector form seen as a float plant (for the SISO loop)."""
+
+    def __init__(self, plant: Any) -> None:
+        self.plant = plant
+
+    def reset(self) -> float:
+        """y(0) as a float."""
+        return float(np.asarray(self.plant.reset(), dtype=float).reshape(1)[0])
+
+    def step(self, u: float) -> float:
+        """The wrapped plant's step with u(k) as a 1-vector; y(k+1) as a float."""
+        return float(np.asarray(self.plant.step(np.array([float(u)])),
+                                dtype=float).reshape(1)[0])
+
+
+def as_scalar(plant: Any) -> Any:
+    """A 1 x 1 ``plant`` in the float form: itself, or its ``ScalarView`` if it declares sizes.
+
+    The SISO loop (``core.loop``, ``plant_sim``) steps floats; a plant written in the
+    vector form with n = r = 1 (``decoupled`` with one channel, say) runs there too.
+    """
+    return ScalarView(plant) if declares_sizes(plant) else plant
 
 
 class Decoupled:

@@ -48,6 +48,7 @@ import numpy as np
 from neuro_mrac.core import seeds
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.plants import make_plant
+from neuro_mrac.core.vector_plants import as_scalar
 from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.hardware.pty import Device, Pty, null_modem
 from neuro_mrac.hardware.registers import command_of, parse_map
@@ -100,7 +101,7 @@ class Rig:
                  to_u: Any, comm_watchdog: float, state_path: str | None) -> None:
         p = config.params("plant_sim")
         self.model = p["model"]
-        self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
+        self.plant = as_scalar(make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE)))
         self.ts = float(p["sample_time"])
         self.y = float(self.plant.reset())
         self.lock = threading.Lock()

@@ -17,6 +17,7 @@ from neuro_mrac.core import seeds
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.sizes import plant_sizes
+from neuro_mrac.core.vector_plants import as_scalar
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
@@ -41,6 +42,8 @@ class PlantSimNode(PlantNode):
                              f"and r = {declared[1]} inputs; the node was started with "
                              f"n_outputs = {self.n_outputs}, n_inputs = {self.n_inputs}")
         self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
+        if self.siso:
+            self.plant = as_scalar(self.plant)
 
     def plant_reset(self) -> Signal:
         """y(0) of the model."""
