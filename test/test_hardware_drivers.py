@@ -200,7 +200,8 @@ def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_pat
     rig = RigSim(SERIAL, tmp_path, comm_watchdog=0, pty_link=link)
     d = load_driver("serial")
     p = load_config(SERIAL).params("plant_hw")
-    p.update(serial_device=str(link), io_timeout=0.1)
+    # a long io_timeout, so "no wait" stands out from it on a loaded machine too
+    p.update(serial_device=str(link), io_timeout=1.0)
     try:
         d.open(p)
         before = link.resolve()
@@ -210,7 +211,7 @@ def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_pat
         t0 = time.monotonic()
         with pytest.raises(DeviceError, match="ttyRIG"):
             d.read()
-        assert time.monotonic() - t0 < 0.05                         # no io_timeout wait
+        assert time.monotonic() - t0 < 0.5                          # no io_timeout wait
         assert link.resolve() != before                             # a new pty, same name
         d.connect()
         assert d.read()[0] == pytest.approx(2.0, abs=0.5)

@@ -20,6 +20,7 @@ import yaml
 from conftest import CONFIGS, ROOT, Orchestrator, PlantWatch, node_pid, ros_env
 
 from neuro_mrac.bag.reader import read_bag
+from neuro_mrac.orchestrator.children import DEATH_STOP_S
 
 pytestmark = pytest.mark.ros
 
@@ -192,8 +193,14 @@ def test_killed_plant_stops_the_graph_and_is_named(safety_domain, tmp_path):
     os.kill(plant, signal.SIGKILL)   # the orchestrator removes its segments (a child of it)
     t0 = time.monotonic()
     rc = o.wait(30)
-    assert rc == 1 and time.monotonic() - t0 < 3.0, o.stderr
+    assert rc == 1, o.stderr
     assert "node plant_sim" in o.stderr and "exited with code -9" in o.stderr
     s = o.summary()
+    # seen at once; then the controller's stop and everyone else's, each at most its
+    # SIGINT and SIGTERM graces plus the kill (the bounds of the killed-node test in
+    # test_graph_lifecycle.py, where the measurements are)
+    detected = o.line_time("stopping the graph: node plant_sim")
+    assert detected is not None and detected - t0 < 1.0, o.stderr
+    assert s["stop_s"] < 2 * (sum(DEATH_STOP_S) + 0.5), (s["stop_s"], s["stopped_with"])
     assert "plant_sim" in s["failure"] and not s["ok"]
     assert s["stopped_with"]["controller"] == "SIGINT"
