@@ -25,7 +25,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, SOURCE, claim_domain, kill_domain
+from conftest import (
+    REALTIME_MIN_LOCKSTEP_PER_S,
+    ROOT,
+    SOURCE,
+    claim_domain,
+    kill_domain,
+    lockstep_rate,
+)
 
 import neuro_mrac
 
@@ -43,6 +50,8 @@ class Rule:
     beside: str = ""                    # a process running during the command, then SIGINT
     expect: int = 0                     # the exit code the README documents for it
     refused: str = ""                   # or exit 2 with this message, as the README documents
+    behind: bool = False                # a realtime run: below the realtime gate, exit 1 that
+                                        # names only timing reasons passes too (see test)
     ci: str = ""                        # not run here: .ci/run must run it, verbatim
     xfail: str = ""                     # known not to work yet: why
     skip: str = ""                      # cannot run here: why
@@ -59,7 +68,7 @@ RULES: tuple[Rule, ...] = (
          # The README: below what this machine sustains, a realtime run is refused (exit 2)
          # with one line naming the figure; on a slow host that is the documented outcome.
          refused=r"^neuro-mrac run: error: realtime at Ts = [\d.]+ ms is more than this machine "
-                 r"sustains"),
+                 r"sustains", behind=True),
     Rule(r"example5_modbus|example5_serial|rig-sim",
          skip="needs the rig simulator serving the link: test/test_hardware_graph.py "
               "starts one and runs the link configs, check-plant and plant_hw against it"),
@@ -174,6 +183,28 @@ def wait_for_done(ws: dict, timeout: float = 60) -> bool:
                           capture_output=True, timeout=timeout + 30).returncode == 0
 
 
+def fell_behind(proc: subprocess.CompletedProcess) -> str:
+    """The reasons of a realtime run that only fell behind the wall clock, else "".
+
+    Only where the realtime gate (conftest) says this machine is too slow for realtime
+    figures: there a busy moment after the start-up check can still make a short run
+    miss its deadlines. What is held instead is what the README promises any machine:
+    no failure, no traceback, nothing lost from the bag, and every reason named, each a
+    timing one (deadline misses, resynchronisations).
+    """
+    if lockstep_rate() >= REALTIME_MIN_LOCKSTEP_PER_S or "Traceback" in proc.stderr:
+        return ""
+    line = re.search(r"^neuro-mrac run: not ok: (.+)$", proc.stderr, re.M)
+    lost = re.search(r"^\s*data_lost\s+(.+)$", proc.stdout, re.M)
+    failure = re.search(r"^\s*failure\s+(.+)$", proc.stdout, re.M)
+    if not line or not lost or lost.group(1).strip() != "none" or not failure or (
+            failure.group(1).strip() != "None"):
+        return ""
+    reasons = line.group(1).split("; ")
+    timing = all(r.startswith("deadline misses: ") or " resynchronised " in r for r in reasons)
+    return line.group(1) if timing else ""
+
+
 def test_ci_runs_the_readme_set_up_and_test_commands():
     """the commands not run here are the ones .ci/run runs, verbatim."""
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
@@ -220,6 +251,10 @@ def test_readme_command(step, workspace, request):
             assert "Traceback" not in proc.stderr, proc.stderr
             why = re.search(refused + ".*$", proc.stderr, re.M).group(0)
             print(f"{step.id}: refused as documented: {why}")
+            return
+        if any(r.behind for r in step.rules) and proc.returncode == 1 and fell_behind(proc):
+            print(f"{step.id}: fell behind the wall clock on a machine below the realtime "
+                  f"gate, every reason named: {fell_behind(proc)}")
             return
         assert proc.returncode == expect, (f"{cmds[0]}: exit {proc.returncode}\n"
                                            f"{proc.stderr[-3000:]}{proc.stdout[-2000:]}")
