@@ -91,19 +91,24 @@ def test_lockstep_replay_reproduces_the_real_identifier(tmp_path: Path) -> None:
     _lockstep_into(cmd, ros_domain(5), tmp_path, bag, atol=1e-9)
 
 
-def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> None:
-    domain = ros_domain(6)
+def _timed_replay_into_recorder(tmp_path: Path, domain: int, rate: float):
+    """A timed replay of the sample bag into a recorder: (replay result, seconds, new bag)."""
     bag = tmp_path / "again"
     rec = start_recorder(bag, domain)
-    rate = 3.0
     t0 = time.monotonic()
     res = _replay(domain, str(SAMPLE_BAG), "--rate", str(rate), "--wait-for-subscribers")
     elapsed = time.monotonic() - t0
     code, out, err = stop(rec, signal.SIGINT)
     assert res.returncode == 0, res.stderr
     assert code == 0, err
+    return res, elapsed, read_bag(bag)
+
+
+def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> None:
+    """Every message, in order, bit for bit; never faster than the recorded pace."""
+    rate = 3.0
+    res, elapsed, new = _timed_replay_into_recorder(tmp_path, ros_domain(6), rate)
     orig = read_bag(SAMPLE_BAG)
-    new = read_bag(bag)
     assert new.counts == orig.counts
     assert stats_of(res.stdout)["published"] == orig.counts
     for name, data in orig.topics.items():
@@ -113,10 +118,23 @@ def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> No
             assert np.array_equal(got.fields[f], data.fields[f])
     assert [s for _, s in new.strings[f"/{topics.GRAPH_STATUS}"]] == \
         [s for _, s in orig.strings[f"/{topics.GRAPH_STATUS}"]]
+    assert elapsed > (orig.end_ns - orig.start_ns) / 1e9 / rate
+
+
+@pytest.mark.realtime
+def test_timed_replay_keeps_the_recorded_pace(tmp_path: Path) -> None:
+    """The recorder sees the bag's span divided by --rate (to 0.15 s).
+
+    A wall-clock figure of two processes (the replay's pacing and the recorder's
+    receive times), so a realtime test: beside a busy suite the recorder's span was
+    0.50 s for 0.15 s of schedule, all of it the recorder catching up.
+    """
+    rate = 3.0
+    _, _, new = _timed_replay_into_recorder(tmp_path, ros_domain(6), rate)
+    orig = read_bag(SAMPLE_BAG)
     span = (orig.end_ns - orig.start_ns) / 1e9
     replayed = (new.end_ns - new.start_ns) / 1e9
     assert replayed == pytest.approx(span / rate, abs=0.15)
-    assert elapsed > span / rate
 
 
 def test_timed_replay_starts_at_once_with_nobody_listening(tmp_path: Path) -> None:

@@ -201,6 +201,6 @@ def test_killed_plant_stops_the_graph_and_is_named(safety_domain, tmp_path):
     # test_graph_lifecycle.py, where the measurements are)
     detected = o.line_time("stopping the graph: node plant_sim")
     assert detected is not None and detected - t0 < 1.0, o.stderr
-    assert s["stop_s"] < 2 * (sum(DEATH_STOP_S) + 0.5), (s["stop_s"], s["stopped_with"])
+    assert s["stop_s"] < 2 * (sum(DEATH_STOP_S) + 1.0), (s["stop_s"], s["stopped_with"])
     assert "plant_sim" in s["failure"] and not s["ok"]
     assert s["stopped_with"]["controller"] == "SIGINT"

@@ -44,6 +44,7 @@ __all__ = ["RecordedMessage", "ReplayError", "ReplayPlan", "Replayer", "add_argu
 
 NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
+ACK_WAIT_S = 2.0  # at the end, how long the readers may take to acknowledge everything
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -154,7 +155,7 @@ class Replayer:
                 node.get_logger().warning(f"skipping {name}: type {msgtype} not supported")
                 continue
             self.pubs[name] = node.create_publisher(
-                classes[msgtype], name, qos_profile(qos_from_metadata(plan.qos.get(name, []))))
+                classes[msgtype], name, qos_profile(writer_qos(plan.qos.get(name, []))))
         self.published: dict[str, int] = dict.fromkeys(self.pubs, 0)
         self.answer_k = -1
         self.answers = 0
@@ -293,8 +294,19 @@ class Replayer:
             self.answer_k = -1  # a looped lockstep expects the answers to start over
 
     def close(self) -> None:
-        """Let reliable delivery finish, then close the response bag."""
+        """Let reliable delivery finish (bounded), then close the response bag.
+
+        A writer that goes away drops what its readers have not acknowledged: a
+        recorder that lags behind a timed replay would lose the end of the bag.
+        """
+        from rclpy.duration import Duration
         self.spin_for(0.2)
+        deadline = time.monotonic() + ACK_WAIT_S
+        for pub in self.pubs.values():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
         if self.recorder is not None:
             self.recorder.close()
 
@@ -307,6 +319,19 @@ class Replayer:
         if self.recorder is not None:
             out["record"] = str(self.recorder.bag_dir)
         return out
+
+
+def writer_qos(profiles: list[dict[str, Any]]) -> dict[str, Any]:
+    """The recorded QoS of a topic, its keep-last depth raised to the loop's writer depth.
+
+    A reliable keep-last writer forgets samples beyond its depth whether or not every
+    reader has them: a recorder that falls behind a timed replay would lose them (seen:
+    71 of 260 messages recorded beside a busy suite). The readers' depth is theirs.
+    """
+    spec = qos_from_metadata(profiles)
+    if spec.get("history") == "keep_last":
+        spec["depth"] = max(int(spec["depth"]), topics.WRITER_DEPTH)
+    return spec
 
 
 def check_options(opts: argparse.Namespace) -> None:

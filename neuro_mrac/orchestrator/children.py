@@ -160,15 +160,18 @@ def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str
         deadline = time.monotonic() + wait_s
         while any(c.alive() for c in alive) and time.monotonic() < deadline:
             time.sleep(0.01)
-    for c in children:
-        if c.alive():
-            shm = shm_files_of(c.pid)
-            c.signal(signal.SIGKILL)
-            c.killed = True
-            how[c.name] = "SIGKILL"
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                c.proc.wait(timeout=2.0)
-            clean_shm(shm)
+    # every straggler is killed before any is waited for: beside another test suite a
+    # failure stop spent 0.83 s killing and reaping two nodes one after the other
+    killed = [(c, shm_files_of(c.pid)) for c in children if c.alive()]
+    for c, _ in killed:
+        c.signal(signal.SIGKILL)
+        c.killed = True
+        how[c.name] = "SIGKILL"
+    deadline = time.monotonic() + 2.0
+    for c, shm in killed:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        clean_shm(shm)
     for c in children:
         with contextlib.suppress(subprocess.TimeoutExpired):
             c.returncode = c.proc.wait(timeout=1.0)
