@@ -35,6 +35,7 @@ from neuro_mrac import topics
 from neuro_mrac.bag.reader import channel_qos, iter_raw, locate, resolve_topic
 from neuro_mrac.bag.writer import BagWriter
 from neuro_mrac.errors import UsageError
+from neuro_mrac.nodes.middleware import use_middleware_profile
 from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_from_metadata, qos_profile
 from neuro_mrac.wire import WireError, parse
@@ -44,7 +45,10 @@ __all__ = ["RecordedMessage", "ReplayError", "ReplayPlan", "Replayer", "add_argu
 
 NODE_NAME = "replay"
 _SLICE_S = 0.05  # longest uninterrupted sleep/spin, so a signal is honoured quickly
-ACK_WAIT_S = 2.0  # at the end, how long the readers may take to acknowledge everything
+# At the end, how long the readers may take to acknowledge everything; the wait ends as
+# soon as they have. A repair after a loss starts at the writer's next heartbeat: the
+# loop's 0.1 s (nodes.middleware), which the replay runs with too.
+ACK_WAIT_S = 5.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -302,11 +306,11 @@ class Replayer:
         from rclpy.duration import Duration
         self.spin_for(0.2)
         deadline = time.monotonic() + ACK_WAIT_S
-        for pub in self.pubs.values():
+        for name, pub in self.pubs.items():
             left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            if left <= 0 or not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.node.get_logger().warning(f"{name}: not every reader acknowledged "
+                                               f"everything within {ACK_WAIT_S:g} s")
         if self.recorder is not None:
             self.recorder.close()
 
@@ -367,6 +371,9 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
 
     code = 0
     try:
+        # the loop's writer heartbeat (0.1 s, not Fast DDS's 3 s): a recorder whose
+        # queue overflowed in the burst is repaired before the replay exits
+        use_middleware_profile()
         with rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO):
             for s in old:
                 signal.signal(s, on_signal)
