@@ -132,6 +132,37 @@ def test_recorded_bag_reads_back_identically_with_rosbags_and_mcap(tmp_path: Pat
     assert np.array_equal(data.topic("plant/output").k, np.arange(n))
 
 
+def test_log_time_keeps_delivery_order_when_a_repaired_sample_arrived_late(tmp_path: Path) -> None:
+    """A reliable reader delivers a repaired sample before its successors, which arrived
+    earlier: time-ordered readers (rosbags, mcap in log-time order) read the write order."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from neuro_mrac.bag.writer import BagWriter
+    from neuro_mrac.wire import topic_codec
+
+    codec = topic_codec(topics.PLANT_OUTPUT)
+    # receive times of samples 0..5: sample 2 was lost and repaired after 3 and 4 arrived
+    recv = [1_000, 2_000, 9_000, 3_000, 4_000, 10_000]
+    with BagWriter(tmp_path / "late") as w:
+        cid = w.add_topic("/plant/output", topics.MSG_TYPE)
+        other = w.add_topic("/plant/command", topics.MSG_TYPE)
+        for k, t in enumerate(recv):
+            w.write(cid, t, codec.encode(k, [float(k), 0.0]))
+            w.write(other, 5_000 + k, topic_codec(topics.PLANT_COMMAND).encode(k, [0.0]))
+    with AnyReader([tmp_path / "late"],
+                   default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+        rows = [(c.topic, t, parse(raw)[1][0]) for c, t, raw in reader.messages()]
+    out = [(t, k) for topic, t, k in rows if topic == "/plant/output"]
+    assert [k for _, k in out] == list(range(6))
+    assert [t for t, _ in out] == [1_000, 2_000, 9_000, 9_001, 9_002, 10_000]
+    with open(_mcap_file(tmp_path / "late"), "rb") as f:
+        ordered = [parse(m.data)[1][0] for _, c, m in
+                   make_reader(f).iter_messages(log_time_order=True) if c.topic == "/plant/output"]
+    assert ordered == list(range(6))
+    assert read_bag(tmp_path / "late").topic("plant/output").k.tolist() == list(range(6))
+
+
 def test_embedded_definitions_are_the_installed_msg_files() -> None:
     share = Path(__import__("sys").prefix) / "share" / "std_msgs" / "msg"
     if not (share / "Float64MultiArray.msg").is_file():

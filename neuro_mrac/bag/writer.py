@@ -353,6 +353,7 @@ class BagWriter:
         self._channel_topic: dict[int, str] = {}
         self._channel_ids: dict[str, int] = {}
         self._counts: dict[int, int] = {}
+        self._last_log: dict[int, int] = {}
         self.start_ns: int | None = None
         self.end_ns: int | None = None
         self._flush_ns = int(flush_period * 1e9)
@@ -421,7 +422,18 @@ class BagWriter:
 
     def write(self, channel_id: int, log_time: int, data: bytes,
               publish_time: int | None = None, sequence: int = 0) -> None:
-        """Append one serialized message (``log_time`` = receive time, ns since the epoch)."""
+        """Append one serialized message (``log_time`` = receive time, ns since the epoch).
+
+        Within a channel, ``log_time`` is made strictly increasing in write order: a reliable
+        reader delivers in sequence, so a sample repaired after its successors arrived
+        carries a later receive time than they do. Each successor is stamped 1 ns after it,
+        the moment it could be taken, so players that order by time (``ros2 bag play``,
+        rosbags) keep the order it was delivered and written in.
+        """
+        last = self._last_log.get(channel_id)
+        if last is not None and log_time <= last:
+            log_time = last + 1
+        self._last_log[channel_id] = log_time
         self._mcap.add_message(channel_id, log_time, data,
                                log_time if publish_time is None else publish_time, sequence)
         self._counts[channel_id] += 1
