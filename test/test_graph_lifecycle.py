@@ -1,6 +1,7 @@
 """Starting, stopping and failing: no orphans, Ctrl-C, a killed node, a bad config."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from conftest import (
 )
 
 from neuro_mrac.orchestrator.children import DEATH_STOP_S
+from neuro_mrac.orchestrator.run import READY_TIMEOUT_CAP
 
 pytestmark = pytest.mark.ros
 
@@ -96,6 +98,30 @@ def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
     assert s["stop_s"] < sum(DEATH_STOP_S) + 1.0, (s["stop_s"], s["stopped_with"])
     assert not [p for p in others if alive(p)]
     assert "controller" in s["failure"] and not s["ok"]
+
+
+def test_a_plant_that_never_comes_ends_the_handshake_naming_it(domain, tmp_path):
+    """``plant: external`` with no plant: the handshake stops progressing and gives up.
+
+    ``ready_timeout`` bounds the time without progress (nodes reporting, links matching),
+    ``READY_TIMEOUT_CAP`` times it in all; the message says both and what is missing.
+    """
+    timeout = 8.0
+    o = Orchestrator([find_config("example1"), "--no-bag", "-p", "plant:=external",
+                      "-p", f"ready_timeout:={timeout}"], domain, tmp_path)
+    t0 = time.monotonic()
+    assert o.wait(90) == 1, o.stderr
+    m = re.search(r"stopping the graph: graph not connected after ([\d.]+) s "
+                  r"\(([\d.]+) s without progress\): (.*)", o.stderr)
+    assert m, o.stderr
+    total, idle, missing = float(m[1]), float(m[2]), m[3]
+    assert idle >= timeout or total >= READY_TIMEOUT_CAP * timeout, (total, idle)
+    assert idle <= total <= READY_TIMEOUT_CAP * timeout + 0.5, (total, idle)
+    assert o.line_time("stopping the graph") - t0 >= total
+    if "no report on" not in missing:   # every node reported: what lacks is the plant
+        assert "no publisher on plant/output" in missing, missing
+    assert "connected on ROS domain" not in o.stderr   # graph/start was never sent
+    assert not o.summary()["ok"]
 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):

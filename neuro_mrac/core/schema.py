@@ -393,7 +393,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                     "topics", choices=("sim", "hardware", "external")),
         "record": _p(True, "record every run to a bag"),
         "bag_dir": _p("bags", "directory the bags are written under"),
-        "ready_timeout": _p(20.0, "seconds to wait for every link of the graph to match",
+        "ready_timeout": _p(20.0, "seconds the start-up handshake may go without progress "
+                            "(a node reporting, a link matching) before the run fails; "
+                            "3 times this in all",
                             0.1, 1e4),
         "stall_timeout": _p(5.0, "seconds a lockstep run may make no progress", 0.1, 1e4),
         "deadline_miss_budget": _p(0.01, "realtime: a run with more deadline misses than "

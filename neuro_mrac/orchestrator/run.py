@@ -45,6 +45,9 @@ from neuro_mrac.orchestrator.supervisor import Supervisor
 
 __all__ = ["GraphRun", "InterruptedRunError", "RunFailedError"]
 
+# The handshake ends after ready_timeout without progress, or this many times it in all.
+READY_TIMEOUT_CAP = 3.0
+
 
 class RunFailedError(Exception):
     """The run cannot go on; the message says why (names the node when one is to blame)."""
@@ -178,9 +181,16 @@ class GraphRun:
 
     # ------------------------------------------------------------ handshake
     def wait_ready(self) -> None:
-        """Block until every link of the graph matched, or fail naming what is missing."""
+        """Block until every link of the graph matched, or fail naming what is missing.
+
+        ``ready_timeout`` bounds the time without progress (a node's first report, a
+        link matching), up to READY_TIMEOUT_CAP times it in all: on a loaded host six
+        interpreters starting at once took 7-19 s to connect, still progressing, while a
+        link that never matches stops changing what is missing.
+        """
         timeout = float(self.plan.exp["ready_timeout"])
-        deadline = time.monotonic() + timeout
+        start = last_change = time.monotonic()
+        before: list[str] | None = None
         while True:
             self.check_children()
             missing = unready(self.plan, self.supervisor)
@@ -189,8 +199,12 @@ class GraphRun:
                 # be removed if the process is killed
                 self.shm = {c.name: shm_files_of(c.pid) for c in self.children}
                 return
-            if time.monotonic() > deadline:
-                raise RunFailedError(f"graph not connected after {timeout:g} s: "
+            now = time.monotonic()
+            if missing != before:
+                before, last_change = missing, now
+            if now - last_change > timeout or now - start > READY_TIMEOUT_CAP * timeout:
+                raise RunFailedError(f"graph not connected after {now - start:.1f} s "
+                                     f"({now - last_change:.1f} s without progress): "
                                      + "; ".join(missing))
             self.supervisor.spin_for(0.05)
 
