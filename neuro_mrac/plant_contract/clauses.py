@@ -171,13 +171,16 @@ class Clauses:
         # watchdog, then resume
         self.watchdog()
         o = self.step(k, b)
-        t_res = time.monotonic()
-        pr.spin(0.1)
-        resumed = o is not None and same(o.u_applied, b) and not any(
-            d.get("watchdog") for d in pr.statuses_since(t_res))
+        # The plant's state is its latest graph/status report. One writer's reports arrive
+        # in the order they were sent, but not in order with plant/output: a periodic
+        # report sent while the watchdog was still engaged can arrive after y(k+1).
+        def released() -> bool:
+            return bool(pr.statuses) and not pr.statuses[-1][1].get("watchdog")
+        pr.spin_until(released, STEP_TIMEOUT_S)
+        resumed = o is not None and same(o.u_applied, b) and released()
         self.clause("resume", resumed, "the next command stepped the plant and released the "
-                    "watchdog" if resumed else f"after the watchdog: {o}, statuses "
-                    f"{pr.statuses_since(t_res)[-1:]}")
+                    "watchdog" if resumed else f"after the watchdog: {o}, latest status "
+                    f"{pr.statuses[-1][1] if pr.statuses else None}")
 
     # ------------------------------------------------------------ realtime
     def realtime(self, t_start: float) -> None:
