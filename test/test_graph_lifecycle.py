@@ -50,6 +50,15 @@ def test_clean_run_leaves_no_process(domain, tmp_path):
 
 
 def test_ctrl_c_stops_everything(domain, tmp_path):
+    """Ctrl-C stops every process, keeping to the failure stop's schedule.
+
+    Bounded in two parts, as the killed-node test below: the stop (SIGINT, SIGTERM, then
+    SIGKILL to the nodes still running) by its schedule, and what follows it (the
+    summary, the interpreter's teardown) by what was measured. Ctrl-C to exit took
+    0.56-1.56 s in 25 runs beside another test suite, 0.20-0.71 s of it after the stop.
+    From the summary to the exit took at most 2.1 s in 332 graph runs beside a suite.
+    Beside two suites, a reference model once needed SIGKILL and the whole took 5.3 s.
+    """
     o = Orchestrator([find_config("example1"), "--duration", 60, "--no-bag"], domain,
                      tmp_path)
     o.wait_started()
@@ -58,10 +67,15 @@ def test_ctrl_c_stops_everything(domain, tmp_path):
     os.killpg(o.proc.pid, signal.SIGINT)
     t0 = time.monotonic()
     assert o.wait(30) == 130
-    assert time.monotonic() - t0 < 5.0
+    elapsed = time.monotonic() - t0
     assert "interrupted" in o.stderr
     assert "Traceback" not in o.stderr
     assert not [p for p in pids if alive(p)]
+    s = o.summary()
+    print(f"ctrl-c: stopped in {s['stop_s']:.2f} s, exit {elapsed:.2f} s after the SIGINT "
+          f"({s['stopped_with']})")
+    assert s["stop_s"] < sum(DEATH_STOP_S) + 1.0, (s["stop_s"], s["stopped_with"])
+    assert elapsed - s["stop_s"] < 3.0, (elapsed, s["stop_s"])
 
 
 def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
