@@ -289,10 +289,19 @@ def publish_main(argv: list[str]) -> int:
 def stub_identifier_main(argv: list[str]) -> int:
     """A stand-in identifier: weights k from plant/output k (y(k) and u_applied = u(k-1))."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray, String
 
-    rclpy.init()
+    # A stop flag, not rclpy's handler: that one shuts the context down under a spinning
+    # executor, which then fails to build its next wait set ("context is not valid")
+    stop = [False]
+
+    def on_signal(signum, frame):
+        stop[0] = True
+
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     node = rclpy.create_node("identifier")
     qos = qos_profile(topics.LOOP_QOS)
     learner = Learner()
@@ -325,10 +334,8 @@ def stub_identifier_main(argv: list[str]) -> int:
     node.create_timer(0.05, check_ready)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    while not stop[0]:
+        executor.spin_once(timeout_sec=0.05)
     print("NEURO_MRAC_STATS " + json.dumps({"node": "identifier",
                                             "published": state["published"]}), flush=True)
     rclpy.try_shutdown()
