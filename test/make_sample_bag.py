@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -230,14 +231,7 @@ def publish_main(argv: list[str]) -> int:
     import rclpy
     from std_msgs.msg import Float64MultiArray, String
 
-    stop = [False]
-
-    def on_signal(signum, frame):
-        stop[0] = True
-
-    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = init_with_stop_flag(rclpy)
     node = rclpy.create_node("synthetic_graph")
     names = a.topics or [t.name for t in topics.DATA_TOPICS]
     qos = qos_profile(topics.LOOP_QOS)
@@ -286,22 +280,30 @@ def publish_main(argv: list[str]) -> int:
     return 0
 
 
+def init_with_stop_flag(rclpy: Any) -> list[bool]:
+    """``rclpy.init`` without rclpy's signal handlers: SIGINT/SIGTERM set the flag returned.
+
+    rclpy's handler shuts the context down under a spinning executor, which then fails
+    to build its next wait set ("context is not valid") and ends in a traceback.
+    """
+    stop = [False]
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop[0] = True
+
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return stop
+
+
 def stub_identifier_main(argv: list[str]) -> int:
     """A stand-in identifier: weights k from plant/output k (y(k) and u_applied = u(k-1))."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray, String
 
-    # A stop flag, not rclpy's handler: that one shuts the context down under a spinning
-    # executor, which then fails to build its next wait set ("context is not valid")
-    stop = [False]
-
-    def on_signal(signum, frame):
-        stop[0] = True
-
-    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = init_with_stop_flag(rclpy)
     node = rclpy.create_node("identifier")
     qos = qos_profile(topics.LOOP_QOS)
     learner = Learner()
