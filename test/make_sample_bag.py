@@ -43,6 +43,8 @@ from neuro_mrac import topics
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.wire import Codec
 
+ACK_WAIT_S = 10.0   # how long the synthetic publisher waits for its readers at the end
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SAMPLE_TIME = 0.01
@@ -274,7 +276,13 @@ def publish_main(argv: list[str]) -> int:
                                            "elapsed_s": elapsed,
                                            "messages_per_sample": len(pubs)}))
     print(json.dumps({"sent": sent, "elapsed_s": elapsed}), flush=True)
-    time.sleep(0.3)  # let reliable delivery finish before the writers go away
+    # Reliable delivery finishes before the writers go away: what a lagging reader (the
+    # recorder beside another suite) has not acknowledged yet would be lost with them.
+    from rclpy.duration import Duration
+    for x in waiting:
+        if not x.wait_for_all_acked(Duration(seconds=ACK_WAIT_S)):
+            print(f"publish: {x.topic_name} not acknowledged within {ACK_WAIT_S:g} s",
+                  file=sys.stderr, flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
