@@ -57,7 +57,7 @@ def test_ctrl_c_stops_everything(domain, tmp_path):
     summary, the interpreter's teardown) by what was measured. Ctrl-C to exit took
     0.56-1.56 s in 25 runs beside another test suite, 0.20-0.71 s of it after the stop.
     From the summary to the exit took at most 2.1 s in 332 graph runs beside a suite.
-    Beside two suites, a reference model once needed SIGKILL and the whole took 5.3 s.
+    Beside another suite, a reference model once needed SIGKILL and the whole took 5.3 s.
     """
     o = Orchestrator([find_config("example1"), "--duration", 60, "--no-bag"], domain,
                      tmp_path)
