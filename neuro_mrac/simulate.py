@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``sim``."""
     parser.add_argument("config", help="experiment params file (e.g. config/example1.yaml)")
     add_run_overrides(parser)
-    parser.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    parser.add_argument("--json", metavar="FILE",
+                        help="write the summary as JSON to FILE ('-': to stdout instead of "
+                             "the text summary)")
     parser.add_argument("--plot", metavar="FILE", help="draw y, yd, e and u (PNG, SVG, PDF)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
@@ -117,13 +119,15 @@ def main(args: argparse.Namespace) -> int:
     traj = run_loop(config, record_weights=False)
     summary = {"config": str(args.config), "seed": config.experiment["seed"],
                **traj.summary()}
-    if args.json:
+    if args.json == "-":
+        print(json.dumps(summary, indent=2))
+    elif args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
     if args.plot:
         plot_trajectory(traj.t, traj.y, traj.yd, traj.u, args.plot,
                         f"{config.name}, seed {summary['seed']}: rmse(last third) "
                         f"{summary['rmse_last_third']:.4g}")
-    if not args.quiet:
+    if not args.quiet and args.json != "-":
         print(f"neuro-mrac sim {args.config} (seed {summary['seed']})")
         print(format_summary(summary))
     if summary["diverged"]:

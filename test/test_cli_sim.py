@@ -47,6 +47,16 @@ def test_sim_writes_the_summary_json_and_plot(tmp_path):
     assert png.stat().st_size > 10_000
 
 
+def test_sim_json_dash_prints_the_summary_instead_of_a_file(tmp_path):
+    """sim --json - prints the JSON summary on stdout (as run does) and writes no file '-'."""
+    out = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "sim", str(EXAMPLE1),
+                          "--duration", "0.2", "--json", "-"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["samples"] == 200
+    assert not (tmp_path / "-").exists()
+
+
 @pytest.mark.parametrize("content, match", [
     (None, "no such config file"),
     ("identifier:\n  ros__parameters:\n    hidden_units: 3\n", "unknown parameter 'hidden_units'"),
