@@ -13,13 +13,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CONFIGURED_ROLES", "EXECUTABLES", "HARDWARE_PLANT", "LOOP_NODES", "NODES",
-           "NODE_TABLE", "Node", "RECORDER", "favoured_nodes", "realtime_nodes"]
+__all__ = ["CONFIGURED_ROLES", "CONTAINER", "EXECUTABLES", "HARDWARE_PLANT", "LOOP_NODES",
+           "NODES", "NODE_TABLE", "Node", "RECORDER", "favoured_nodes", "realtime_nodes"]
 
 # One row a node: (executable name, module whose main() it runs, role, realtime, favoured).
 #   role      loop: started by every `neuro-mrac run`; hardware: stands in for the simulated
 #             plant with `plant: hardware`; recorder: started unless --no-bag; tool: started
-#             by hand (`neuro-mrac replay`, `ros2 run`), never by the orchestrator.
+#             by hand (`neuro-mrac replay`, `ros2 run`), never by the orchestrator;
+#             container: hosts other nodes of this table in one process (`--compose`),
+#             scheduled as the most demanding node it hosts (its own two columns unused).
 #   realtime  when a sample waits for the process, so that in realtime mode it gets
 #             SCHED_FIFO (--rt-priority): always, unpipelined (only when the identifier
 #             and sensitivity branch is on the critical path), never.
@@ -35,7 +37,9 @@ NODE_TABLE = (
     ("sensitivity", "neuro_mrac.nodes.sensitivity", "loop", "unpipelined", "unpipelined"),
     ("recorder", "neuro_mrac.nodes.recorder", "recorder", "never", "never"),
     ("replay", "neuro_mrac.nodes.replay", "tool", "never", "never"),
+    ("container", "neuro_mrac.nodes.container", "container", "never", "never"),
 )
+ROLES = ("loop", "hardware", "recorder", "tool", "container")
 # Roles whose nodes read a section of their own in the config (SCHEMA).
 CONFIGURED_ROLES = ("loop", "hardware")
 
@@ -51,9 +55,9 @@ class Node:
     favoured: str
 
     def __post_init__(self) -> None:
-        if self.role not in ("loop", "hardware", "recorder", "tool"):
-            raise ValueError(f"node {self.name}: role {self.role!r} is not one of loop, "
-                             "hardware, recorder, tool")
+        if self.role not in ROLES:
+            raise ValueError(f"node {self.name}: role {self.role!r} is not one of "
+                             + ", ".join(ROLES))
         for column in ("realtime", "favoured"):
             if getattr(self, column) not in ("always", "unpipelined", "never"):
                 raise ValueError(f"node {self.name}: {column} {getattr(self, column)!r} is "
@@ -69,6 +73,7 @@ EXECUTABLES: dict[str, str] = {n.name: n.module for n in NODES}
 LOOP_NODES: tuple[str, ...] = tuple(n.name for n in NODES if n.role == "loop")
 HARDWARE_PLANT: str = next(n.name for n in NODES if n.role == "hardware")
 RECORDER: str = next(n.name for n in NODES if n.role == "recorder")
+CONTAINER: str = next(n.name for n in NODES if n.role == "container")
 
 
 def realtime_nodes(pipelined: bool) -> set[str]:

@@ -91,7 +91,9 @@ def test_u_slot_is_checked_in_the_core():
 
 
 @pytest.mark.ros
-def test_fuzzed_graph_survives_counts_every_drop_and_equals_sim(domain, tmp_path):
+@pytest.mark.parametrize("processes", ["separate", "composed"])
+def test_fuzzed_graph_survives_counts_every_drop_and_equals_sim(processes, domain, tmp_path):
+    """one process per node, or every node in one (--compose): the same drops, the same run."""
     config = find_config("example1")
     duration = 4.0     # switch-in at k ~ 334: the fuzz lands while the controller learns
     traj = tmp_path / "traj.npz"
@@ -99,7 +101,8 @@ def test_fuzzed_graph_survives_counts_every_drop_and_equals_sim(domain, tmp_path
     fuzz = subprocess.Popen([sys.executable, str(HERE / "fuzz_inject.py"), str(SEED),
                              str(config)], cwd=tmp_path, env=ros_env(domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    o = Orchestrator([config, "--duration", duration, "--trajectory", traj], domain, tmp_path)
+    o = Orchestrator([config, "--duration", duration, "--trajectory", traj,
+                      *(["--compose"] if processes == "composed" else [])], domain, tmp_path)
     out, err = fuzz.communicate(timeout=60)
     assert "FUZZED" in out, err[-3000:]
     report = json.loads(out.split("FUZZED ", 1)[1])
@@ -121,6 +124,7 @@ def test_fuzzed_graph_survives_counts_every_drop_and_equals_sim(domain, tmp_path
     assert set(s["node_stats"]) == set(SUBSCRIBERS["plant/output"]) | {
         "plant_sim", "sensitivity", "recorder"}
     assert s["node_stats"]["recorder"].get("failure") is None
+    assert len(s["processes"]) == (1 if processes == "composed" else len(s["node_stats"]))
     ref = run_loop(load_config(config, {"duration": duration})).signals
     z = np.load(traj)
     for topic in ("plant/output", "plant/command", "sensitivity", "augmented_output",

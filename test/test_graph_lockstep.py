@@ -8,6 +8,7 @@ from conftest import CONFIGS, Orchestrator, find_config, run_orchestrator
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.registry import LOOP_NODES
 
 pytestmark = pytest.mark.ros
 TOL = 1e-9
@@ -37,6 +38,11 @@ def check_run(config, domain, tmp_path, duration, extra=(), overrides=None):
     assert rc == 0, err
     assert summary["ok"] and summary["samples"] == summary["samples_expected"]
     assert summary["dropped_messages"] == {}
+    if "--compose" in extra:   # every loop node in the one container process
+        assert summary["processes"] == {"container": list(LOOP_NODES)}, summary["processes"]
+        assert len(set(summary["pids"].values())) == 1
+    else:
+        assert summary["processes"] == {n: [n] for n in LOOP_NODES}, summary["processes"]
     err_max = compare(traj, config, {"duration": duration, **(overrides or {})})
     assert err_max <= TOL, err_max
     print(f"{Path(config).name} {duration} s: max |graph - loop| = {err_max:.3g}")
@@ -53,12 +59,14 @@ SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third")
 
 
+@pytest.mark.parametrize("processes", ["separate", "composed"])
 @pytest.mark.parametrize("pipelined", [False, True], ids=["lockstep", "pipelined"])
 @pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.9),
                                             ("example4", 4.5)])
-def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, domain,
-                                                      tmp_path):
-    """graph == loop, every signal and the summary figures, 2 s into learning."""
+def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, processes,
+                                                      domain, tmp_path):
+    """graph == loop, every signal and the summary figures, 2 s into learning; one process
+    per node, or every node in one container (--compose)."""
     config = find_config(stem)
     if config is None:
         pytest.skip(f"no config/**/{stem}.yaml in this tree")
@@ -79,7 +87,8 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
     learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
     assert learning.size and (cfg.samples - learning[0]) * cfg.experiment["sample_time"] \
         >= PAST_SWITCH_IN_S, learning[:1]
-    s = check_run(config, domain, tmp_path, duration)
+    s = check_run(config, domain, tmp_path, duration,
+                  ("--compose",) if processes == "composed" else ())
     assert s["pipelined"] is pipelined
     assert s["samples"] == cfg.samples
     assert s["topics"]["plant/command"]["published"] == s["samples"]
@@ -88,12 +97,15 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
         assert abs(s[key] - want[key]) <= TOL, (key, s[key], want[key])
 
 
-def test_paper_example1_ten_controller_steps_per_sample_equal_the_loop(domain, tmp_path):
+@pytest.mark.parametrize("processes", ["separate", "composed"])
+def test_paper_example1_ten_controller_steps_per_sample_equal_the_loop(processes, domain,
+                                                                       tmp_path):
     """config/paper/example1.yaml (Remark 2 on, controller at 0.1 ms: 10 learning steps per
     plant sample, eq 15 in the status): the graph reproduces the loop sample by sample."""
     config = CONFIGS / "paper" / "example1.yaml"
     assert load_config(config).params("controller")["updates_per_sample"] == 10
-    s = check_run(config, domain, tmp_path, 0.4)
+    s = check_run(config, domain, tmp_path, 0.4,
+                  ("--compose",) if processes == "composed" else ())
     assert s["eq15_samples"] > 0
 
 

@@ -21,6 +21,7 @@ from neuro_mrac import topics
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.registry import LOOP_NODES
 from neuro_mrac.wire import parse, topic_codec
 
 pytestmark = pytest.mark.ros
@@ -86,23 +87,42 @@ def close(a, b) -> bool:
     return (math.isnan(a) and math.isnan(b)) or abs(a - b) <= TOL
 
 
-@pytest.fixture(scope="module")
-def mimo_run(tmp_path_factory, module_domain):
-    """One recorded MIMO graph run and its in-process reference."""
-    tmp = tmp_path_factory.mktemp("mimo")
+def recorded_run(tmp, domain, *extra):
+    """A recorded MIMO graph run and its in-process reference."""
     config = tmp / "decoupled2.yaml"
     config.write_text(CONFIG)
     traj = tmp / "traj.npz"
     rc, summary, err = run_orchestrator([config, "--bag-dir", tmp / "bags", "--trajectory",
-                                         traj], module_domain, tmp, timeout=180)
+                                         traj, *extra], domain, tmp, timeout=180)
     assert rc == 0, err
     cfg = load_config(config)
     return cfg, run_loop(cfg), summary, np.load(traj), Path(summary["bag"])
 
 
-def test_the_config_is_mimo_and_learns_past_switch_in(mimo_run):
+@pytest.fixture(scope="module")
+def mimo_run(tmp_path_factory, module_domain):
+    """One recorded MIMO graph run, one process per node, and its in-process reference."""
+    return recorded_run(tmp_path_factory.mktemp("mimo"), module_domain)
+
+
+@pytest.fixture(scope="module")
+def mimo_composed(tmp_path_factory, module_domain):
+    """The same run with every node, the recorder too, in one process (--compose)."""
+    run = recorded_run(tmp_path_factory.mktemp("mimo-composed"), module_domain, "--compose")
+    assert run[2]["processes"] == {"container": [*LOOP_NODES, "recorder"]}
+    return run
+
+
+@pytest.fixture(params=["separate", "composed"])
+def either_run(request):
+    """The MIMO run one process per node, then composed."""
+    return request.getfixturevalue("mimo_run" if request.param == "separate"
+                                   else "mimo_composed")
+
+
+def test_the_config_is_mimo_and_learns_past_switch_in(either_run):
     """n = r = 2, and NNC drives the plant for at least 2 s of the run."""
-    cfg, ref, summary, _, _ = mimo_run
+    cfg, ref, summary, _, _ = either_run
     assert (cfg.n_outputs, cfg.n_inputs) == (N, N)
     learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)
     assert learning.size
@@ -111,9 +131,9 @@ def test_the_config_is_mimo_and_learns_past_switch_in(mimo_run):
     assert summary["dropped_messages"] == {}
 
 
-def test_every_summary_figure_equals_sim(mimo_run):
+def test_every_summary_figure_equals_sim(either_run):
     """each metric of ``neuro-mrac sim``, per output, per input and overall, to 1e-9."""
-    _, ref, summary, _, _ = mimo_run
+    _, ref, summary, _, _ = either_run
     want = ref.summary()
     for key in ("wall_s", "samples_per_s", "failure", "samples", "choices"):
         want.pop(key, None)
@@ -124,9 +144,9 @@ def test_every_summary_figure_equals_sim(mimo_run):
     assert summary["rmse_last_third"] == worst
 
 
-def test_every_recorded_signal_equals_sim(mimo_run):
+def test_every_recorded_signal_equals_sim(either_run):
     """the captured trajectory and the bag's columns equal the loop's, sample by sample."""
-    _, ref, _, got, bag_path = mimo_run
+    _, ref, _, got, bag_path = either_run
     bag = read_bag(bag_path)
     for topic, a in ref.signals.items():
         b = got[topic.replace("/", ".")] if topic != "identifier/weights" else None
@@ -239,7 +259,8 @@ def test_lockstep_replay_into_a_sized_identifier_reproduces_its_weights(mimo_run
         np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=0, atol=TOL)
 
 
-def test_example6_graph_equals_sim_past_switch_in(domain, tmp_path):
+@pytest.mark.parametrize("processes", ["separate", "composed"])
+def test_example6_graph_equals_sim_past_switch_in(processes, domain, tmp_path):
     """Example 6 (the quadruple tank, P-): 4 s past switch-in, every signal and figure."""
     config = find_config("example6")
     if config is None:
@@ -252,7 +273,9 @@ def test_example6_graph_equals_sim_past_switch_in(domain, tmp_path):
     assert (cfg.samples - learning[0]) * cfg.experiment["sample_time"] >= PAST_SWITCH_IN_S
     traj = tmp_path / "traj.npz"
     rc, summary, err = run_orchestrator([config, "--duration", duration, "--no-bag",
-                                         "--trajectory", traj], domain, tmp_path, timeout=180)
+                                         "--trajectory", traj,
+                                         *(["--compose"] if processes == "composed" else [])],
+                                        domain, tmp_path, timeout=180)
     assert rc == 0, err
     assert summary["ok"] and summary["samples"] == cfg.samples, summary.get("reasons")
     got = np.load(traj)

@@ -51,6 +51,7 @@ from neuro_mrac.nodes.spinner import (
     READY_POLL_S,
     Periodic,
     Schedule,
+    SpinTarget,
     WaitSetSpinner,
     spin_with,
 )
@@ -395,7 +396,13 @@ class LoopNode:
         # several ms, a missed deadline at Ts = 4 ms).
         gc.collect()
         gc.freeze()
-        spin_with(self.node, self._spin_waitset, self._spin_executor)
+        try:
+            spin_with(self.node, self._spin_waitset, self._spin_executor)
+        finally:
+            self.spin_ended()
+
+    def spin_ended(self) -> None:
+        """The spin loop ended, however it ended (subclasses: the plant's safe stop)."""
 
     def _spin_executor(self, executor: Any) -> None:
         while not self._stop and self._rclpy.ok():
@@ -403,6 +410,10 @@ class LoopNode:
             executor.spin_once(timeout_sec=min(timeout, MAX_WAIT_S))
 
     def _spin_waitset(self, executor: Any) -> None:
+        WaitSetSpinner([self.spin_target()], executor).spin()
+
+    def spin_target(self) -> SpinTarget:
+        """The node's part of a wait-set loop: what it waits on, what it does when woken."""
         # Within one wake-up, take the clock input last: the messages that belong with a
         # sample are then in before the next sample's clock message resolves it.
         clocks = {i.name for i in self.inputs if i.clock}
@@ -450,7 +461,6 @@ class LoopNode:
                     if got is not None:
                         cb(got[0])
 
-        spinner = WaitSetSpinner(self.node, executor, self.schedule,
-                                 len(data) + len(control))
-        spinner.spin(running=lambda: not self._stop, waiting=waiting, on_wake=on_wake,
-                     wake_period=lambda: 0.0 if self._stop else self.wake_period)
+        return SpinTarget(self.NAME, self.node, self.schedule, running=lambda: not self._stop,
+                          waiting=waiting, on_wake=on_wake,
+                          wake_period=lambda: 0.0 if self._stop else self.wake_period)

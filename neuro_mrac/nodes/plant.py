@@ -365,12 +365,9 @@ class PlantNode(LoopNode):
                 self.log.info(f"watchdog: commands resumed at sample {self.k}")
             self._status()
 
-    def spin(self) -> None:
-        """Spin; whatever ends it (end of run, SIGINT, SIGTERM, an error), stop safe."""
-        try:
-            super().spin()
-        finally:
-            self._stop_safe()
+    def spin_ended(self) -> None:
+        """Whatever ended the spin loop (end of run, SIGINT, SIGTERM, an error): stop safe."""
+        self._stop_safe()
 
     def _stop_safe(self) -> None:
         """Apply safe_command and say so: one log line, graph/status, the final stats."""

@@ -206,10 +206,10 @@ class PlantHwNode(PlantNode):
         self._finish(reason)
 
     # ------------------------------------------------------------ lifecycle, stats
-    def spin(self) -> None:
-        """Spin (the base writes the safe state on every way out), then close the device."""
+    def spin_ended(self) -> None:
+        """The base writes the safe state on every way out; then the device is closed."""
         try:
-            super().spin()
+            super().spin_ended()
         finally:
             try:
                 self.driver.close()

@@ -40,12 +40,19 @@ from neuro_mrac.bag.writer import BagWriter, qos_profile_dict
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.process import destroyed_on_error, print_stats, run_node
 from neuro_mrac.nodes.qos import qos_profile
-from neuro_mrac.nodes.spinner import READY_POLL_S, Schedule, WaitSetSpinner, spin_with
+from neuro_mrac.nodes.spinner import (
+    READY_POLL_S,
+    Schedule,
+    SpinTarget,
+    WaitSetSpinner,
+    spin_with,
+)
 
-__all__ = ["NODE_NAME", "Recorder", "main", "offered_qos", "run"]
+__all__ = ["NODE_NAME", "Recorder", "build", "main", "offered_qos", "run"]
 
 NODE_NAME = "recorder"
 WAIT_S = 0.02          # bound on one wait: flush deadlines and signals are seen this fast
+TICK_S = 0.01          # how often the flush deadline is checked between messages
 DRAIN_IDLE_S = 0.2
 DRAIN_MAX_S = 2.0
 
@@ -232,12 +239,19 @@ class Recorder:
                     or now - self._last_msg > DRAIN_IDLE_S)
 
     def _spin_waitset(self, executor: Any) -> None:
+        WaitSetSpinner([self.spin_target()], executor).spin()
+
+    def spin_target(self) -> SpinTarget:
+        """The recorder's part of a wait-set loop: every subscription, drained in batches."""
         from std_msgs.msg import Float64MultiArray
         classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: self._string}
         data = [(name, sub, sub.handle, classes[t], t) for name, sub, t in self.subs]
         handles = [h for _, _, h, _, _ in data]
         schedule = Schedule()
         schedule.every(READY_POLL_S, self._poll_ready, start=time.monotonic())
+        # the flush deadline is kept while no message comes too (and, composed, while
+        # other nodes of the process are the ones woken)
+        schedule.every(TICK_S, self.writer.tick)
         self._last_msg = time.monotonic()
 
         def on_wake(ready: Sequence[int]) -> None:
@@ -249,9 +263,10 @@ class Recorder:
 
         # Between wake-ups the next batch queues up in the subscriptions' histories
         # (qos_depth deep): one wake-up per batch_period instead of one per message.
-        WaitSetSpinner(self.node, executor, schedule, len(handles)).spin(
-            running=self._recording, waiting=lambda: handles, on_wake=on_wake,
-            wake_period=lambda: 0.0 if self._stop else self.batch_period, max_wait_s=WAIT_S)
+        return SpinTarget(NODE_NAME, self.node, schedule, running=self._recording,
+                          waiting=lambda: handles, on_wake=on_wake,
+                          wake_period=lambda: 0.0 if self._stop else self.batch_period,
+                          max_wait_s=WAIT_S)
 
     def _spin_executor(self, executor: Any) -> None:
         # The executor path: same drain-by-take, driven from its timer-free spin_once.
@@ -312,12 +327,15 @@ class Recorder:
         return out
 
 
+def build() -> Recorder:
+    """The recorder node (rclpy initialised)."""
+    import rclpy
+    with destroyed_on_error(rclpy.create_node(NODE_NAME)) as node:
+        return Recorder(node)
+
+
 def run(args: list[str] | None = None) -> int:
     """Init rclpy, record until SIGINT/SIGTERM, close the bag; return the exit code."""
-    def build() -> Recorder:
-        import rclpy
-        with destroyed_on_error(rclpy.create_node(NODE_NAME)) as node:
-            return Recorder(node)
     return run_node(build, NODE_NAME, args, middleware_profile=False)
 
 

@@ -56,6 +56,8 @@ def calibration_key(config: Config, args: argparse.Namespace) -> str:
     graph = {"sections": sections, "pipelined": bool(config.experiment["pipelined"]),
              "record": bool(config.experiment["record"]) and not args.no_bag,
              "params": sorted(args.param)}
+    if getattr(args, "compose", None):   # one process or several: another cost per sample
+        graph["compose"] = args.compose
     digest = hashlib.sha256(json.dumps(graph, sort_keys=True, default=str).encode()).hexdigest()
     return f"{platform.node()}|{os.cpu_count()}|{cpu}|{digest[:16]}"
 
@@ -72,6 +74,8 @@ def calibrate(config: Config, args: argparse.Namespace) -> float:
             cmd.append("--pipelined")
         if args.no_bag:
             cmd.append("--no-bag")
+        if getattr(args, "compose", None):
+            cmd += ["--compose", args.compose]
         if args.domain_id is not None:
             cmd += ["--domain-id", str(args.domain_id)]
         for p in args.param:

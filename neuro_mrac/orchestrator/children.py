@@ -51,10 +51,22 @@ class Child:
     files: tuple[Any, Any]
     killed: bool = False
     returncode: int | None = None
+    nodes: tuple[str, ...] = ()     # a container's hosted nodes (empty: the node ``name``)
 
     @property
     def pid(self) -> int:
         return self.proc.pid
+
+    @property
+    def hosts(self) -> tuple[str, ...]:
+        """The graph nodes this process runs."""
+        return self.nodes or (self.name,)
+
+    @property
+    def label(self) -> str:
+        """How messages name the process: ``node NAME``, or the container and its nodes."""
+        return (f"{self.name} of {', '.join(self.nodes)}" if self.nodes
+                else f"node {self.name}")
 
     def alive(self) -> bool:
         """Still running."""
@@ -73,17 +85,22 @@ class Child:
             return []
         return [ln for ln in lines if ln.strip()][-n:]
 
-    def stats(self) -> dict[str, Any] | None:
-        """The process's last ``NEURO_MRAC_STATS`` line, parsed."""
+    def stats(self) -> dict[str, dict[str, Any] | None]:
+        """Per node it runs, its last ``NEURO_MRAC_STATS`` line, parsed (None: no line).
+
+        A container prints one line per hosted node and one of its own (under its name).
+        """
+        found: dict[str, dict[str, Any] | None] = {n: None for n in self.hosts}
         try:
             text = self.out_path.read_text(errors="replace")
         except OSError:
-            return None
-        found = None
+            return found
         for line in text.splitlines():
             if line.startswith(STATS_PREFIX):
                 with contextlib.suppress(ValueError):
-                    found = json.loads(line[len(STATS_PREFIX):])
+                    one = json.loads(line[len(STATS_PREFIX):])
+                    name = one.get("node") if isinstance(one, dict) else None
+                    found[name if self.nodes and isinstance(name, str) else self.name] = one
         return found
 
 
@@ -156,7 +173,7 @@ def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str
         alive = [c for c in children if c.alive()]
         for c in alive:
             c.signal(signum)
-            how[c.name] = signal.Signals(signum).name
+            how.update(dict.fromkeys(c.hosts, signal.Signals(signum).name))
         deadline = time.monotonic() + wait_s
         while any(c.alive() for c in alive) and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -166,7 +183,7 @@ def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str
     for c, _ in killed:
         c.signal(signal.SIGKILL)
         c.killed = True
-        how[c.name] = "SIGKILL"
+        how.update(dict.fromkeys(c.hosts, "SIGKILL"))
     deadline = time.monotonic() + 2.0
     for c, shm in killed:
         with contextlib.suppress(subprocess.TimeoutExpired):
@@ -187,7 +204,7 @@ def stop_in_order(children: list[Child], grace: tuple[float, float],
     how: dict[str, str] = {}
     done: set[str] = set()
     for group in order:
-        batch = [c for c in children if c.name in group and c.name not in done]
+        batch = [c for c in children if set(c.hosts) & set(group) and c.name not in done]
         if batch:
             how.update(stop_children(batch, grace))
             done.update(c.name for c in batch)

@@ -17,7 +17,7 @@ from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
 from neuro_mrac.orchestrator.calibration import check_sustainable
 from neuro_mrac.orchestrator.domains import DOMAIN_RANGE
-from neuro_mrac.orchestrator.plan import DEFAULT_RT_PRIORITY, GraphPlan
+from neuro_mrac.orchestrator.plan import COMPOSE_DEFAULT, DEFAULT_RT_PRIORITY, GraphPlan
 from neuro_mrac.orchestrator.run import GraphRun
 from neuro_mrac.simulate import add_run_overrides, overrides_from
 
@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "of using the figure cached for this machine and config")
     parser.add_argument("--bag-dir", metavar="DIR",
                         help="write the bag under DIR instead of the config's bag_dir")
+    parser.add_argument("--compose", nargs="?", const=COMPOSE_DEFAULT, metavar="NODE,...",
+                        help="run these nodes in one process (`ros2 run neuro_mrac container "
+                             "NODE ...`), the rest one process each; alone: every node but "
+                             "plant_hw (and then the recorder, which stops after it). About "
+                             "a third of the CPU per sample of one process per node")
     parser.add_argument("--rt-priority", type=int, metavar="P",
                         help="SCHED_FIFO priority for the processes a sample waits for "
                              "(plant, controller, augmented_output, and unless pipelined "
@@ -81,10 +86,11 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError(f"--domain-id {args.domain_id}: must be within 0-232")
     # a plant of its own (external, hardware) is measured against its clock by check-plant;
     # the calibration's lockstep run needs the simulated plant
+    plan = GraphPlan(config, args, overrides)
     if config.experiment["mode"] == "realtime" and not args.force \
             and config.experiment["plant"] == "sim":
         check_sustainable(config, args)
-    run = GraphRun(GraphPlan(config, args, overrides))
+    run = GraphRun(plan)
     code = run.execute()
     sys.stdout.flush()
     sys.stderr.flush()

@@ -94,7 +94,7 @@ class GraphRun:
         self.domain = lock.domain
         prefix = package_prefix()
         env = plan.child_env(self.domain)
-        for name in plan.graph:
+        for name, _ in plan.processes:
             executable(prefix, name)
         logs = Path(tempfile.mkdtemp(prefix=f"neuro_mrac-{plan.config.name}-"))
         if plan.bag_path is not None:
@@ -158,7 +158,7 @@ class GraphRun:
     # ------------------------------------------------------------ start
     def start(self, prefix: Path, env: dict[str, str], logs: Path) -> None:
         """Start every process of the graph, each in its own session."""
-        for name in self.plan.graph:
+        for name, hosts in self.plan.processes:
             cmd = self.plan.node_command(prefix, name)
             out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
             out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
@@ -167,7 +167,8 @@ class GraphRun:
             proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
                                     env=env, cwd=logs, start_new_session=True,
                                     preexec_fn=child_setup(*self.plan.scheduling(name)))
-            self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f)))
+            self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f),
+                                       nodes=hosts if hosts != (name,) else ()))
 
     def check_children(self) -> None:
         """Raise if a process ended before the run did."""
@@ -176,7 +177,7 @@ class GraphRun:
             if rc is not None:
                 tail = c.stderr_tail()
                 text = "\n  ".join(tail) if tail else "(no stderr output)"
-                raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with code {rc} during "
+                raise RunFailedError(f"{c.label} (pid {c.pid}) exited with code {rc} during "
                                      f"the run; its last stderr lines:\n  {text}")
 
     # ------------------------------------------------------------ handshake
@@ -215,7 +216,10 @@ class GraphRun:
         self.cpu0["orchestrator"] = time.process_time()
         self.supervisor.send_start(plan.samples)
         self.t_start = time.monotonic()
-        print(f"neuro-mrac run: graph of {len(plan.graph)} processes connected on ROS domain "
+        where = (f"{len(plan.graph)} processes" if not plan.composed else
+                 f"{len(plan.graph)} nodes in {len(plan.processes)} process"
+                 + ("es" if len(plan.processes) > 1 else ""))
+        print(f"neuro-mrac run: graph of {where} connected on ROS domain "
               f"{self.domain}; started ({plan.samples} samples, {plan.exp['mode']}"
               f"{', pipelined' if plan.pipelined else ''})", file=sys.stderr, flush=True)
 

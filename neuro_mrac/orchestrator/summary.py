@@ -58,7 +58,8 @@ class RunRecord:
 def summarize(rec: RunRecord) -> dict[str, Any]:
     """Everything the run measured, as one JSON-able dict."""
     plan, exp = rec.plan, rec.plan.exp
-    stats = {c.name: c.stats() for c in rec.children}
+    stats = {n: one for c in rec.children for n, one in c.stats().items()}
+    container = stats.pop(registry.CONTAINER, None) or {}
     st = rec.status or {}
     node_failure = next((f"{name}: {(stats.get(name) or {})[key]}"
                          for name, key in NODE_FAILURE_KEYS
@@ -81,8 +82,11 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
         "logs": str(rec.logs),
         "stopped_with": rec.stopped_with,
         "stop_s": rec.stop_s,
-        "pids": {c.name: c.pid for c in rec.children},
+        "pids": {n: c.pid for c in rec.children for n in c.hosts},
+        "processes": {c.name: list(c.hosts) for c in rec.children},
         "cpu_s": rec.cpu,
+        # composed: the CPU of each hosted node's own work on the container's thread
+        "cpu_s_by_node": container.get("cpu_s"),
         "rt_priority": {n: plan.rt_priority for n in plan.rt_nodes
                         if n in plan.graph} if plan.rt_priority else None,
     }
