@@ -50,20 +50,25 @@ VARIANTS = {            # name: (build, extra arguments of `neuro-mrac run`)
 }
 
 
-def env_for(domain: int) -> dict[str, str]:
+EXTRA_ENV: dict[str, dict[str, str]] = {}   # variant -> environment (--variant NAME:VAR=V,...)
+
+
+def env_for(domain: int, variant: str = "") -> dict[str, str]:
     env = dict(os.environ)
+    env.update(EXTRA_ENV.get(variant, {}))
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", PYTHONSAFEPATH="1")
     env.pop("PYTHONPATH", None)
     return env
 
 
-def run_graph(b: Build, config: Path, domain: int, extra: list[str]) -> tuple[int, dict, str]:
+def run_graph(b: Build, config: Path, domain: int, extra: list[str], variant: str = ""
+              ) -> tuple[int, dict, str]:
     """``neuro-mrac run`` of build ``b`` once: (exit code, JSON summary, stderr)."""
     with tempfile.TemporaryDirectory(prefix="neuro_mrac-graph-cost-") as tmp:
         cmd = [str(b.python), "-m", "neuro_mrac.cli", "run", str(config), "--quiet",
                "--domain-id", str(domain), "--json", "-", "--bag-dir", tmp, *extra]
-        r = subprocess.run(cmd, cwd=tmp, env=env_for(domain), capture_output=True,
+        r = subprocess.run(cmd, cwd=tmp, env=env_for(domain, variant), capture_output=True,
                            text=True, timeout=900)
     try:
         summary = json.loads(r.stdout[r.stdout.index("{"):])
@@ -136,10 +141,21 @@ def main() -> None:
     ap.add_argument("--realtime", action="store_true",
                     help="also realtime at 1.5 and 1 ms, 10 000 samples, this tree")
     ap.add_argument("--realtime-variants", default="composed,default")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME:VAR=V,...",
+                    help="one more variant in the given environment (e.g. "
+                         "NEURO_MRAC_SPIN=executor): the baseline if NAME starts with "
+                         "'base', else this tree; with --compose if NAME contains "
+                         "'composed'; repeatable")
     ap.add_argument("--json", help="write every figure to this file")
     args = ap.parse_args()
-    config = Path(args.config).resolve()
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for spec in args.variant:
+        name, _, env = spec.partition(":")
+        VARIANTS[name] = ("baseline" if name.startswith("base") else "current",
+                          ("--compose",) if "composed" in name else ())
+        EXTRA_ENV[name] = dict(kv.split("=", 1) for kv in env.split(",") if "=" in kv)
+        names.append(name)
+    config = Path(args.config).resolve()
     unknown = [n for n in names if n not in VARIANTS]
     if unknown:
         raise SystemExit(f"unknown variant {unknown[0]!r}: one of {', '.join(VARIANTS)}")
@@ -157,7 +173,7 @@ def main() -> None:
             which, extra = VARIANTS[name]
             rc, s, err = run_graph(builds[which], config, BENCH_DOMAINS[0],
                                    ["--mode", "lockstep", "--duration", str(args.duration),
-                                    *extra])
+                                    *extra], name)
             if not s:
                 print(f"  {name}: failed (exit {rc}): {err.strip()[-2000:]}")
                 continue

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from conftest import CONFIGS, PYTHON, ROOT, ros_env
 
 QUERY = """
@@ -28,9 +29,13 @@ print(json.dumps([list(names), list(a.double_array_value), mode.string_value]))
 """
 
 
-def test_node_answers_parameter_services(domain):
-    """list_parameters and get_parameters are answered while the node waits for samples."""
-    node = subprocess.Popen([PYTHON, "-m", "neuro_mrac.nodes.augmented_output", "--ros-args",
+@pytest.mark.parametrize("process", [["neuro_mrac.nodes.augmented_output"],
+                                     ["neuro_mrac.nodes.container", "augmented_output",
+                                      "controller"]], ids=["own", "composed"])
+def test_node_answers_parameter_services(process, domain):
+    """list_parameters and get_parameters are answered while the node waits for samples,
+    in its own process or beside another node in a container."""
+    node = subprocess.Popen([PYTHON, "-m", *process, "--ros-args",
                              "--params-file", str(CONFIGS / "example1.yaml")], cwd=ROOT,
                             env=ros_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

@@ -1,5 +1,6 @@
 """The `ros2 run` lookup on the installed tree: prefix, launcher, module."""
 
+import json
 import os
 import signal
 import subprocess
@@ -73,3 +74,47 @@ def test_installed_node_spins_and_reports_on_sigint(domain, tmp_path):
     assert "Traceback" not in err
     stats = [ln for ln in out.splitlines() if ln.startswith(STATS_PREFIX)]
     assert len(stats) == 1 and '"node": "identifier"' in stats[0]
+
+
+def test_installed_container_runs_the_loop_under_ros2_run(domain, tmp_path):
+    """`ros2 run neuro_mrac container` hosts every loop node in one process: the run
+    completes on autostart, and each node, then the container, prints its stats on SIGINT."""
+    from conftest import PlantWatch
+
+    exe = os.path.join(prefix(), "lib", "neuro_mrac", "container")
+    config = os.path.join(os.path.dirname(__file__), "..", "config", "example1.yaml")
+    watch = PlantWatch(domain)
+    proc = subprocess.Popen([exe, "--ros-args", "--params-file", config,
+                             "-p", "plant_sim:autostart:=true", "-p", "duration:=0.5"],
+                            cwd=tmp_path, env=installed_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        done = watch.wait_status(lambda s: s.get("done"), timeout=60, what="the run's end")
+    finally:
+        watch.close()
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert done["produced"] == 500 and done["failure"] is None, done
+    stats = {s["node"]: s for s in (json.loads(ln[len(STATS_PREFIX):])
+                                    for ln in out.splitlines() if ln.startswith(STATS_PREFIX))}
+    assert set(stats) == {*LOOP, "container"}, sorted(stats)
+    assert stats["container"]["hosts"] and set(stats["container"]["hosts"]) == set(LOOP)
+    assert all(stats[n]["next_sample"] == 500 and stats[n]["failure"] is None
+               for n in LOOP if n != "plant_sim"), stats
+    assert stats["plant_sim"]["samples"] == 500 and stats["plant_sim"]["safe_stop"]
+
+
+@pytest.mark.parametrize("args, what", [
+    (["controller", "no_such_node"], "no_such_node"),
+    (["controller", "--ros-args", "-p", "controller:no_such_knob:=1"], "no_such_knob"),
+])
+def test_installed_container_refuses_bad_input_in_one_line(args, what, domain, tmp_path):
+    """an unknown node, or a parameter its node does not know: one line, exit 2."""
+    exe = os.path.join(prefix(), "lib", "neuro_mrac", "container")
+    proc = subprocess.run([exe, *args], cwd=tmp_path, env=installed_env(domain),
+                          capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and what in lines[0] and "container" in lines[0], proc.stderr
