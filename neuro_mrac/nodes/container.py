@@ -46,6 +46,10 @@ NAME = registry.CONTAINER
 # What a container may host: the nodes the orchestrator starts.
 HOSTABLE = tuple(n.name for n in registry.NODES if n.role in ("loop", "hardware", "recorder"))
 _RANK = {"always": 0, "unpipelined": 1, "never": 2}
+# The recorder drains and flushes only when the next periodic call of another node (the
+# realtime plant's sampling tick) is further away than this: its batch (~40 messages,
+# a chunk flushed) then does not delay a sample.
+RECORDER_DEFER_S = 0.0006
 _ROWS = {n.name: n for n in registry.NODES}
 USAGE = (f"usage: {NAME} [NODE ...] --ros-args ...  (NODE: {', '.join(HOSTABLE)}; "
          f"default: {', '.join(registry.LOOP_NODES)})")
@@ -138,6 +142,9 @@ class Container:
         try:
             targets = [node.spin_target() for node in self.nodes.values()]
             loop_targets = [t for t in targets if t.name != registry.RECORDER]
+            for t in targets:
+                if t.name == registry.RECORDER:   # no sample waits for it: the slack
+                    t.defer_s = RECORDER_DEFER_S
             try:
                 WaitSetSpinner(targets, executor, measure_cpu=True).spin(
                     until=lambda: self._stop or not all(t.running() for t in loop_targets))

@@ -97,6 +97,10 @@ class SpinTarget:
     on_wake: Callable[[Sequence[int]], None]
     wake_period: Callable[[], float] = _never
     max_wait_s: float = MAX_WAIT_S
+    # > 0 (several targets): served only when no other target's periodic call (the
+    # realtime plant's sampling tick) is due within this many seconds, so work that no
+    # sample waits for (the recorder's drain and flush) runs in the slack of a period
+    defer_s: float = 0.0
     cpu_s: float = 0.0
     resume_at: float = 0.0                  # monotonic: no wake-up before this
     handles: dict[int, Any] = field(default_factory=dict)   # pointer -> handle, this round
@@ -179,17 +183,25 @@ class WaitSetSpinner:
             if not live:
                 return
             timeout = schedule.run_due(MAX_WAIT_S)
-            for t in live:
+            due = MAX_WAIT_S    # to the next periodic call of a target that does not defer
+            for t in sorted(live, key=lambda t: t.defer_s):   # those that defer last
+                if t.defer_s and due < t.defer_s:
+                    continue     # its periodic calls wait for the slack too
                 c0 = clock() if clock else 0.0
-                timeout = min(timeout, t.schedule.run_due(t.max_wait_s))
+                left = t.schedule.run_due(t.max_wait_s)
                 if clock:
                     t.cpu_s += clock() - c0
+                timeout = min(timeout, left)
+                if not t.defer_s:
+                    due = min(due, left)
             ws.clear_entities()
             now = time.monotonic()
             waited = []
             for t in live:
                 if t.resume_at > now:
                     timeout = min(timeout, t.resume_at - now)
+                    continue
+                if due < t.defer_s:     # after that call, in the slack it leaves
                     continue
                 handles = t.handles
                 handles.clear()
