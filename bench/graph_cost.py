@@ -85,7 +85,7 @@ def cost(summary: dict) -> dict[str, Any]:
     return {"samples": n, "samples_per_s": float(summary.get("samples_per_s") or 0.0),
             "cpu_ms": 1e3 * sum(cpu.values()) / n,
             "per_process": {k: 1e3 * v / n for k, v in sorted(cpu.items())},
-            "per_node": by_node, "ok": summary.get("ok"),
+            "per_node": by_node, "ok": summary.get("ok"), "reasons": summary.get("reasons"),
             "dropped": summary.get("dropped_messages"), "lost": summary.get("data_lost")}
 
 
@@ -93,6 +93,8 @@ def line(name: str, c: dict[str, Any]) -> str:
     parts = ", ".join(f"{k} {v:.3f}" for k, v in c["per_process"].items())
     out = (f"  {name:9s} {c['cpu_ms']:6.3f} ms/sample  {c['samples_per_s']:7.0f} samples/s  "
            f"ok={c['ok']}  [{parts}]")
+    if not c["ok"]:
+        out += f"\n            not ok: {'; '.join(c['reasons'] or [])}"
     if c["per_node"]:
         out += "\n" + " " * 12 + "composed, per node: " + ", ".join(
             f"{k} {v:.3f}" for k, v in sorted(c["per_node"].items()))

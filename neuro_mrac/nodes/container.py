@@ -153,7 +153,8 @@ class Container:
                 for node in self.loop_nodes:
                     node.spin_ended()
             self.failure = next((n.failure for n in self.nodes.values() if n.failure), None)
-            self.request_stop()   # a node that failed ends the process, as its own would
+            if not self._stop:   # a node that failed ends the process, as its own would
+                self.request_stop()   # (once: a second stop tells the recorder to close now)
             self._flush_all()
             recorder = self.nodes.get(registry.RECORDER)
             if recorder is not None:   # last: it records what the others sent as they stopped
