@@ -31,21 +31,15 @@ from mcap.writer import CompressionType, Writer
 from neuro_mrac import __version__, topics
 from neuro_mrac.errors import UsageError
 
-# libyaml's emitter where PyYAML has it: the same text as yaml.safe_dump, ~5x less CPU
-# (metadata.yaml is rewritten every second while recording: 6.4 ms of CPU each time in
-# pure Python here, 1.25 ms with libyaml).
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-
-
-def _dump(data: Any) -> str:
-    return yaml.dump(data, Dumper=_DUMPER, sort_keys=False, default_flow_style=False)
-
 ROSBAG2_VERSION = 9
 __all__ = ["BagWriter", "PROVENANCE_RECORD", "RMW_DURATION_INFINITE_NS", "bag_metadata",
            "dump_qos_profiles", "message_definition", "qos_profile_dict",
            "serialized_metadata", "type_description_hash", "write_metadata_yaml"]
 
 STORAGE_ID = "mcap"
+# libyaml's emitter: safe_dump's text at 1/5 of its CPU (metadata.yaml, every second)
+_DUMP = {"Dumper": getattr(yaml, "CSafeDumper", yaml.SafeDumper), "sort_keys": False,
+         "default_flow_style": False}
 SERIALIZATION = "cdr"
 SCHEMA_ENCODING = "ros2msg"
 DELIMITER = "=" * 80 + "\n"
@@ -241,7 +235,7 @@ def dump_qos_profiles(profiles: Iterable[Mapping[str, Any]]) -> str:
     profiles = [dict(p) for p in profiles]
     if not profiles:
         return ""
-    return _dump(profiles).rstrip("\n")
+    return yaml.dump(profiles, **_DUMP).rstrip("\n")
 
 
 def bag_metadata(
@@ -295,7 +289,7 @@ def bag_metadata(
 
 def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:
     """Write ``metadata.yaml`` atomically (a reader never sees half a file)."""
-    text = _dump({"rosbag2_bagfile_information": dict(info)})
+    text = yaml.dump({"rosbag2_bagfile_information": dict(info)}, **_DUMP)
     tmp = bag_dir / "metadata.yaml.tmp"
     tmp.write_text(text)
     os.replace(tmp, bag_dir / "metadata.yaml")
@@ -303,7 +297,7 @@ def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:
 
 def serialized_metadata(info: Mapping[str, Any]) -> str:
     """The YAML text rosbag2 stores in the MCAP ``rosbag2`` metadata record."""
-    return _dump(dict(info))
+    return yaml.dump(dict(info), **_DUMP)
 
 
 class BagWriter:
