@@ -107,20 +107,26 @@ def spread(values: list[float]) -> str:
 
 
 def realtime(b: Build, config: Path, extra: list[str]) -> list[dict[str, Any]]:
-    """Realtime runs at each Ts of REALTIME_SET, recorder on, the calibration consulted."""
+    """Realtime runs at each Ts of REALTIME_SET, recorder on, the calibration consulted.
+
+    A sample time the calibration refuses is reported as refused (its line), then run
+    with ``--force`` for its misses.
+    """
     out = []
     for (ts, samples), domain in zip(REALTIME_SET, BENCH_DOMAINS, strict=False):
-        rc, s, err = run_graph(b, config, domain, [
-            "--mode", "realtime", "-p", f"sample_time:={ts}", "--duration",
-            repr(samples * ts), *extra])
+        args = ["--mode", "realtime", "-p", f"sample_time:={ts}", "--duration",
+                repr(samples * ts), *extra]
+        rc, s, err = run_graph(b, config, domain, args)
+        refused = None
         if rc == 2:
-            out.append({"ts_ms": ts * 1e3, "refused": err.strip().splitlines()[-1:]})
-            print(f"  realtime Ts={ts * 1e3:g} ms {' '.join(extra)}: refused: "
-                  f"{out[-1]['refused']}")
-            continue
+            refused = err.strip().splitlines()[-1:]
+            print(f"  realtime Ts={ts * 1e3:g} ms {' '.join(extra)}: the calibration "
+                  f"refuses it: {refused}; with --force:")
+            rc, s, err = run_graph(b, config, domain, [*args, "--force"])
         n = max(1, int(s.get("samples") or 0))
         j = s.get("jitter") or {}
-        res = {"ts_ms": ts * 1e3, "samples": n, "misses": s.get("deadline_misses"),
+        res = {"ts_ms": ts * 1e3, "refused": refused, "samples": n,
+               "misses": s.get("deadline_misses"),
                "miss_pct": 100.0 * (s.get("deadline_misses") or 0) / n, "jitter": j,
                "resyncs": {k: v["count"] for k, v in (s.get("resyncs") or {}).items()},
                "lost": s.get("data_lost"), "ok": s.get("ok"), "exit": rc,
