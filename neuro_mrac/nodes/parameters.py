@@ -12,13 +12,15 @@ import math
 from typing import Any
 
 import numpy as np
+import yaml
 
 from neuro_mrac.core.config import did_you_mean, resolve
 from neuro_mrac.core.schema import SCHEMA, SHARED
 from neuro_mrac.errors import UsageError
 
 __all__ = ["PLUMBING_PARAMS", "SIZE_PARAMS", "declare_parameters", "descriptor",
-           "given_value", "node_sizes", "per_input"]
+           "given_value", "known_parameters", "node_sizes", "per_input",
+           "refuse_unknown_arguments"]
 
 # Parameters of the node plumbing itself (not of the experiment), on every node.
 PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
@@ -84,6 +86,91 @@ def per_input(value: float | list[float], r: int, siso: bool) -> float | np.ndar
     return np.full(r, out[0]) if out.size == 1 else out
 
 
+def known_parameters(name: str) -> frozenset[str]:
+    """Every parameter name node ``name`` accepts (its SCHEMA section, plumbing, shared)."""
+    # `/**` hands every shared key to every node; a node ignores those it does not use.
+    return frozenset(SCHEMA.get(name, {})) | frozenset(PLUMBING_PARAMS) | RCLPY_PARAMS | \
+        frozenset(SHARED)
+
+
+def _unknown_error(name: str, unknown: list[str]) -> UsageError:
+    return UsageError(f"{name}: unknown parameter {unknown[0]!r}"
+                      f"{did_you_mean(unknown[0], SCHEMA.get(name, {}))}")
+
+
+def _ros_arguments(args: list[str]) -> list[str]:
+    """The tokens of every ``--ros-args`` block (each up to ``--`` or the end)."""
+    out, inside = [], False
+    for token in args:
+        if token == "--ros-args":
+            inside = True
+        elif token == "--":
+            inside = False
+        elif inside:
+            out.append(token)
+    return out
+
+
+def _file_sections(path: str, sections: set[str]) -> set[str] | None:
+    """Parameter names in the ``sections`` of a params file; None if it cannot be read."""
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return None    # rcl reports it, in its own words
+    if not isinstance(doc, dict):
+        return None
+    names: set[str] = set()
+    for key, body in doc.items():
+        params = body.get("ros__parameters") if isinstance(body, dict) else None
+        if key in sections and isinstance(params, dict):
+            names |= set(params)
+    return names
+
+
+def refuse_unknown_arguments(name: str, args: list[str]) -> None:
+    """Refuse, before the node joins the ROS graph, a parameter node ``name`` does not know.
+
+    Reads what is certain to reach the node from its command line: ``-p``/``--param``,
+    and the ``/**`` and own sections of ``--params-file`` files (a remapped name or
+    namespace names its section by the remapped name). What this cannot tell (wildcard
+    sections, files it cannot read) is left to :func:`declare_parameters`, which checks
+    the overrides rcl resolved once the node exists. Refusing here means no DDS
+    participant is created just to be torn down again: its peers, starting at the same
+    moment, would discover it and then see its endpoints go, which is where Fast DDS
+    deadlocks (eProsima/Fast-DDS#6502).
+
+    Raises
+    ------
+    UsageError
+        A parameter the node does not know (one line, with the nearest known name).
+    """
+    if name not in SCHEMA:
+        return    # a node of its own parameters (the recorder): declare_parameters is not used
+    tokens = _ros_arguments(args)
+    given: set[str] = set()
+    files: list[str] = []
+    node, namespace = name, ""
+    for flag, value in zip(tokens, tokens[1:], strict=False):
+        if flag in ("-p", "--param") and ":=" in value:
+            given.add(value.split(":=", 1)[0])
+        elif flag == "--params-file":
+            files.append(value)
+        elif flag in ("-r", "--remap") and ":=" in value:
+            src, dst = value.split(":=", 1)
+            if src == "__node" or src.endswith(":__node"):
+                node = dst
+            elif src == "__ns" or src.endswith(":__ns"):
+                namespace = dst.rstrip("/")
+    fqn = f"{namespace}/{node}" if namespace.startswith("/") else f"/{node}"
+    sections = {"/**", fqn, "/**/" + node} | ({node} if not namespace else set())
+    for path in files:
+        given |= _file_sections(path, sections) or set()
+    unknown = sorted(given - known_parameters(name))
+    if unknown:
+        raise _unknown_error(name, unknown)
+
+
 def declare_parameters(node: Any, name: str) -> dict[str, Any]:
     """Declare node ``name``'s parameters on the rclpy ``node``; return them resolved.
 
@@ -104,13 +191,9 @@ def declare_parameters(node: Any, name: str) -> dict[str, Any]:
     for pname, (default, doc) in PLUMBING_PARAMS.items():
         node.declare_parameter(pname, default,
                                ParameterDescriptor(description=doc, dynamic_typing=True))
-    known = set(declared) | set(PLUMBING_PARAMS) | RCLPY_PARAMS
-    # `/**` hands every shared key to every node; a node ignores those it does not use.
-    known |= set(SHARED)
-    unknown = sorted(set(node._parameter_overrides) - known)
+    unknown = sorted(set(node._parameter_overrides) - known_parameters(name))
     if unknown:
-        raise UsageError(f"{name}: unknown parameter {unknown[0]!r}"
-                         f"{did_you_mean(unknown[0], declared)}")
+        raise _unknown_error(name, unknown)
     values = {}
     for pname in declared:
         value = node.get_parameter(pname).value

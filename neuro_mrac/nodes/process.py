@@ -14,6 +14,10 @@ built) is kept and handed to it once built (:class:`StopSignals`), so a node
 stopped during its start-up exits 0 without a traceback, even when its parent
 ignored SIGINT. Only the imports of the node's own module come before that.
 
+A parameter the node does not know is refused before its DDS participant is
+created (``nodes.parameters.refuse_unknown_arguments``), so a refused node never
+joins the graph: peers starting beside it would discover it and then see it go.
+
 Exit codes: 0 (the run ended, or the node was stopped), 1 (the node failed, or
 crashed: its counters are still printed), 2 (bad parameters: one line on stderr).
 """
@@ -30,6 +34,7 @@ from typing import Any, Protocol
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.middleware import use_middleware_profile
+from neuro_mrac.nodes.parameters import refuse_unknown_arguments
 
 __all__ = ["STATS_PREFIX", "NodeProcess", "StopSignals", "destroyed_on_error", "print_stats",
            "run_node"]
@@ -123,6 +128,12 @@ def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    try:
+        # a misspelt parameter is refused before the node's DDS participant exists
+        refuse_unknown_arguments(name, sys.argv if args is None else args)
+    except UsageError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        return 2
     try:
         if middleware_profile:
             use_middleware_profile()
