@@ -336,7 +336,7 @@ def build() -> Recorder:
 
 def run(args: list[str] | None = None) -> int:
     """Init rclpy, record until SIGINT/SIGTERM, close the bag; return the exit code."""
-    return run_node(build, NODE_NAME, args, middleware_profile=False)
+    return run_node(build, NODE_NAME, args)
 
 
 def main(args: list[str] | None = None) -> None:

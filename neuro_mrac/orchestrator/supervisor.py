@@ -17,6 +17,7 @@ from typing import Any
 
 from neuro_mrac import topics
 from neuro_mrac.nodes.discovery import discovered_subscribers
+from neuro_mrac.nodes.middleware import use_middleware_profile
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.orchestrator.capture import CAPTURE_TOPICS, LiveCapture
 
@@ -44,6 +45,7 @@ class Supervisor:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray, String
 
+        use_middleware_profile()   # the nodes' Fast DDS settings (nodes.middleware)
         self._ctx = rclpy.context.Context()
         rclpy.init(args=[], context=self._ctx, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO)

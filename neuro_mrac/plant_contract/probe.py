@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from neuro_mrac import registry, topics
+from neuro_mrac.nodes.middleware import use_middleware_profile
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.plant_contract.spec import Signal
 from neuro_mrac.wire import Codec, WireError, parse, topic_codec
@@ -65,6 +66,7 @@ class Probe:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray, String
 
+        use_middleware_profile()   # the nodes' Fast DDS settings (nodes.middleware)
         self._ctx = rclpy.context.Context()
         rclpy.init(args=[], context=self._ctx, domain_id=self.domain,
                    signal_handler_options=SignalHandlerOptions.NO)
