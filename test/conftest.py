@@ -245,6 +245,9 @@ class Orchestrator:
 _TEARDOWN_SIGNS = ("did not shut down within", "leaving without interpreter teardown",
                    "Timeout (0:")
 _teardown_notes: list[str] = []
+# Nodes the orchestrator started again after they died or hung in their start-up (a
+# middleware failure it works around, orchestrator.run.START_RESTARTS): listed the same way.
+_restart_notes: list[str] = []
 
 
 def _note_teardown(stderr: str, stdout: str) -> None:
@@ -254,18 +257,24 @@ def _note_teardown(stderr: str, stdout: str) -> None:
             _teardown_notes.append(f"{test}: orchestrator stderr has {sign!r}")
     if "{" in stdout:
         with contextlib.suppress(ValueError):
-            ended = json.loads(stdout[stdout.index("{"):]).get("stopped_with") or {}
+            summary = json.loads(stdout[stdout.index("{"):])
+            ended = summary.get("stopped_with") or {}
             hard = {n: how for n, how in ended.items() if how in ("SIGTERM", "SIGKILL")}
             if hard:
                 _teardown_notes.append(f"{test}: nodes stopped only by {hard}")
+            for r in summary.get("restarts") or []:
+                _restart_notes.append(f"{test}: {r['node']} restarted ({r['reason']})")
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    """List the session's teardown-guard firings and hard node stops (none: one line)."""
+    """List the session's teardown-guard firings, hard node stops and start-up restarts."""
     terminalreporter.section("teardown")
     terminalreporter.write_line(f"teardown guards fired or nodes needed SIGTERM/SIGKILL: "
                                 f"{len(_teardown_notes)}")
     for note in _teardown_notes:
+        terminalreporter.write_line("  " + note)
+    terminalreporter.write_line(f"nodes restarted in their start-up: {len(_restart_notes)}")
+    for note in _restart_notes:
         terminalreporter.write_line("  " + note)
 
 

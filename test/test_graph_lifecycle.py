@@ -11,6 +11,7 @@ import pytest
 from conftest import (
     ROOT,
     Orchestrator,
+    PlantWatch,
     find_config,
     node_pid,
     pids_on_domain,
@@ -19,7 +20,7 @@ from conftest import (
 )
 
 from neuro_mrac.orchestrator.children import DEATH_STOP_S
-from neuro_mrac.orchestrator.run import READY_TIMEOUT_CAP
+from neuro_mrac.orchestrator.run import READY_TIMEOUT_CAP, START_HANG_S
 
 pytestmark = pytest.mark.ros
 
@@ -89,15 +90,19 @@ def test_killed_node_ends_the_run_and_is_named(domain, tmp_path):
     them: one supervision poll (0.05 s) and the orchestrator's own wake-up.
     """
     o = Orchestrator([find_config("example1"), "--duration", 60], domain, tmp_path)
-    o.wait_started()
-    time.sleep(0.5)
-    victim = node_pid(domain, "controller")
-    assert victim is not None
-    others = [p for p in pids_on_domain(domain) if p != victim]
-    os.kill(victim, signal.SIGKILL)
-    t0 = time.monotonic()
-    rc = o.wait(30)
-    elapsed = time.monotonic() - t0
+    watch = PlantWatch(domain)
+    try:
+        o.wait_started()
+        watch.wait_k(50)                       # running, past the start-up
+        victim = node_pid(domain, "controller")
+        assert victim is not None
+        others = [p for p in pids_on_domain(domain) if p not in (victim, watch.proc.pid)]
+        os.kill(victim, signal.SIGKILL)
+        t0 = time.monotonic()
+        rc = o.wait(30)
+        elapsed = time.monotonic() - t0
+    finally:
+        watch.close()
     assert rc == 1, o.stderr
     assert "node controller" in o.stderr and "exited with code -9" in o.stderr
     detected = o.line_time("stopping the graph: node controller")
@@ -171,12 +176,16 @@ def test_stalled_lockstep_names_the_missing_input(domain, tmp_path):
     cfg.write_text(text.replace("    plant: sim", "    plant: sim\n    stall_timeout: 2.5"))
     o = Orchestrator([cfg, "--duration", 60, "--no-bag", "-p", "stall_timeout:=1.0"],
                      domain, tmp_path)
-    o.wait_started()
-    time.sleep(0.5)
-    frozen = node_pid(domain, "sensitivity")
-    os.kill(frozen, signal.SIGSTOP)
-    t0 = time.monotonic()
-    rc = o.wait(60)
+    watch = PlantWatch(domain)
+    try:
+        o.wait_started()
+        watch.wait_k(50)                       # running, past the start-up
+        frozen = node_pid(domain, "sensitivity")
+        os.kill(frozen, signal.SIGSTOP)
+        t0 = time.monotonic()
+        rc = o.wait(60)
+    finally:
+        watch.close()
     assert rc == 1, o.stderr
     assert time.monotonic() - t0 < 10
     err = o.stderr
@@ -184,3 +193,41 @@ def test_stalled_lockstep_names_the_missing_input(domain, tmp_path):
     assert "controller: " in err and "stalled: sample" in err and "sensitivity[" in err, err
     assert not alive(frozen)   # a stopped process ignores SIGINT/SIGTERM: it was killed
     assert o.summary()["stopped_with"]["sensitivity"] == "SIGKILL"
+
+
+def _first_sight(domain, module, timeout=60.0):
+    """The pid of ``neuro_mrac.nodes.<module>`` on ``domain`` as soon as it runs Python."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid = node_pid(domain, module)
+        if pid is not None:
+            return pid
+        time.sleep(0.005)
+    raise AssertionError(f"no {module} process on domain {domain} within {timeout:g} s")
+
+
+@pytest.mark.parametrize("fault", ["SIGKILL", "SIGSTOP"], ids=["died", "hung"])
+def test_a_node_that_fails_in_its_start_up_is_restarted_once_and_named(domain, tmp_path,
+                                                                       fault):
+    """A node that dies (SIGKILL) or hangs (SIGSTOP: its main thread makes no progress, as
+    in the Fast DDS deadlock) before its first graph/ready report is started again, once;
+    the run is ok and says so on stderr and in the summary's restarts.
+
+    The signal lands as the node's interpreter starts, long before its first report
+    (imports and the participant take 0.4 s and more).
+    """
+    o = Orchestrator([find_config("example1"), "--duration", 0.3, "--no-bag"], domain, tmp_path)
+    victim = _first_sight(domain, "controller")
+    os.kill(victim, getattr(signal, fault))
+    assert o.wait(120) == 0, o.stderr
+    s = o.summary()
+    assert s["ok"], s["reasons"]
+    (r,) = s["restarts"]
+    assert r["node"] == "controller" and r["pid"] == victim, r
+    if fault == "SIGKILL":
+        assert r["reason"] == "it exited with code -9 before its first report", r
+    else:
+        assert r["reason"].startswith("its main thread made no progress for "), r
+        assert r["after_s"] >= START_HANG_S, r
+    assert s["pids"]["controller"] != victim and not alive(victim)
+    assert "neuro-mrac run: restarting controller: " in o.stderr

@@ -24,8 +24,8 @@ from neuro_mrac.nodes.process import STATS_PREFIX
 from neuro_mrac.orchestrator.shm import clean_shm, shm_files_of
 
 __all__ = ["Child", "DEATH_STOP_S", "FAILURE_STOP_ORDER", "NORMAL_STOP_S", "STOP_ORDER",
-           "child_setup", "cpu_seconds", "niceness_of", "rt_permitted", "stop_children",
-           "stop_in_order"]
+           "StallWatch", "child_setup", "cpu_seconds", "main_thread_run", "niceness_of",
+           "rt_permitted", "stop_children", "stop_in_order"]
 
 DEATH_STOP_S = (1.0, 0.5)       # SIGINT, SIGTERM grace after a failure (the run ends < 2 s)
 NORMAL_STOP_S = (4.0, 1.0)      # the recorder drains up to 2 s on SIGINT
@@ -163,6 +163,39 @@ def cpu_seconds(pid: int) -> float | None:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return None
+
+
+def main_thread_run(pid: int) -> tuple[int, int] | None:
+    """(ns on a CPU, ns waiting for one) of a process's main thread, or None if unknown.
+
+    Both stand still only while the thread is not runnable at all: blocked (a lock, a
+    wait) or stopped. A thread starved of CPU on a busy host still waits in the run
+    queue, and that time counts.
+    """
+    try:
+        with open(f"/proc/{pid}/task/{pid}/schedstat") as f:
+            on_cpu, waiting = f.read().split()[:2]
+        return int(on_cpu), int(waiting)
+    except (OSError, ValueError):
+        return None
+
+
+class StallWatch:
+    """How long each process's main thread has been neither running nor runnable."""
+
+    def __init__(self) -> None:
+        self._seen: dict[int, tuple[tuple[int, int], float]] = {}
+
+    def blocked_s(self, pid: int, now: float) -> float:
+        """Seconds since ``pid``'s main thread last ran or waited to run (0: unknown)."""
+        run = main_thread_run(pid)
+        if run is None:
+            return 0.0
+        last = self._seen.get(pid)
+        if last is None or last[0] != run:
+            self._seen[pid] = (run, now)
+            return 0.0
+        return now - last[1]
 
 
 def stop_children(children: list[Child], grace: tuple[float, float]) -> dict[str, str]:

@@ -5,7 +5,11 @@ Every node runs as its own process, started with exactly the command
 every link matched from both ends (``handshake``), sends ``graph/start``, follows
 ``graph/status`` with a progress bar, and stops everything at the end (SIGINT, then
 SIGTERM, then SIGKILL, each with a timeout). A node that dies ends the run (exit 1)
-with its name and last stderr lines; Ctrl-C stops everything (exit 130).
+with its name and last stderr lines; Ctrl-C stops everything (exit 130). The one
+exception is a node that dies, or hangs, before its first report on ``graph/ready``:
+that is a middleware start-up failure, and the node is started again, once (at most
+START_RESTARTS in a run), said on stderr at once and listed in the summary's
+``restarts``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from neuro_mrac.orchestrator.children import (
     NORMAL_STOP_S,
     STOP_ORDER,
     Child,
+    StallWatch,
     child_setup,
     cpu_seconds,
     stop_in_order,
@@ -47,6 +52,15 @@ __all__ = ["GraphRun", "InterruptedRunError", "RunFailedError"]
 
 # The handshake ends after ready_timeout without progress, or this many times it in all.
 READY_TIMEOUT_CAP = 3.0
+# A node whose main thread neither ran nor waited to run for this long before its first
+# report is hung in its start-up. Seen here: the Fast DDS 3.2 deadlock of
+# eProsima/Fast-DDS#6502 (a receive thread removing a peer's writer waits, in
+# ResourceEvent::unregister_timer, for the event thread, which waits for the PDP mutex
+# the receive thread holds; the main thread then blocks creating its next endpoint).
+# A healthy start-up never blocks that long: its slowest wait, a shared-memory port lock
+# left by a killed process, gives up after 2 s (eProsima/Fast-DDS#6117).
+START_HANG_S = 8.0
+START_RESTARTS = 2          # restarts of nodes in their start-up, per run (one per node)
 
 
 class RunFailedError(Exception):
@@ -71,6 +85,8 @@ class GraphRun:
     shm: dict[str, set[str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.restarts: list[dict[str, Any]] = []
+        self._stalls = StallWatch()
         self.capture = (LiveCapture(self.plan.samples, self.plan.sizes)
                         if self.plan.live_capture else None)
         self.supervisor = Supervisor(self.capture)
@@ -138,7 +154,7 @@ class GraphRun:
             summary = self.report(RunRecord(
                 plan, self.domain, self.children, self.supervisor.status, self.failure,
                 str(interrupted) if interrupted is not None else None, how, stop_s,
-                time.monotonic() - t_begin, logs, self.cpu, self.capture))
+                time.monotonic() - t_begin, logs, self.cpu, self.capture, self.restarts))
         finally:
             for sig, handler in old_handlers.items():
                 signal.signal(sig, handler)
@@ -158,17 +174,69 @@ class GraphRun:
     # ------------------------------------------------------------ start
     def start(self, prefix: Path, env: dict[str, str], logs: Path) -> None:
         """Start every process of the graph, each in its own session."""
+        self._env, self._logs = env, logs
         for name, hosts in self.plan.processes:
-            cmd = self.plan.node_command(prefix, name)
-            out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
-            out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
-            # cwd: the run's log directory, never the caller's (a source tree there must
-            # not stand in for the installed package; the launchers' -P ensures it too)
-            proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
-                                    env=env, cwd=logs, start_new_session=True,
-                                    preexec_fn=child_setup(*self.plan.scheduling(name)))
-            self.children.append(Child(name, cmd, proc, out_path, err_path, (out_f, err_f),
-                                       nodes=hosts if hosts != (name,) else ()))
+            self.children.append(self._spawn(name, self.plan.node_command(prefix, name),
+                                             hosts))
+
+    def _spawn(self, name: str, cmd: list[str], hosts: tuple[str, ...]) -> Child:
+        logs = self._logs
+        out_path, err_path = logs / f"{name}.out", logs / f"{name}.err"
+        out_f, err_f = open(out_path, "wb"), open(err_path, "wb")  # noqa: SIM115
+        # cwd: the run's log directory, never the caller's (a source tree there must
+        # not stand in for the installed package; the launchers' -P ensures it too)
+        proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, stdin=subprocess.DEVNULL,
+                                env=self._env, cwd=logs, start_new_session=True,
+                                preexec_fn=child_setup(*self.plan.scheduling(name)))
+        return Child(name, cmd, proc, out_path, err_path, (out_f, err_f),
+                     nodes=hosts if hosts != (name,) else ())
+
+    def check_start_up(self, elapsed: float) -> None:
+        """Restart (bounded) a node that died or hung before its first report, then check.
+
+        Before that report the node has sent nothing the run depends on, so a second
+        start changes nothing but the time the handshake takes.
+        """
+        now = time.monotonic()
+        for i, c in enumerate(self.children):
+            if any(n in self.supervisor.reports for n in c.hosts):
+                continue
+            rc = c.proc.poll()
+            blocked = self._stalls.blocked_s(c.pid, now) if rc is None else 0.0
+            if rc is not None:
+                why = f"it exited with code {rc} before its first report"
+            elif blocked >= START_HANG_S:
+                why = (f"its main thread made no progress for {blocked:.1f} s in its "
+                       "start-up")
+            else:
+                continue
+            if len(self.restarts) >= START_RESTARTS or \
+                    any(r["node"] == c.name for r in self.restarts):
+                if rc is None:
+                    raise RunFailedError(f"node {c.name} (pid {c.pid}): {why}, and it was "
+                                         "restarted before (or the run's restarts are used)")
+                break   # check_children names it
+            self.children[i] = self._restart(c, why, elapsed)
+        self.check_children()
+
+    def _restart(self, c: Child, why: str, elapsed: float) -> Child:
+        """Kill ``c`` (its segments removed), keep its logs, start it again."""
+        shm = shm_files_of(c.pid)
+        c.signal(signal.SIGKILL)
+        rc = c.proc.wait(timeout=10)
+        clean_shm(shm)
+        tail = c.stderr_tail(1)
+        for f in c.files:
+            f.close()
+        attempt = sum(r["node"] == c.name for r in self.restarts) + 1
+        for path in (c.out_path, c.err_path):
+            path.rename(path.with_name(f"{c.name}.{attempt}{path.suffix}"))
+        self.restarts.append({"node": c.name, "reason": why, "pid": c.pid, "returncode": rc,
+                              "after_s": round(elapsed, 2), "stderr": tail[0] if tail else None})
+        print(f"neuro-mrac run: restarting {c.name}: {why} (a middleware start-up failure; "
+              f"restart {len(self.restarts)} of at most {START_RESTARTS})",
+              file=sys.stderr, flush=True)
+        return self._spawn(c.name, c.cmd, c.hosts)
 
     def check_children(self) -> None:
         """Raise if a process ended before the run did."""
@@ -193,7 +261,7 @@ class GraphRun:
         start = last_change = time.monotonic()
         before: list[str] | None = None
         while True:
-            self.check_children()
+            self.check_start_up(time.monotonic() - start)
             missing = unready(self.plan, self.supervisor)
             if not missing:
                 # each participant's own segment is mapped by now: remembered so it can

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,7 @@ class RunRecord:
     logs: Path
     cpu: dict[str, float | None] | None  # CPU seconds each process used in the run
     capture: LiveCapture | None
+    restarts: list[dict[str, Any]] = field(default_factory=list)   # in their start-up
 
 
 def summarize(rec: RunRecord) -> dict[str, Any]:
@@ -84,6 +85,7 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
         "stop_s": rec.stop_s,
         "pids": {n: c.pid for c in rec.children for n in c.hosts},
         "processes": {c.name: list(c.hosts) for c in rec.children},
+        "restarts": rec.restarts,
         "cpu_s": rec.cpu,
         # composed: the CPU of each hosted node's own work on the container's thread
         "cpu_s_by_node": container.get("cpu_s"),
@@ -266,6 +268,9 @@ def format_run_summary(summary: dict[str, Any]) -> str:
     gaps = summary.get("gaps") or {}
     if gaps:
         head["samples_missing"] = ", ".join(f"{t} {g['missing']}" for t, g in gaps.items())
+    if summary.get("restarts"):
+        head["restarted"] = "; ".join(f"{r['node']} after {r['after_s']} s ({r['reason']})"
+                                      for r in summary["restarts"])
     if summary.get("resyncs"):
         head["resyncs"] = ", ".join(f"{n} {r['count']} ({r['skipped']} samples skipped)"
                                     for n, r in summary["resyncs"].items())
