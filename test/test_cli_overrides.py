@@ -64,6 +64,7 @@ def test_a_bad_override_is_one_line(param, match):
             ["sim", str(EXAMPLE1), "-p", param])))
 
 
+@pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
 def test_sim_and_sweep_run_the_overridden_experiment(tmp_path):
     """sim --json and one sweep row equal the loop of the overridden config."""
     over = {"duration": 0.6, "sample_time": 0.002, "rate_a0": 0.2}

@@ -7,6 +7,8 @@ import pytest
 
 from neuro_mrac.cli import build_parser
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE1 = ROOT / "config" / "paper" / "example1.yaml"
 

@@ -8,6 +8,8 @@ from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.sensitivity import Sensitivity, controller_error_gradient
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 # eq 11's Jacobian alone: the sensitivity block without its sanity gate.
 UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
 

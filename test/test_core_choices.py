@@ -13,6 +13,8 @@ from neuro_mrac.core.identifier import PROBE_SAMPLES, Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.sensitivity import Sensitivity
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 CONFIGS = Path(__file__).resolve().parent.parent / "config"
 
 # eq 11's Jacobian alone: the sensitivity block without its sanity gate.

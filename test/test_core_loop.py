@@ -1,9 +1,12 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
+
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper" / "example1.yaml"
 

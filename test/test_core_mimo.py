@@ -26,6 +26,8 @@ from neuro_mrac.core.vector_plants import (
 )
 from neuro_mrac.sweep import sweep, tracks
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 
 # Two first-order channels, Ts = 0.05 s: steps of both outputs, each through its own

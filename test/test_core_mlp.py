@@ -3,6 +3,8 @@ import pytest
 
 from neuro_mrac.core.mlp import MLP
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 
 @pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
 def net(request):

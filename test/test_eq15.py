@@ -11,6 +11,8 @@ from neuro_mrac.core.config import load_config
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.loop import run_loop
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 
 @pytest.mark.parametrize("e_next, margin", [(0.7, 0.51), (1.2, -0.44)])
 def test_eq15_margin_matches_a_hand_computation(e_next, margin):

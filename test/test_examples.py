@@ -21,6 +21,8 @@ from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.sweep import tracks
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "config"
 

@@ -59,10 +59,20 @@ SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third")
 
 
-@pytest.mark.parametrize("processes", ["separate", "composed"])
-@pytest.mark.parametrize("pipelined", [False, True], ids=["lockstep", "pipelined"])
-@pytest.mark.parametrize("stem, duration", [("example1", 2.4), ("example5", 2.9),
-                                            ("example4", 4.5)])
+# The CI's numpy pass runs one of them again (test_numpy_pass.py): Example 5, one process
+# per node, whose nodes run the Gauss-Newton step and the increment identifier on the
+# numpy reference, as sim does.
+EQUIVALENCE_RUNS = [
+    pytest.param(stem, duration, pipelined, processes,
+                 id=f"{stem}-{duration}-{mode}-{processes}",
+                 marks=[pytest.mark.kernel] if (stem, pipelined, processes) ==
+                 ("example5", False, "separate") else [])
+    for processes in ("separate", "composed")
+    for pipelined, mode in ((False, "lockstep"), (True, "pipelined"))
+    for stem, duration in (("example1", 2.4), ("example5", 2.9), ("example4", 4.5))]
+
+
+@pytest.mark.parametrize("stem, duration, pipelined, processes", EQUIVALENCE_RUNS)
 def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, processes,
                                                       domain, tmp_path):
     """graph == loop, every signal and the summary figures, 2 s into learning; one process

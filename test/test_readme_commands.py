@@ -61,6 +61,8 @@ class Rule:
 RULES: tuple[Rule, ...] = (
     Rule(r"^python3 -m venv \.venv", ci="the set-up: CI's fresh venv is what runs these"),
     Rule(r"/python -m pytest$", ci="the test command: these tests are part of it"),
+    Rule(r"^NEURO_MRAC_KERNEL=numpy .*/python -m pytest -m kernel$",
+         ci="the numpy pass: part of the test command's set, again on the reference"),
     Rule(r"neuro-mrac (run|sim) ", add=f"--duration {SHORT}"),
     # A short realtime run is mostly its start-up, whose first samples can miss: the
     # budget of test_graph_realtime (5 %) instead of the 1 % a full run is held to.
@@ -211,7 +213,7 @@ def test_ci_runs_the_readme_set_up_and_test_commands():
     """the commands not run here are the ones .ci/run runs, verbatim."""
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     skipped = [s for s in STEPS if any(r.ci for r in s.rules)]
-    assert len(skipped) == 2, [s.lines for s in skipped]
+    assert len(skipped) == 3, [s.lines for s in skipped]
     for step in skipped:
         assert step.lines[0] in [ln.strip() for ln in ci], step.lines[0]
 

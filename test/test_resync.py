@@ -10,6 +10,8 @@ from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.nodes.aligner import Aligner, Input, LostError, StaleError
 from neuro_mrac.wire import Codec
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 OUT, R, A, S = (topics.PLANT_OUTPUT, topics.REFERENCE, topics.AUGMENTED_OUTPUT,
                 topics.SENSITIVITY)
 

@@ -20,6 +20,8 @@ from neuro_mrac.core.sensitivity import Sensitivity
 from neuro_mrac.errors import UsageError
 from neuro_mrac.sweep import parse_seeds, sweep, tracks
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 # eq 11's Jacobian alone: the sensitivity block without its sanity gate.
 UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
 

@@ -13,6 +13,8 @@ import pytest
 from neuro_mrac.errors import UsageError
 from neuro_mrac.sweep import sweep, sweep_many
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "config"
 TWO = [CONFIGS / "example1.yaml", CONFIGS / "example2.yaml"]

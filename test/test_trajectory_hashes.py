@@ -8,6 +8,8 @@ import pytest
 from conftest import PYTHON, ROOT
 from trajectory_hashes import FORMAT, signals_hash
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 SCRIPT = ROOT / "test" / "trajectory_hashes.py"
 CONFIGS = ["config/example1.yaml", "config/example5.yaml"]
 
