@@ -26,6 +26,7 @@ was published.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -240,13 +241,29 @@ def publish_main(argv: list[str]) -> int:
     pubs = {n: node.create_publisher(Float64MultiArray, n, qos) for n in names}
     status = node.create_publisher(String, topics.GRAPH_STATUS, qos) if a.status else None
     waiting = list(pubs.values()) + ([status] if status else [])
+    # Matching is not symmetric in time: our writers may count a reader whose own side
+    # has not matched yet, and what they send before that is lost to it. So the readers'
+    # side is confirmed too, from their graph/ready reports (the recorder reports once
+    # every data topic has a publisher, with the counts).
+    confirmed: dict[str, dict] = {}
+
+    def on_ready(msg: Any) -> None:
+        with contextlib.suppress(ValueError, TypeError, AttributeError):
+            rep = json.loads(msg.data)
+            counts = rep.get("publishers") or rep.get("subs") or {}
+            if rep.get("ready") and all(counts.get(n, 0) >= 1 for n in pubs):
+                confirmed[str(rep["node"])] = rep
+
+    node.create_subscription(String, topics.GRAPH_READY, on_ready,
+                                         qos_profile(topics.READY_QOS))
     deadline = time.monotonic() + 30
-    while any(x.get_subscription_count() < a.subscribers for x in waiting):
+    while (any(x.get_subscription_count() < a.subscribers for x in waiting)
+           or len(confirmed) < a.subscribers):
         if time.monotonic() > deadline or stop[0]:
-            print("publish: no subscriber matched", file=sys.stderr)
+            print(f"publish: {len(confirmed)} of {a.subscribers} subscribers confirmed "
+                  "their side of the match", file=sys.stderr)
             return 1
-        time.sleep(0.02)
-    time.sleep(0.5)  # the subscriber's side of the match may lag ours
+        rclpy.spin_once(node, timeout_sec=0.02)
 
     print("PUBLISHING", flush=True)
     g = SyntheticGraph(a.seed)
@@ -396,6 +413,23 @@ def wait_line(proc: subprocess.Popen, text: str, timeout: float = 30.0) -> None:
             if text in line:
                 return
     raise TimeoutError(f"no {text!r} within {timeout} s")
+
+
+def wait_recorded(bag: Path, topic: str, n: int, timeout: float = 30.0) -> int:
+    """Until the recorder's metadata.yaml (rewritten every second) counts ``n`` of ``topic``."""
+    import yaml
+    deadline = time.monotonic() + timeout
+    count = 0
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError, yaml.YAMLError, KeyError, TypeError):
+            info = yaml.safe_load((bag / "metadata.yaml").read_text())
+            count = next((t["message_count"] for t in
+                          info["rosbag2_bagfile_information"]["topics_with_message_count"]
+                          if t["topic_metadata"]["name"] == "/" + topic), 0)
+            if count >= n:
+                return count
+        time.sleep(0.05)
+    raise TimeoutError(f"the recorder had {count} of {n} {topic} messages after {timeout} s")
 
 
 def stop(proc: subprocess.Popen, sig: int = signal.SIGINT,

@@ -87,6 +87,29 @@ class RigSim:
         self.proc.stdin.write(word + "\n")
         self.proc.stdin.flush()
 
+    def apply(self, word: str, timeout: float = 10.0) -> None:
+        """Send a fault (or clear) and wait until rig-sim says it applied it."""
+        said = f"rig-sim: {word}\n"
+        before = self.lines.count(said)
+        self.send(word)
+        deadline = time.monotonic() + timeout
+        while self.lines.count(said) <= before:
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"rig-sim did not apply {word!r} within {timeout:g} s")
+            time.sleep(0.005)
+
+    def wait_state(self, pred: Any, what: str, timeout: float = 10.0) -> dict[str, Any]:
+        """Until a state snapshot (rewritten every 50 ms) satisfies ``pred``; return it."""
+        deadline = time.monotonic() + timeout
+        while True:
+            state = self.state()
+            if pred(state):
+                return state
+            if time.monotonic() > deadline:
+                raise AssertionError(f"waited {timeout:g} s for {what}; last state: "
+                                     f"actuators {state['actuators']}, faults {state['faults']}")
+            time.sleep(0.01)
+
     def state(self) -> dict[str, Any]:
         """The latest snapshot (rewritten every 50 ms)."""
         for _ in range(50):

@@ -19,6 +19,7 @@ from make_sample_bag import (
     start_recorder,
     stats_of,
     stop,
+    wait_recorded,
 )
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -185,8 +186,7 @@ def test_signal_mid_run_closes_the_bag_with_exact_counts(tmp_path: Path, sig: in
     pub = start_publisher(domain, "--samples", "5000", "--rate", "250")
     from make_sample_bag import wait_line
     wait_line(pub, "PUBLISHING")
-    import time
-    time.sleep(1.0)
+    wait_recorded(bag, topics.PLANT_OUTPUT.name, 200)   # of 5000, sent over 20 s
     code, out, err = stop(rec, sig)  # while the publisher is still publishing
     stop(pub, signal.SIGINT)
     assert code == 0, err

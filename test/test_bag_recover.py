@@ -21,6 +21,7 @@ from make_sample_bag import (
     start_publisher,
     start_recorder,
     wait_line,
+    wait_recorded,
     write_synthetic_bag,
 )
 from mcap.reader import make_reader
@@ -63,7 +64,7 @@ def test_sigkill_loses_at_most_100_ms_and_recover_rebuilds_the_bag(tmp_path: Pat
     pub = start_publisher(domain, "--samples", str(RATE * 4), "--rate", str(RATE),
                           "--log", str(log))
     wait_line(pub, "PUBLISHING")
-    time.sleep(1.5)
+    wait_recorded(bag, topics.PLANT_OUTPUT.name, RATE)   # a second's worth of 4, then kill
     # The kill lands between these two times: sigkill() first reads the recorder's
     # segments from its maps (and imports the orchestrator's helpers the first time),
     # which under load took long enough for 89-136 more messages to be recorded.

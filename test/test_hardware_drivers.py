@@ -79,35 +79,36 @@ def _modbus_params(port: int, **extra) -> dict:
     return p
 
 
+def _actuators(rig, want: dict) -> None:
+    """Until the rig's actuators hold ``want`` (what the driver just wrote)."""
+    rig.wait_state(lambda s: s["actuators"] == want, f"actuators {want}")
+
+
 def _drive_the_register_map(d, rig) -> None:
     """Read y, drive each actuator through the map, then the safe state; as the rig saw it."""
     assert d.read()[0] == pytest.approx(2.0, abs=0.05)             # y0 of the rig, gallons
     d.write(np.array([-2.0]))                                       # drain: AC pump coil
-    time.sleep(0.12)
-    assert rig.state()["actuators"] == {"dc_pump": 0.0, "ac_pump": 1.0}
+    _actuators(rig, {"dc_pump": 0.0, "ac_pump": 1.0})
     d.write(np.array([3.0]))                                        # fill: DC pump volts
-    time.sleep(0.12)
-    assert rig.state()["actuators"] == {"dc_pump": 3.0, "ac_pump": 0.0}
+    _actuators(rig, {"dc_pump": 3.0, "ac_pump": 0.0})
     level = d.read()[0]
-    time.sleep(0.3)
-    assert d.read()[0] > level                                      # the pump fills the tank
+    deadline = time.monotonic() + 10
+    while d.read()[0] <= level:                                     # the pump fills the tank
+        assert time.monotonic() < deadline, f"the level stayed at {level} for 10 s"
+        time.sleep(0.05)
     d.write_safe()
-    time.sleep(0.12)
-    s = rig.state()
-    assert s["safe"] and s["actuators"] == s["safe_state"]
+    rig.wait_state(lambda s: s["safe"] and s["actuators"] == s["safe_state"], "the safe state")
 
 
 def _mute_then_drop(d, rig, io_timeout: float) -> None:
     """A mute unit times out after io_timeout; a dropped link fails, then connect() works."""
-    rig.send("mute")
-    time.sleep(0.1)
+    rig.apply("mute")
     t0 = time.monotonic()
     with pytest.raises(DeviceError, match="input register 0 .level."):
         d.read()
     assert io_timeout - 0.01 <= time.monotonic() - t0 < 3 * io_timeout + 0.2
-    rig.send("clear")
-    rig.send("drop")
-    time.sleep(0.2)
+    rig.apply("clear")
+    rig.apply("drop")
     with pytest.raises(DeviceError):
         d.read()
     d.connect()
@@ -122,12 +123,10 @@ def test_modbus_driver_reads_writes_and_raises_on_each_fault(tmp_path):
         d.open(_modbus_params(port))
         _drive_the_register_map(d, rig)
         for fault, says in (("nan", "reads nan"), ("range", "outside [-0.5, 10.5]")):
-            rig.send(fault)
-            time.sleep(0.1)
+            rig.apply(fault)
             with pytest.raises(DeviceError, match=says.replace("[", r"\[")):
                 d.read()
-            rig.send("clear")
-            time.sleep(0.1)
+            rig.apply("clear")
             assert math.isfinite(d.read()[0])
         _mute_then_drop(d, rig, io_timeout=0.1)        # TCP: the server listens on
     finally:
@@ -146,11 +145,10 @@ def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
         d.open(_modbus_params(0, modbus_transport="rtu", serial_device=str(link),
                               io_timeout=1.0))
         _drive_the_register_map(d, rig)
-        rig.send("nan")
-        time.sleep(0.1)
+        rig.apply("nan")
         with pytest.raises(DeviceError, match="reads nan"):
             d.read()
-        rig.send("clear")
+        rig.apply("clear")
         _mute_then_drop(d, rig, io_timeout=1.0)        # RTU: a new pty, same name
     finally:
         d.close()
@@ -166,27 +164,21 @@ def test_serial_driver_over_a_pty_counts_timeouts_and_malformed_lines(tmp_path):
         d.open(p)
         assert d.read()[0] == pytest.approx(2.0, abs=0.05)
         d.write(np.array([4.5]))
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"u": 4.5}
+        _actuators(rig, {"u": 4.5})
         d.write_safe()
-        time.sleep(0.12)
-        assert rig.state()["safe"]
-        rig.send("garbage")
-        time.sleep(0.1)
+        rig.wait_state(lambda s: s["safe"], "the safe state")
+        rig.apply("garbage")
         with pytest.raises(DeviceError, match="malformed answer"):
             d.read()
-        rig.send("clear")
-        rig.send("nan")
-        time.sleep(0.1)
+        rig.apply("clear")
+        rig.apply("nan")
         with pytest.raises(DeviceError, match="non-finite"):
             d.read()
-        rig.send("clear")
-        rig.send("mute")
-        time.sleep(0.1)
+        rig.apply("clear")
+        rig.apply("mute")
         with pytest.raises(DeviceError, match="no answer to 'R' within 0.1 s"):
             d.read()
-        rig.send("clear")
-        time.sleep(0.1)
+        rig.apply("clear")
         assert math.isfinite(d.read()[0])
         assert d.stats() == {"malformed_lines": 2, "timeouts": 1}
     finally:
@@ -206,8 +198,7 @@ def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_pat
         d.open(p)
         before = link.resolve()
         assert math.isfinite(d.read()[0])
-        rig.send("drop")
-        time.sleep(0.2)
+        rig.apply("drop")
         t0 = time.monotonic()
         with pytest.raises(DeviceError, match="ttyRIG"):
             d.read()
@@ -216,8 +207,7 @@ def test_serial_driver_fails_on_an_unplugged_pty_and_reopens_the_new_one(tmp_pat
         d.connect()
         assert d.read()[0] == pytest.approx(2.0, abs=0.5)
         d.write(np.array([4.5]))
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"u": 4.5}
+        _actuators(rig, {"u": 4.5})
     finally:
         d.close()
         rig.stop()
@@ -236,8 +226,7 @@ def test_serial_formats_are_configurable(tmp_path):
         d.open(p)
         assert d.read()[0] == pytest.approx(2.0, abs=0.05)
         d.write(np.array([-1.25]))
-        time.sleep(0.12)
-        assert rig.state()["actuators"] == {"u": -1.25}
+        _actuators(rig, {"u": -1.25})
     finally:
         d.close()
         rig.stop()
