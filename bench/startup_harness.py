@@ -19,7 +19,11 @@ Scenarios (a start is one node process):
   SIGTERM at a random moment 0-``--signal-window`` s after its imports; clean = exit 0,
   no traceback, gone within ``--timeout``;
 * ``graph``: ``neuro-mrac run config/example1.yaml --duration 0.05`` (six nodes and the
-  recorder, seven starts a run); clean = exit 0 with a summary that is ok.
+  recorder, seven starts a run); clean = exit 0 with a summary that is ok. A node the
+  orchestrator started again (it died or hung before its first report) is one more
+  start, named "restarted by the orchestrator" with its reason and the stacks taken
+  while it hung (``--node-hang``); nodes a normal stop had to SIGTERM or SIGKILL are
+  counted under ``hard_stops``.
 
 Variants: ``--stagger S`` (seconds between the starts of a round), ``--env
 FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` (shared memory off), ``--shm round`` (a fresh,
@@ -69,6 +73,7 @@ from startup_env import (  # noqa: E402
 )
 
 from neuro_mrac import registry  # noqa: E402
+from neuro_mrac.orchestrator.children import StallWatch  # noqa: E402
 from neuro_mrac.orchestrator.domains import DomainLock  # noqa: E402
 
 HARNESS_DOMAINS = range(1, 50)      # the orchestrator picks 50-99, the tests 100-229
@@ -95,6 +100,7 @@ class Campaign:
         self.failures: list[dict[str, Any]] = []
         self.durations: dict[str, list[float]] = {}
         self.remedies: Counter[str] = Counter()
+        self.hard_stops: Counter[str] = Counter()   # graph: nodes a normal stop had to kill
         self.stop = threading.Event()
         self.shm: ShmNamespace | None = None
         self.rng = random.Random(args.seed)
@@ -282,14 +288,22 @@ class Campaign:
                "--bag-dir", str(where / "bags")]
         orch = self.spawn(cmd, where, "orchestrator", env, shm)
         children: dict[int, str] = {}
-        hang_stacks: dict[str, str] = {}
+        hang_stacks: dict[int, str] = {}     # pid -> stacks, taken while it hangs
+        stalls = StallWatch()
         while orch["proc"].poll() is None:
-            children.update(_children_of(orch["proc"].pid))
+            now = time.monotonic()
+            live = _children_of(orch["proc"].pid)
+            children.update(live)
             started = "started (" in self.text(orch, "err")
-            if not started and not hang_stacks and \
-                    time.monotonic() - orch["t0"] > self.args.graph_hang:
-                for pid, name in _children_of(orch["proc"].pid).items():
-                    hang_stacks[name] = native_stacks(pid=pid, timeout_s=60)
+            for pid in live:
+                # before the orchestrator's own limit (START_HANG_S), so a hung node's
+                # stacks are taken before it is killed and started again
+                if not started and pid not in hang_stacks and \
+                        stalls.blocked_s(pid, now) >= self.args.node_hang:
+                    hang_stacks[pid] = native_stacks(pid=pid, timeout_s=60)
+            if not started and now - orch["t0"] > self.args.graph_hang:
+                for pid in live:
+                    hang_stacks.setdefault(pid, native_stacks(pid=pid, timeout_s=60))
             if started and "connect_s" not in orch:
                 orch["connect_s"] = time.monotonic() - orch["t0"]
             if time.monotonic() - orch["t0"] > self.args.timeout + 120:
@@ -306,9 +320,18 @@ class Campaign:
             if "connect_s" in orch:
                 self.durations.setdefault("graph_connect_s", []).append(
                     round(orch["connect_s"], 3))
-            for line in err.splitlines():
-                if "restarted" in line and "remedy" in line:
-                    self.remedies[line.split(":", 1)[-1].strip()[:160]] += 1
+            for name, how in (result.get("stopped_with") or {}).items():
+                if how in ("SIGTERM", "SIGKILL"):
+                    self.hard_stops[f"{name} {how}"] += 1
+        # a start the orchestrator remedied: the process it killed and started again
+        for r in result.get("restarts") or []:
+            p = {"name": r["node"], "proc": _Pid(int(r["pid"])), "elapsed": r["after_s"],
+                 "dir": where, "rc": r.get("returncode"), "any_core": True}
+            if hang_stacks.get(int(r["pid"])):
+                p["stacks"] = hang_stacks[int(r["pid"])]
+            with self.lock:
+                self.remedies[r["reason"].split(" for ")[0]] += 1
+            self.judge(p, f"restarted by the orchestrator: {r['reason']}", "graph_restart_s")
         pids = {**{n: pid for pid, n in children.items()}, **(result.get("pids") or {})}
         names = [*LOOP, registry.RECORDER]
         failure = result.get("failure") or ("" if orch["rc"] == 0 else
@@ -321,8 +344,8 @@ class Campaign:
             if name in blamed:
                 verdict = f"graph: {failure.splitlines()[0][:300]}"
                 p["rc"] = _rc_in(failure, name)
-                if hang_stacks.get(name):
-                    p["stacks"] = hang_stacks[name]
+                if hang_stacks.get(p["proc"].pid):
+                    p["stacks"] = hang_stacks[p["proc"].pid]
                 _copy_logs(where, name)
             elif core_of(self.cores, p["proc"].pid, wait_s=0) is not None:
                 verdict = "core: left a core in a run that did not name it"
@@ -395,7 +418,7 @@ class Campaign:
             "starts": self.starts, "rounds": self.rounds,
             "clean": self.outcomes["clean"], "not_clean": len(self.failures),
             "outcomes": dict(self.outcomes), "by_signature": dict(by_sig),
-            "remedies": dict(self.remedies),
+            "remedies": dict(self.remedies), "hard_stops": dict(self.hard_stops),
             "variant": {"stagger_s": a.stagger, "shm": a.shm, "debris": a.debris,
                         "env": a.env, "parallel": a.parallel, "timeout_s": a.timeout},
             "load": load, "wall_s": round(wall, 1),
@@ -486,6 +509,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=60.0, help="s a start may take")
     parser.add_argument("--graph-hang", type=float, default=30.0,
                         help="graph: s without 'started' before every child's stack is taken")
+    parser.add_argument("--node-hang", type=float, default=4.0,
+                        help="graph: s a node's main thread is blocked before its stack is taken")
     parser.add_argument("--signal-window", type=float, default=2.5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
