@@ -202,8 +202,18 @@ class Orchestrator:
         lines = zip(self.err_times, self.err_lines, strict=False)   # a line may be arriving
         return next((t for t, ln in lines if text in ln), None)
 
-    def wait_started(self, timeout: float = 30.0) -> None:
-        """Until the orchestrator says the graph is running."""
+    def wait_started(self, timeout: float | None = None) -> None:
+        """Until the orchestrator says the graph is running (or it exits).
+
+        By default as long as the orchestrator itself waits for the handshake (3 times its
+        ready_timeout, a start-up restart included) and 10 s more: a test must not give
+        up on a start the orchestrator would still make. 30 s, as it was, is shorter than
+        the slowest connect the start-up harness measured beside other suites.
+        """
+        if timeout is None:
+            from neuro_mrac.core.schema import SCHEMA
+            from neuro_mrac.orchestrator.run import READY_TIMEOUT_CAP
+            timeout = READY_TIMEOUT_CAP * SCHEMA["orchestrator"]["ready_timeout"].default + 10
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if any("started (" in ln for ln in self.err_lines):

@@ -6,10 +6,11 @@ every link matched from both ends (``handshake``), sends ``graph/start``, follow
 ``graph/status`` with a progress bar, and stops everything at the end (SIGINT, then
 SIGTERM, then SIGKILL, each with a timeout). A node that dies ends the run (exit 1)
 with its name and last stderr lines; Ctrl-C stops everything (exit 130). The one
-exception is a node that dies, or hangs, before its first report on ``graph/ready``:
-that is a middleware start-up failure, and the node is started again, once (at most
-START_RESTARTS in a run), said on stderr at once and listed in the summary's
-``restarts``.
+exception is a node killed by a signal (a crash), or hung, before its first report on
+``graph/ready``: that is a middleware start-up failure, and the node is started again,
+once (at most START_RESTARTS in a run), said on stderr at once and listed in the
+summary's ``restarts``. A node that exits with a code of its own (2: bad parameters)
+ends the run as any death does.
 """
 
 from __future__ import annotations
@@ -203,7 +204,7 @@ class GraphRun:
                 continue
             rc = c.proc.poll()
             blocked = self._stalls.blocked_s(c.pid, now) if rc is None else 0.0
-            if rc is not None:
+            if rc is not None and rc < 0:   # a signal; an exit code of its own is its answer
                 why = f"it exited with code {rc} before its first report"
             elif blocked >= START_HANG_S:
                 why = (f"its main thread made no progress for {blocked:.1f} s in its "
@@ -213,8 +214,8 @@ class GraphRun:
             if len(self.restarts) >= START_RESTARTS or \
                     any(r["node"] == c.name for r in self.restarts):
                 if rc is None:
-                    raise RunFailedError(f"node {c.name} (pid {c.pid}): {why}, and it was "
-                                         "restarted before (or the run's restarts are used)")
+                    raise RunFailedError(f"node {c.name} (pid {c.pid}): {why}; not restarted "
+                                         f"again (once per node, {START_RESTARTS} in a run)")
                 break   # check_children names it
             self.children[i] = self._restart(c, why, elapsed)
         self.check_children()
