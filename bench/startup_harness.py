@@ -137,6 +137,17 @@ class Campaign:
         except OSError:
             return ""
 
+    @staticmethod
+    def reap(procs: list[dict[str, Any]], deadline: float) -> None:
+        """Note each process's exit time as it happens (all polled), until ``deadline``."""
+        while time.monotonic() < deadline:
+            for p in procs:
+                if "t_exit" not in p and p["proc"].poll() is not None:
+                    p["t_exit"] = time.monotonic()
+            if all("t_exit" in p for p in procs):
+                return
+            time.sleep(0.01)
+
     def wait(self, p: dict[str, Any], timeout: float) -> None:
         """Wait for ``p`` to end; a hang leaves its stacks (gdb, then SIGABRT) and is killed."""
         proc = p["proc"]
@@ -152,7 +163,7 @@ class Campaign:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 p["rc"] = proc.wait()
-        p["elapsed"] = time.monotonic() - p["t0"]
+        p["elapsed"] = p.get("t_exit", time.monotonic()) - p["t0"]
         for f in p["files"]:
             f.close()
 
@@ -221,6 +232,7 @@ class Campaign:
                                     where, exe, env, shm))
             if self.args.stagger:
                 time.sleep(self.args.stagger)
+        self.reap(procs, max(p["t0"] for p in procs) + self.args.timeout)
         for p in procs:
             self.wait(p, self.args.timeout)
         for p in procs:
@@ -259,6 +271,7 @@ class Campaign:
                 elif p["proc"].poll() is not None:
                     pending.remove(p)
             time.sleep(0.005)
+        self.reap(procs, max(p.get("t_signal", p["t0"]) for p in procs) + self.args.timeout)
         for p in procs:
             self.wait(p, self.args.timeout + (p.get("t_signal", p["t0"]) - p["t0"]))
         for p in procs:

@@ -137,19 +137,28 @@ def test_timed_replay_keeps_the_recorded_pace(tmp_path: Path) -> None:
     assert replayed == pytest.approx(span / rate, abs=0.15)
 
 
+# A process's start-up and exit with its participant: 13.0 s for this replay on a fresh
+# clone at load average 40 on 2 cores (a 10 s bound failed there); a loop node refused at
+# once took 4.2 s (median), 6.1 s (90th percentile) in 2010 starts at load average 25
+# (bench/startup_harness.py knob). The wait it must not make is twice the bound.
+START_EXIT_S = 30.0
+MATCH_WAIT_S = 2 * START_EXIT_S
+
+
 def test_timed_replay_starts_at_once_with_nobody_listening(tmp_path: Path) -> None:
     """like ros2 bag play: no subscriber, no wait; every message published, exit 0."""
     rate = 4.0
     orig = read_bag(SAMPLE_BAG)
     span = (orig.end_ns - orig.start_ns) / 1e9
     t0 = time.monotonic()
-    res = _replay(ros_domain(9), str(SAMPLE_BAG), "--rate", str(rate), "--match-timeout", "20")
+    res = _replay(ros_domain(9), str(SAMPLE_BAG), "--rate", str(rate),
+                  "--match-timeout", str(MATCH_WAIT_S))
     elapsed = time.monotonic() - t0
     assert res.returncode == 0, res.stderr
     assert stats_of(res.stdout)["published"] == orig.counts
-    # the replay itself plus interpreter and middleware start-up, far below the 20 s a
-    # wait for subscribers would have taken before giving up
-    assert span / rate < elapsed < span / rate + 10, (elapsed, span / rate)
+    # the replay itself plus the interpreter's and the middleware's start-up and exit, far
+    # below the wait for subscribers it must not make
+    assert span / rate < elapsed < span / rate + START_EXIT_S, (elapsed, span / rate)
 
 
 def test_wait_for_subscribers_with_none_fails_in_one_line(tmp_path: Path) -> None:
