@@ -19,7 +19,8 @@ created (``nodes.parameters.refuse_unknown_arguments``), so a refused node never
 joins the graph: peers starting beside it would discover it and then see it go.
 
 Exit codes: 0 (the run ended, or the node was stopped), 1 (the node failed, or
-crashed: its counters are still printed), 2 (bad parameters: one line on stderr).
+crashed: its counters are still printed; or the middleware could not create it: one
+line), 2 (bad parameters: one line on stderr).
 """
 
 from __future__ import annotations
@@ -126,6 +127,7 @@ def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None
     stop = StopSignals()      # first: importing rclpy takes a second on a loaded machine
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.signals import SignalHandlerOptions
 
     try:
@@ -145,6 +147,10 @@ def run_node(build: Callable[[], NodeProcess], name: str, args: list[str] | None
             except UsageError as exc:
                 print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
                 return 2
+            except _rclpy.RCLError as exc:   # the middleware refused (a profile it rejects)
+                print(f"{name}: error: the middleware could not create the node: "
+                      f"{str(exc).splitlines()[0]}", file=sys.stderr, flush=True)
+                return 1
             stop.attach(node)
             return _spin_and_finish(node)
     except ExternalShutdownException:
