@@ -379,20 +379,23 @@ def run(opts: argparse.Namespace, ros_args: list[str] | None = None) -> int:
                 signal.signal(s, on_signal)
             with destroyed_on_error(rclpy.create_node(NODE_NAME)) as node:
                 rep = Replayer(node, plan, opts)
-            try:
-                if opts.lockstep or opts.wait_for_subscribers:
-                    rep.wait_matched()
-                if opts.lockstep:
-                    rep.run_lockstep()
-                else:
-                    rep.run_timed()
-            except ReplayError as exc:
-                print(f"replay: error: {exc}", file=sys.stderr, flush=True)
-                code = 1
-            if rep.stop:
-                code = 130 if code == 0 else code
-            rep.close()
-            print_stats(rep.stats())
+            # destroyed on the way out, error or not: a node finalised after rclpy shut
+            # down (by the collector, at exit) can end the process with SIGSEGV
+            with destroyed_on_error(node):
+                try:
+                    if opts.lockstep or opts.wait_for_subscribers:
+                        rep.wait_matched()
+                    if opts.lockstep:
+                        rep.run_lockstep()
+                    else:
+                        rep.run_timed()
+                except ReplayError as exc:
+                    print(f"replay: error: {exc}", file=sys.stderr, flush=True)
+                    code = 1
+                if rep.stop:
+                    code = 130 if code == 0 else code
+                rep.close()
+                print_stats(rep.stats())
             node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
