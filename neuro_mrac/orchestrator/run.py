@@ -224,7 +224,11 @@ class GraphRun:
         """Kill ``c`` (its segments removed), keep its logs, start it again."""
         shm = shm_files_of(c.pid)
         c.signal(signal.SIGKILL)
-        rc = c.proc.wait(timeout=10)
+        try:
+            rc = c.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            raise RunFailedError(f"node {c.name} (pid {c.pid}): {why}, and it did not end "
+                                 "within 10 s of SIGKILL to be restarted") from None
         clean_shm(shm)
         tail = c.stderr_tail(1)
         for f in c.files:
