@@ -7,6 +7,7 @@ from neuro_mrac import topics
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.identifier import Identifier
+from neuro_mrac.nodes import aligner
 from neuro_mrac.nodes.aligner import Aligner, Input, LostError, StaleError
 from neuro_mrac.wire import Codec
 
@@ -148,12 +149,29 @@ def example1_params(section: str) -> dict:
     return load_config("config/example1.yaml").params(section)
 
 
-def test_realtime_samples_long_past_are_not_served():
-    """a link repaired after a stall delivers old samples: they are skipped, not served."""
+class _Clock:
+    """``time`` for the aligner, standing still unless moved (``now``)."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_realtime_samples_long_past_are_not_served(monkeypatch):
+    """a link repaired after a stall delivers old samples: they are skipped, not served.
+
+    On the aligner's own clock: on the wall clock, a test descheduled for more than the
+    5-sample backlog (20 ms) between the stall and sample 250 saw 250 as long past too
+    (a fresh clone at load average 35 on 2 cores).
+    """
+    clock = _Clock()
+    monkeypatch.setattr(aligner, "time", clock)
     al = controller_aligner(realtime=True, backlog=5)
     al.sample_time = 0.004
     feed(al, 0)
-    al._t0 -= 1.0            # as if sample 0 was due 1 s ago: sample ~250 is due now
+    clock.now += 1.0          # sample 0 was due 1 s ago: sample 250 is due now
     fired = []
     for k in range(1, 30):    # what the repair delivers first: samples 1 s old
         fired += feed(al, k)
