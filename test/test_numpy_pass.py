@@ -39,6 +39,8 @@ NOT_IN_NUMPY_PASS = {
     "test_bag_report.py": "the report's metrics against summarize on the same sample bag",
     "test_installed_code.py": "which copy of the package is imported, not what it computes",
     "test_readme.py": "the CLI's subcommands and help, not a run",
+    "test_compose_plan.py": "the --compose process layout and commands, from the CLI's "
+                            "arguments, not a run",
     "test_graph_external.py": GRAPH,
     "test_graph_fuzz.py": GRAPH,
     "test_graph_malformed.py": GRAPH,

@@ -214,7 +214,7 @@ class GraphRun:
             if len(self.restarts) >= START_RESTARTS or \
                     any(r["node"] == c.name for r in self.restarts):
                 if rc is None:
-                    raise RunFailedError(f"node {c.name} (pid {c.pid}): {why}; not restarted "
+                    raise RunFailedError(f"{c.label} (pid {c.pid}): {why}; not restarted "
                                          f"again (once per node, {START_RESTARTS} in a run)")
                 break   # check_children names it
             self.children[i] = self._restart(c, why, elapsed)
