@@ -136,6 +136,8 @@ class Container:
 
         gc.collect()   # as a node process does: the start-up heap out of the collector's way
         gc.freeze()
+        for node in self.loop_nodes:   # and the first log line's lookup (LoopNode.spin)
+            node.prime_logging()
         executor = SingleThreadedExecutor()   # serves every node's parameter services
         for node in self.nodes.values():
             executor.add_node(node.node)

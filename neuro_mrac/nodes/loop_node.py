@@ -396,6 +396,7 @@ class LoopNode:
         # several ms, a missed deadline at Ts = 4 ms).
         gc.collect()
         gc.freeze()
+        self.prime_logging()
         try:
             spin_with(self.node, self._spin_waitset, self._spin_executor)
         finally:
@@ -403,6 +404,18 @@ class LoopNode:
 
     def spin_ended(self) -> None:
         """The spin loop ended, however it ended (subclasses: the plant's safe stop)."""
+
+    def prime_logging(self) -> None:
+        """Pay the first log line's cost now, before sample 0; nothing is logged.
+
+        rclpy finds the caller of every log call with ``inspect``, whose first lookup
+        maps the file of every loaded module (a realpath of each of ~400): the first
+        line a process logs took 60-190 ms here. Paid mid-run, that stalled a realtime
+        node: the identifier's and controller's warm-up choices (sample 99), the first
+        resynchronisation or dropped-message warning, the plant's watchdog. A
+        ``skip_first`` line runs the same lookup and prints nothing.
+        """
+        self.log.info("caller lookup primed", skip_first=True)
 
     def _spin_executor(self, executor: Any) -> None:
         while not self._stop and self._rclpy.ok():
