@@ -59,6 +59,18 @@ def test_sample_time_below_the_cached_verdict_is_refused_in_one_line(domain, tmp
     assert "Traceback" not in p.stderr and p.stdout == ""
 
 
+def test_a_speedup_is_checked_by_its_wall_period(domain, tmp_path):
+    """Ts = 4 ms at 2x is a 2 ms wall period: refused against a 3 ms verdict, naming both."""
+    seed_cache(tmp_path / "cache", 500.0, 0.003)
+    p = neuro_mrac_run([EXAMPLE1, "--mode", "realtime", "--duration", 1, "-p",
+                        "sample_time:=0.004", "--speedup", 2], domain, tmp_path,
+                       tmp_path / "cache")
+    assert p.returncode == 2, p.stderr
+    (line,) = p.stderr.strip().splitlines()
+    assert "a wall period of 2 ms (Ts = 4 ms at 2x)" in line, line
+    assert "--speedup 1.33" in line, line
+
+
 @pytest.mark.realtime
 def test_the_verdict_is_the_smallest_trial_that_kept_within_half_the_budget(domain,
                                                                           tmp_path):

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from rig import MODBUS, SERIAL, RigSim, free_port, rig_config
+from rig import MODBUS, QUADRUPLE, SERIAL, RigSim, free_port, rig_config
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.errors import UsageError
@@ -155,6 +155,87 @@ def test_modbus_rtu_driver_over_a_null_modem_pty_pair(tmp_path):
     finally:
         d.close()
         rig.stop()
+
+
+def test_modbus_driver_drives_the_quadruple_tank_at_a_speedup(tmp_path):
+    """Example 6 over Modbus: two levels read, two pumps written, the plant 10x faster."""
+    port = free_port()
+    rig = RigSim(QUADRUPLE, tmp_path, modbus_port=port, comm_watchdog=0, speedup=10)
+    d = load_driver("modbus")
+    try:
+        p = load_config(QUADRUPLE).params("plant_hw")
+        d.open(dict(p, modbus_port=port))
+        assert d.simulator_speedup() == 10.0       # the device says what it is
+        # the rig waits at its operating point until it is first driven
+        time.sleep(0.3)
+        assert d.read() == pytest.approx([12.4, 12.7], abs=1e-5)
+        assert rig.state()["steps"] == 0
+        d.write(np.array([6.0, 1.0]))               # pump 1 up, pump 2 down
+        t0 = time.monotonic()
+        time.sleep(1.0)
+        h = d.read()
+        s = rig.state()
+        elapsed = s["t"] - s["driven_t"]
+        assert s["actuators"] == {"pump1": 6.0, "pump2": 1.0} and s["u"] == [6.0, 1.0]
+        # a step of Ts = 0.1 s of plant time every 10 ms of wall time
+        assert abs(s["steps"] - elapsed / 0.01) <= 5, (s["steps"], elapsed)
+        assert h[0] > 12.5 and h[1] < 12.6, h       # h1 fills, h2 drains
+        assert time.monotonic() - t0 < 1.5
+        d.write_safe()
+        time.sleep(0.12)
+        s = rig.state()
+        assert s["safe"] and s["actuators"] == {"pump1": 0.0, "pump2": 0.0}
+    finally:
+        d.close()
+        rig.stop()
+
+
+def test_a_device_that_does_not_say_it_simulates_reports_no_speedup(tmp_path):
+    """a Modbus server without the simulator's identification, and rig-sim at 1x."""
+    import asyncio
+    import threading
+
+    from pymodbus.datastore import (
+        ModbusDeviceContext,
+        ModbusSequentialDataBlock,
+        ModbusServerContext,
+    )
+    from pymodbus.server import ModbusTcpServer
+
+    port = free_port()
+    blocks = {t: ModbusSequentialDataBlock(0, [0] * 8) for t in ("ir", "hr", "co")}
+    context = ModbusServerContext(devices=ModbusDeviceContext(**blocks), single=True)
+    loop = asyncio.new_event_loop()
+    up = threading.Event()
+    servers = []
+
+    async def serve() -> None:
+        servers.append(ModbusTcpServer(context, address=("127.0.0.1", port)))
+        up.set()
+        await servers[0].serve_forever()
+    threading.Thread(target=lambda: loop.run_until_complete(serve()), daemon=True).start()
+    assert up.wait(5)
+    rig = RigSim(MODBUS, tmp_path, modbus_port=(rig_port := free_port()), comm_watchdog=0)
+    devices = [load_driver("modbus"), load_driver("modbus")]
+    try:
+        entries = {"outputs": ["name=y table=input address=0 type=uint16"],
+                   "inputs": ["name=u table=holding address=0 safe=0"]}
+        deadline = time.monotonic() + 5
+        while True:     # the plain server may take a moment to listen
+            try:
+                devices[0].open(_modbus_params(port, **entries))
+                break
+            except DeviceError:
+                if time.monotonic() > deadline:
+                    raise
+        assert devices[0].simulator_speedup() is None
+        devices[1].open(_modbus_params(rig_port))
+        assert devices[1].simulator_speedup() == 1.0
+    finally:
+        for d in devices:
+            d.close()
+        rig.stop()
+        asyncio.run_coroutine_threadsafe(servers[0].shutdown(), loop).result(5)
 
 
 def test_serial_driver_over_a_pty_counts_timeouts_and_malformed_lines(tmp_path):

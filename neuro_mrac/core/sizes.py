@@ -104,9 +104,11 @@ def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, i
         n-vectors, or an option refused for n, r > 1: one line naming the key.
     """
     plant = sections["plant_sim"]
-    simulated = sections["orchestrator"]["plant"] == "sim"
+    # hardware: the plant_sim section is the rig's model (what rig-sim serves), whose
+    # sizes plant_hw's register map must match; an external plant: 1 x 1
+    modelled = sections["orchestrator"]["plant"] in ("sim", "hardware")
     try:
-        n, r = plant_sizes(plant) if simulated else (1, 1)
+        n, r = plant_sizes(plant) if modelled else (1, 1)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     for node, p in sections.items():

@@ -13,6 +13,10 @@ built-in short name (``modbus``, ``serial``) or as ``package.module:Class``::
 Every method raises (any exception; :class:`DeviceError` by convention, with a
 message naming what failed) on a device fault, and none sleeps to pace the loop:
 ``plant_hw`` owns the clock, the watchdog, the limits and the reconnect policy.
+Optional: ``connect()`` (the reconnect policy's), ``stats() -> dict`` (the run
+summary's), and ``simulator_speedup() -> float | None``: the speed-up a simulated
+device says it runs at (None: a real device, which runs at 1x); a run at a speed-up
+(``neuro-mrac run --speedup N``) drives only a device that says N.
 n and r are the config plant's sizes (``plant_hw`` is started with them): a
 single-input single-output plant reads and writes 1-element arrays, and a reading
 of another size than n is a device fault.
@@ -20,6 +24,8 @@ of another size than n is a device fault.
 
 from __future__ import annotations
 
+import contextlib
+import math
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -91,3 +97,23 @@ def parse_fields(entry: str, where: str) -> dict[str, str]:
             raise UsageError(f"{where}: {token!r} in {entry!r} is not key=value")
         out[key] = value
     return out
+
+
+def check_simulated(driver: Any, name: str, speedup: float) -> None:
+    """Refuse (UsageError) a speed-up the opened device does not say it simulates at.
+
+    A run at a speed-up steps the plant's sample time in less wall time: only a
+    simulated rig can do that (``simulator_speedup()``, rig-sim's identification). The
+    driver is closed before the refusal.
+    """
+    says = getattr(driver, "simulator_speedup", None)
+    found = says() if callable(says) else None
+    if found is not None and math.isclose(found, speedup, rel_tol=1e-9):
+        return
+    what = ("does not say it is a simulator" if found is None
+            else f"says it simulates at {found:g}x")
+    with contextlib.suppress(Exception):
+        driver.close()
+    raise UsageError(f"driver {name}: speedup {speedup:g} rehearses a simulated rig faster "
+                     f"than real time, and the device {what} (a real device runs at 1x; "
+                     "rig-sim --speedup N serves one at N)")

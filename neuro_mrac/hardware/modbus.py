@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.hardware.driver import DeviceError
+from neuro_mrac.hardware.identity import speedup_of
 from neuro_mrac.hardware.registers import Entry, parse_map
 
 OPEN_TIMEOUT_S = 3.0
@@ -129,6 +130,26 @@ class ModbusDriver:
                 first = first or exc
         if first is not None:
             raise first
+
+    def simulator_speedup(self) -> float | None:
+        """The speed-up the device says it simulates the plant at, or None (a real device).
+
+        Modbus's Read Device Identification (function 43/14, regular objects): the rig
+        simulator names itself and its speed-up there (``hardware.identity``); a real
+        device names its own vendor or answers with an exception.
+        """
+        from pymodbus.exceptions import ModbusException
+        try:
+            rr = self.client.read_device_information(read_code=2, object_id=0,
+                                                     device_id=self.unit)
+        except (ModbusException, OSError):
+            return None
+        info = {} if rr.isError() else dict(getattr(rr, "information", None) or {})
+
+        def text(obj: int) -> str:
+            value = info.get(obj, b"")
+            return value.decode(errors="replace") if isinstance(value, bytes) else str(value)
+        return speedup_of(text(0), text(1), text(6))
 
     def close(self) -> None:
         """Close the connection."""

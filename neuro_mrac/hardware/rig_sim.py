@@ -1,17 +1,20 @@
 """``neuro-mrac rig-sim``: the config's simulated plant served over a real device protocol.
 
 Rehearse the swap to hardware on one machine: the rig simulator runs the
-``plant_sim`` section's model (``two_tank_rig`` for the two-tank rig) in real time on
-its own clock (one model step every ``sample_time``, applying what its actuators hold),
-and serves it
+``plant_sim`` section's model (``two_tank_rig`` for the two-tank rig, ``quadruple_tank``
+for Example 6's two levels and two pumps) in real time on its own clock (one model step
+every ``sample_time``, applying what its actuators hold; ``--speedup N``: every
+``sample_time / N``, ``neuro_mrac.hardware.rig``), and serves it
 
 * over Modbus TCP (``--modbus HOST:PORT``, a pymodbus server) with the register map
-  of the config's ``plant_hw`` section (``outputs``: y encoded into its input or
-  holding registers; ``inputs``: the holding registers and coils the driver writes,
-  read back into u as ``neuro_mrac.hardware.registers.command_of`` says),
+  of the config's ``plant_hw`` section (``outputs``: y[index] encoded into its input
+  or holding registers; ``inputs``: the holding registers and coils the driver writes,
+  read back into u[index] as ``neuro_mrac.hardware.registers.command_of`` says), and
+  the device identification that names it the simulator and its speed-up,
 * over Modbus RTU (``--modbus-rtu DEVICE``, same map; ``pty``: a null-modem pair), or
 * over a serial line (``--serial DEVICE``, or ``--serial pty`` to create a pty pair and
-  print the slave's path) with the ASCII line protocol of the ``plant_hw`` section.
+  print the slave's path) with the ASCII line protocol of the ``plant_hw`` section
+  (a 1 x 1 plant).
 
 ``--pty-link PATH`` names a pty it made (``neuro_mrac.hardware.pty``), so that ``drop``
 can unplug it and plug a new one in under the same name.
@@ -39,25 +42,19 @@ import re
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core import seeds
 from neuro_mrac.core.config import load_config
-from neuro_mrac.core.plants import make_plant
-from neuro_mrac.core.vector_plants import as_scalar
+from neuro_mrac.core.sizes import plant_sizes
 from neuro_mrac.errors import EXIT_OK, UsageError
+from neuro_mrac.hardware.identity import identity_fields
 from neuro_mrac.hardware.pty import Device, Pty, null_modem
 from neuro_mrac.hardware.registers import command_of, parse_map
+from neuro_mrac.hardware.rig import FAULTS, OUT_OF_RANGE, Rig
 from neuro_mrac.hardware.serial_line import request, response_pattern
-
-FAULTS = ("mute", "nan", "range", "garbage", "drop", "clear")
-STATE_PERIOD_S = 0.05
-OUT_OF_RANGE = 1.0e6      # what a `range` fault makes an output read (plant units)
-HISTORY = 400             # actuator writes kept in the state file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,6 +80,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "time (default 20; 0: normal scheduling)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds (default: until SIGINT/SIGTERM)")
+    parser.add_argument("--speedup", type=float, default=1.0, metavar="N",
+                        help="step the plant's sample_time every sample_time / N of wall time "
+                             "(a slow rig rehearsed N times faster; `neuro-mrac run --speedup "
+                             "N` drives it; default 1)")
 
 
 def parse_fault(text: str) -> tuple[str, float, float | None]:
@@ -94,169 +95,11 @@ def parse_fault(text: str) -> tuple[str, float, float | None]:
     return m.group(1), float(m.group(2)), float(m.group(3)) if m.group(3) else None
 
 
-class Rig:
-    """The plant on its own clock, its actuators, faults and the state snapshot."""
-
-    def __init__(self, config: Any, actuators: dict[str, float], safe: dict[str, float],
-                 to_u: Any, comm_watchdog: float, state_path: str | None) -> None:
-        p = config.params("plant_sim")
-        self.model = p["model"]
-        self.plant = as_scalar(make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE)))
-        self.ts = float(p["sample_time"])
-        self.y = float(self.plant.reset())
-        self.lock = threading.Lock()
-        self.actuators = dict(safe)
-        self.initial = dict(actuators)
-        self.safe = dict(safe)
-        self.to_u = to_u
-        self.u = float(to_u(self.actuators))
-        self.comm_watchdog = comm_watchdog
-        self.state_path = state_path
-        self.faults: set[str] = set()
-        self.events: list[dict[str, Any]] = []
-        self.history: list[dict[str, Any]] = []
-        self.last_write: dict[str, dict[str, Any]] = {}
-        self.requests = 0
-        self.writes = 0
-        self.first_request_t: float | None = None
-        self.last_request_t = time.monotonic()
-        self.comm_lost = False
-        self.safe_since: float | None = None   # when the actuators last entered the safe state
-        self.steps = 0
-        self.stop = threading.Event()
-        self.drop_hook: Any = None     # the drop fault: close the link
-        self.replug_hook: Any = None   # a pty's: a new one under the same name
-
-    # ------------------------------------------------------------ protocol side
-    def served(self) -> None:
-        """A request was answered (feeds the comm watchdog)."""
-        now = time.monotonic()
-        self.requests += 1
-        self.last_request_t = now
-        if self.first_request_t is None:
-            self.first_request_t = now
-        if self.comm_lost:
-            self.comm_lost = False
-            self.event("comm_restored")
-
-    def output(self) -> float:
-        """The measured output as the faults make it read."""
-        if "nan" in self.faults:
-            return math.nan
-        if "range" in self.faults:
-            return OUT_OF_RANGE
-        return self.y
-
-    def set_actuator(self, name: str, value: float) -> None:
-        """An actuator received a value."""
-        now = time.monotonic()
-        with self.lock:
-            self.writes += 1
-            self.last_write[name] = {"value": value, "t": now}
-            self.history.append({"t": now, "name": name, "value": value})
-            del self.history[:-HISTORY]
-            self.actuators[name] = value
-            self.u = float(self.to_u(self.actuators))
-            if all(self.actuators.get(k) == v for k, v in self.safe.items()):
-                if self.safe_since is None:
-                    self.safe_since = now
-            else:
-                self.safe_since = None
-
-    # ------------------------------------------------------------ faults
-    def event(self, kind: str, **extra: Any) -> None:
-        """Remember a fault or watchdog event with its time."""
-        self.events.append({"t": time.monotonic(), "event": kind, **extra})
-        print(f"rig-sim: {kind}", flush=True)
-
-    def inject(self, kind: str, replug: bool = True) -> None:
-        """Apply one fault (or clear them); a pty's ``drop`` plugs a new one in if ``replug``."""
-        if kind == "clear":
-            self.faults.clear()
-        elif kind in ("drop", "replug"):
-            if kind == "drop" and self.drop_hook is not None:
-                self.drop_hook()
-            if replug and self.replug_hook is not None:
-                self.replug_hook()
-        else:
-            self.faults.add(kind)
-        self.event(kind)
-
-    def schedule(self, faults: list[tuple[str, float, float | None]]) -> None:
-        """Run the --fault schedule (times from the first request)."""
-        def run() -> None:
-            while self.first_request_t is None and not self.stop.is_set():
-                time.sleep(0.005)
-            plan = []
-            for kind, t, dur in faults:
-                # a timed drop of a pty stays unplugged for D s
-                plan.append((t, kind, dur is None))
-                if dur is not None:
-                    plan.append((t + dur, "clear" if kind != "drop" else "replug", True))
-            for t, kind, replug in sorted(plan):
-                while not self.stop.is_set() and time.monotonic() < self.first_request_t + t:
-                    time.sleep(0.001)
-                if self.stop.is_set():
-                    break
-                self.inject(kind, replug=replug)
-        threading.Thread(target=run, daemon=True, name="faults").start()
-
-    # ------------------------------------------------------------ physics
-    def run_physics(self) -> None:
-        """One model step per sample_time on an absolute schedule; snapshots every 50 ms."""
-        t0 = time.monotonic()
-        next_state = t0
-        while not self.stop.is_set():
-            now = time.monotonic()
-            while t0 + (self.steps + 1) * self.ts <= now:
-                self._check_comm(now)
-                with self.lock:
-                    u = self.u
-                y = float(self.plant.step(u))
-                self.y = y
-                self.steps += 1
-            if now >= next_state:
-                self.write_state()
-                next_state += STATE_PERIOD_S
-            wake = min(t0 + (self.steps + 1) * self.ts, next_state)
-            self.stop.wait(max(0.0, wake - time.monotonic()))
-        self.write_state()
-
-    def _check_comm(self, now: float) -> None:
-        if (self.comm_watchdog > 0 and not self.comm_lost and self.first_request_t is not None
-                and now - self.last_request_t > self.comm_watchdog):
-            self.comm_lost = True
-            for name, value in self.safe.items():
-                self.set_actuator(name, value)
-            self.event("comm_watchdog", silent_s=now - self.last_request_t)
-
-    def snapshot(self) -> dict[str, Any]:
-        """What a test reads: level, u, actuators (and when each last received a value)."""
-        with self.lock:
-            return {"t": time.monotonic(), "model": self.model, "y": self.y, "u": self.u,
-                    "steps": self.steps, "actuators": dict(self.actuators),
-                    "safe_state": dict(self.safe),
-                    "safe": all(self.actuators.get(k) == v for k, v in self.safe.items()),
-                    "safe_since": self.safe_since,
-                    "last_write": dict(self.last_write), "writes": self.writes,
-                    "requests": self.requests, "first_request_t": self.first_request_t,
-                    "last_request_t": self.last_request_t, "faults": sorted(self.faults),
-                    "events": list(self.events), "history": list(self.history)}
-
-    def write_state(self) -> None:
-        """Rewrite the state file atomically."""
-        if not self.state_path:
-            return
-        tmp = f"{self.state_path}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(self.snapshot(), f)
-        os.replace(tmp, self.state_path)
-
-
 # --------------------------------------------------------------------------- Modbus
 
 def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespace) -> None:
     """Serve the rig over Modbus TCP at ``(host, port)``, or RTU on a device, until stopped."""
+    from pymodbus import ModbusDeviceIdentification
     from pymodbus.constants import ExcCodes
     from pymodbus.datastore import ModbusServerContext
     from pymodbus.datastore.context import ModbusBaseDeviceContext
@@ -268,7 +111,16 @@ def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespa
     outs, ins = parse_map(p["outputs"], p["inputs"], (p["u_min"], p["u_max"]))
     unit = int(p["modbus_unit"])
     safe = {e.name: float(e.safe) for e in ins}
-    rig = Rig(config, safe, safe, lambda a: command_of(ins, a), args.comm_watchdog, args.state)
+    n, r = plant_sizes(config.params("plant_sim"))
+    for what, entries, count in (("outputs", outs, n), ("inputs", ins, r)):
+        indices = sorted({e.index for e in entries})
+        if indices != list(range(count)):
+            raise UsageError(f"plant_hw: the register map's {what} serve indices {indices}; "
+                             f"the plant has {count} {what[:-1]}{'s' if count != 1 else ''} "
+                             f"(index 0..{count - 1}, each at least once)")
+    rig = Rig(config, safe, lambda a: [command_of(ins, a, i) for i in range(r)],
+              args.comm_watchdog, args.state, args.speedup)
+    identity = ModbusDeviceIdentification(info_name=identity_fields(rig.model, rig.speedup))
     by_table: dict[tuple[int, str], list[Any]] = {}
     for e in outs + ins:
         by_table.setdefault((unit if e.unit is None else e.unit, e.table), []).append(e)
@@ -294,7 +146,7 @@ def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespa
             words: list[Any] = []
             for e in sorted(entries, key=lambda e: e.address):
                 if e in outs:
-                    value = rig.output()
+                    value = rig.output(e.index)
                     # as read, faults included (an integer register cannot hold NaN)
                     words += e.encode(value if math.isfinite(value) or e.kind == "float32"
                                       else OUT_OF_RANGE, clamp=False)
@@ -345,10 +197,11 @@ def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespa
 
     async def start() -> None:
         if isinstance(where, tuple):
-            server: Any = ModbusTcpServer(context, address=where, ignore_missing_devices=True)
+            server: Any = ModbusTcpServer(context, address=where, identity=identity,
+                                          ignore_missing_devices=True)
         else:
             server = ModbusSerialServer(context, framer=FramerType.RTU, port=where,
-                                        baudrate=int(p["serial_baudrate"]),
+                                        baudrate=int(p["serial_baudrate"]), identity=identity,
                                         ignore_missing_devices=True)
         holder["server"] = server
         try:
@@ -377,7 +230,7 @@ def modbus_rig(config: Any, where: tuple[str, int] | str, args: argparse.Namespa
     if "error" in holder or "server" not in holder:
         exc = holder.get("error")
         raise UsageError(f"{label}: cannot serve: {getattr(exc, 'strerror', None) or exc}")
-    print(f"rig-sim: {rig.model} over {label}, units {sorted(devices)}, Ts {rig.ts:g} s",
+    print(f"rig-sim: {rig.model} over {label}, units {sorted(devices)}, {rig.clock()}",
           flush=True)
     run_rig(rig, args)
     with contextlib.suppress(Exception):
@@ -396,13 +249,18 @@ def serial_rig(config: Any, device: str, args: argparse.Namespace) -> None:
     read_fmt = re.sub(r"\{y(\d*)(:[^}]*)?\}", lambda m: "{y" + (m.group(2) or "") + "}",
                       str(p["read_response"]))
     ack = str(p["write_response"])
+    sizes = plant_sizes(config.params("plant_sim"))
+    if sizes != (1, 1):
+        raise UsageError(f"rig-sim: the serial line protocol serves a 1 x 1 plant; "
+                         f"{config.params('plant_sim')['model']!r} has n = {sizes[0]}, "
+                         f"r = {sizes[1]} (serve it over Modbus)")
     safe = {"u": float(p["safe_command"])}
-    rig = Rig(config, safe, safe, lambda a: a["u"], args.comm_watchdog, args.state)
+    rig = Rig(config, safe, lambda a: [a["u"]], args.comm_watchdog, args.state, args.speedup)
     port: Device = Pty(args.pty_link) if device == "pty" else Device(device)
     if isinstance(port, Pty):
         rig.drop_hook, rig.replug_hook = port.unplug, port.plug
     print(f"rig-sim: {rig.model} over the serial line protocol on {port.path}, "
-          f"Ts {rig.ts:g} s", flush=True)
+          f"{rig.clock()}", flush=True)
 
     def answer(line: bytes) -> bytes | None:
         if "mute" in rig.faults:
@@ -480,6 +338,8 @@ def main(args: argparse.Namespace) -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
     for f in args.fault:
         parse_fault(f)
+    if not math.isfinite(args.speedup) or not 1.0 <= args.speedup <= 1000.0:
+        raise UsageError(f"--speedup {args.speedup:g}: must be within 1-1000")
     if args.state:
         Path(args.state).parent.mkdir(parents=True, exist_ok=True)
     if args.pty_link and "pty" not in (args.modbus_rtu, args.serial):

@@ -43,7 +43,12 @@ from neuro_mrac import topics
 from neuro_mrac.nodes.aligner import RESYNC_BACKLOG_S, Aligner, Input, LostError, StaleError
 from neuro_mrac.nodes.codec import AnyCodec, LayoutCodec
 from neuro_mrac.nodes.discovery import expected_subscribers
-from neuro_mrac.nodes.parameters import declare_parameters, given_value, node_sizes
+from neuro_mrac.nodes.parameters import (
+    declare_parameters,
+    given_value,
+    node_sizes,
+    node_speedup,
+)
 from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.spinner import (
@@ -127,6 +132,8 @@ class LoopNode:
             self.n_outputs, self.n_inputs = node_sizes(self.node, self.NAME)
             self.siso = self.n_outputs == 1 and self.n_inputs == 1
             self.mode = str(self.params.get("mode", "lockstep"))
+            # realtime against a simulated plant N times faster than its sample time
+            self.speedup = node_speedup(self.node, self.NAME, self.mode)
             self.aligner: Aligner | None = None
             self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY,
                                                          self.ready_qos)
@@ -134,7 +141,7 @@ class LoopNode:
             if self.inputs:
                 self.aligner = Aligner(self.inputs, realtime=self.mode == "realtime",
                                        backlog=self.resync_backlog(),
-                                       sample_time=self.sample_time())
+                                       sample_time=self.wall_period())
             self._ready_poll = self.every(READY_POLL_S, self._poll_ready)
             self.every(0.5, self._check_stall)
 
@@ -147,10 +154,14 @@ class LoopNode:
             return float(value)
         return 0.0   # only the age test of realtime samples needs it; it is then off
 
+    def wall_period(self) -> float:
+        """Realtime: the wall time of one sample, Ts / speedup (0: Ts unknown)."""
+        return self.sample_time() / self.speedup
+
     def resync_backlog(self) -> int:
         """Realtime: samples behind the newest servable one before this node jumps."""
-        ts = self.sample_time()
-        return max(2, int(round(RESYNC_BACKLOG_S / ts))) if ts > 0 else 50
+        period = self.wall_period()
+        return max(2, int(round(RESYNC_BACKLOG_S / period))) if period > 0 else 50
 
     # ------------------------------------------------------------ wiring
     def setup(self) -> None:

@@ -17,8 +17,8 @@ from neuro_mrac.core.config import did_you_mean, resolve
 from neuro_mrac.core.schema import SCHEMA, SHARED
 from neuro_mrac.errors import UsageError
 
-__all__ = ["PLUMBING_PARAMS", "SIZE_PARAMS", "declare_parameters", "descriptor",
-           "given_value", "node_sizes", "per_input"]
+__all__ = ["MAX_SPEEDUP", "PLUMBING_PARAMS", "SIZE_PARAMS", "declare_parameters",
+           "descriptor", "given_value", "node_sizes", "node_speedup", "per_input"]
 
 # Parameters of the node plumbing itself (not of the experiment), on every node.
 PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
@@ -28,8 +28,14 @@ PLUMBING_PARAMS: dict[str, tuple[Any, str]] = {
     # (core.sizes.plant_sizes); every topic field is sized by them (topics.py).
     "n_outputs": (1, "n, the plant's outputs: y, r, yd, ym, y_hat have n entries"),
     "n_inputs": (1, "r, the plant's inputs: u has r entries, dyhat_du is n x r"),
+    # A slow simulated rig rehearsed faster than real time (`neuro-mrac run --speedup N`).
+    "speedup": (1.0, "realtime against a simulated plant: N, the wall clock's period is "
+                     "sample_time / N while the plant still steps sample_time per sample "
+                     "(1: real time; plant_hw drives only a device that says it simulates "
+                     "at N)"),
 }
 SIZE_PARAMS = ("n_outputs", "n_inputs")
+MAX_SPEEDUP = 1000.0
 # Declared by rclpy itself on every node.
 RCLPY_PARAMS = frozenset({"use_sim_time", "start_type_description_service"})
 
@@ -74,6 +80,18 @@ def node_sizes(node: Any, name: str) -> tuple[int, int]:
             raise UsageError(f"{name}: '{pname}' must be a positive integer, got {value!r}")
         sizes.append(value)
     return sizes[0], sizes[1]
+
+
+def node_speedup(node: Any, name: str, mode: str) -> float:
+    """The declared ``speedup``: a number in 1..MAX_SPEEDUP, other than 1 only in realtime."""
+    value = node.get_parameter("speedup").value
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            1.0 <= value <= MAX_SPEEDUP):
+        raise UsageError(f"{name}: 'speedup' must be a number within 1-{MAX_SPEEDUP:g}, got "
+                         f"{value!r}")
+    if value != 1 and mode != "realtime":
+        raise UsageError(f"{name}: 'speedup' {value:g} paces a realtime run; mode is {mode}")
+    return float(value)
 
 
 def per_input(value: float | list[float], r: int, siso: bool) -> float | np.ndarray:

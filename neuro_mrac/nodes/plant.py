@@ -16,6 +16,11 @@ Both modes: no valid command for ``watchdog_timeout`` s engages the watchdog
 and any shutdown apply safe_command too. ``plant_sim`` (a model) and
 ``plant_hw`` (a device driver) are the two subclasses.
 
+Speed-up (the plumbing parameter ``speedup`` N, realtime only): the clock's period is
+sample_time / N of wall time and ``watchdog_timeout`` counts plant time (N times less
+wall time), so each sample behaves as at 1x; a subclass refuses N > 1 for a plant that
+is not simulated (``plant_hw``: a device that does not say it simulates at N).
+
 Sizes: y has n entries and u r (``n_outputs``, ``n_inputs``); u_min, u_max and
 safe_command are per input (a number: the same for every input), and a command
 is clamped input by input. For n = r = 1 every value is the float it always was.
@@ -111,11 +116,14 @@ class PlantNode(LoopNode):
         p = self.params
         self.open_plant()
         self.n = samples_in_run(p)
-        self.ts = float(p["sample_time"])
+        # realtime: one sample every Ts of wall time, or Ts / speedup against a simulated
+        # plant rehearsed faster than real time (the plant still steps Ts per sample)
+        self.period = self.wall_period()
         self.u_min, self.u_max, self.safe_command = (
             per_input(p[key], self.n_inputs, self.siso)
             for key in ("u_min", "u_max", "safe_command"))
-        self.watchdog = float(p["watchdog_timeout"])
+        # plant time: at a speed-up the same samples of silence engage it
+        self.watchdog = float(p["watchdog_timeout"]) / self.speedup
         self.add_input(topics.PLANT_COMMAND, aligned=False)
         self.add_output(topics.PLANT_OUTPUT)
         self.status_pub = self.node.create_publisher(self._string, topics.GRAPH_STATUS,
@@ -201,7 +209,7 @@ class PlantNode(LoopNode):
         if self.done:   # the plant failed at its first reading
             return
         if self.mode == "realtime":
-            self._tick_entry = self.every(self.ts, self._tick, start=self.t_start)
+            self._tick_entry = self.every(self.period, self._tick, start=self.t_start)
             self._emit(0, y0, self.u_held, self.t_start)
         else:
             self._emit(0, y0, self.u_held, None)
@@ -299,12 +307,12 @@ class PlantNode(LoopNode):
     def _tick(self) -> None:
         """Realtime: take every sample that is due (catching up after an overrun)."""
         now = time.monotonic()
-        due = int((now - self.t_start) / self.ts)    # the newest sample due by now
+        due = int((now - self.t_start) / self.period)    # the newest sample due by now
         # Far behind (this process stalled): step the overdue samples without publishing
         # them and publish the newest on time, instead of a burst of stale outputs.
         silent_below = due if due - self.k > self.backlog else 0
         gap_from = self.k + 1
-        while not self.done and self.t_start + (self.k + 1) * self.ts <= now:
+        while not self.done and self.t_start + (self.k + 1) * self.period <= now:
             k = self.k
             u = self.pending.pop(k, None)
             if u is None:
@@ -317,7 +325,7 @@ class PlantNode(LoopNode):
             if k >= self.n - 1:
                 self._finish()
                 return
-            if not self._step(k, u, self.t_start + (k + 1) * self.ts,
+            if not self._step(k, u, self.t_start + (k + 1) * self.period,
                               publish=k + 1 >= silent_below):
                 return
         if silent_below and self.k + 1 > gap_from:

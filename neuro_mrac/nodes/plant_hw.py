@@ -16,6 +16,10 @@ safe state is written (best effort), the run ends with a failure naming the driv
 the operation and the device error, and the orchestrator exits 1. Realtime only:
 hardware does not wait for the controller.
 
+Speed-up (``speedup`` N > 1, a slow rig rehearsed faster than real time): only against a
+device that says it simulates the plant at N (the driver's ``simulator_speedup()``;
+rig-sim's Modbus identification), else refused in one line (exit 2) before any sample.
+
 Sizes: ``driver.read()`` returns y of shape (n,) and ``driver.write(u)`` takes u of
 shape (r,) (``hardware.driver``), n and r the node's ``n_outputs``/``n_inputs``; a
 reading of another size is a device fault naming both sizes.
@@ -30,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.errors import UsageError
-from neuro_mrac.hardware.driver import load_driver
+from neuro_mrac.hardware.driver import check_simulated, load_driver
 from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
 
@@ -86,6 +90,10 @@ class PlantHwNode(PlantNode):
             raise UsageError(f"driver {self.driver_name}: open failed: {one_line(exc)}"
                              ) from None
         self.opened = True
+        if self.speedup != 1.0:
+            self.opened = False      # refused: nothing to write safe (the driver is closed)
+            check_simulated(self.driver, self.driver_name, self.speedup)
+            self.opened = True
 
     # ------------------------------------------------------------ device calls
     def _timed(self, op: str, fn: Any, *args: Any) -> Any:

@@ -48,7 +48,7 @@ class ReferenceModelNode(LoopNode):
         self.burst = BURST if self.mode == "lockstep" else 0
         self.wake_period = WAKE_PERIOD_S if self.burst else 0.0
         self.lead = LOOKAHEAD if self.burst else max(LOOKAHEAD, min(
-            REALTIME_LEAD_MAX, round(REALTIME_LEAD_S / float(self.params["sample_time"]))))
+            REALTIME_LEAD_MAX, round(REALTIME_LEAD_S / self.wall_period())))
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.REFERENCE)
         # On the start signal, the first samples go out beside y(0): sample 0 is then

@@ -12,16 +12,17 @@ import faulthandler
 import os
 import sys
 
-from neuro_mrac.core.config import load_config
+from neuro_mrac.core.config import Config, load_config
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.parameters import PLUMBING_PARAMS
+from neuro_mrac.hardware.driver import check_simulated, load_driver
+from neuro_mrac.nodes.parameters import MAX_SPEEDUP, PLUMBING_PARAMS
 from neuro_mrac.orchestrator.calibration import check_sustainable
 from neuro_mrac.orchestrator.domains import DOMAIN_RANGE
 from neuro_mrac.orchestrator.plan import COMPOSE_DEFAULT, DEFAULT_RT_PRIORITY, GraphPlan
 from neuro_mrac.orchestrator.run import GraphRun
 from neuro_mrac.simulate import add_run_overrides, overrides_from
 
-__all__ = ["TEARDOWN_GUARD_S", "add_arguments", "main"]
+__all__ = ["TEARDOWN_GUARD_S", "add_arguments", "check_speedup", "main"]
 
 TEARDOWN_GUARD_S = 20.0         # the interpreter's teardown after the summary
 
@@ -47,6 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--recalibrate", action="store_true",
                         help="realtime: measure the sustainable sample time again instead "
                              "of using the figure cached for this machine and config")
+    parser.add_argument("--speedup", type=float, metavar="N",
+                        help="realtime against a simulated plant (plant_sim, or rig-sim "
+                             "--speedup N behind plant_hw): a sample every sample_time / N "
+                             "of wall time, the plant still stepping sample_time per sample "
+                             f"(1-{MAX_SPEEDUP:g}; refused for a device that does not say "
+                             "it simulates at N)")
     parser.add_argument("--bag-dir", metavar="DIR",
                         help="write the bag under DIR instead of the config's bag_dir")
     parser.add_argument("--compose", nargs="?", const=COMPOSE_DEFAULT, metavar="NODE,...",
@@ -62,12 +69,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "permitted, 0 = normal scheduling")
 
 
+def check_speedup(value: object, config: Config, path: str) -> None:
+    """A speed-up is a number in 1..MAX_SPEEDUP; other than 1 only in realtime, not external.
+
+    On hardware the device is asked whether it simulates the plant at that speed-up
+    (rig-sim says so; a real device runs at 1x), before anything starts.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            1.0 <= value <= MAX_SPEEDUP):
+        raise UsageError(f"--speedup {value!r}: must be a number within 1-{MAX_SPEEDUP:g}")
+    if value == 1:
+        return
+    if config.experiment["mode"] != "realtime":
+        raise UsageError(f"{path}: --speedup {value:g} paces a realtime run; mode is "
+                         f"{config.experiment['mode']} (--mode realtime)")
+    if config.experiment["plant"] == "external":
+        raise UsageError(f"{path}: --speedup {value:g} needs a plant this run can hold to it "
+                         "(plant: sim, or plant: hardware against rig-sim --speedup N); "
+                         "an external plant keeps its own clock")
+    if config.experiment["plant"] == "hardware":
+        # asked before anything starts (plant_hw asks again: ros2 run has no orchestrator)
+        p = config.params("plant_hw")
+        name = str(p["driver"])
+        driver = load_driver(name)
+        try:
+            driver.open(dict(p))
+        except UsageError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any driver error, reported in one line
+            raise UsageError(f"plant_hw: driver {name}: open failed: "
+                             f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
+        check_simulated(driver, name, float(value))
+        driver.close()
+
+
 def main(args: argparse.Namespace) -> int:
     """Run one experiment as a node graph; return the run's exit code.
 
     Raises UsageError (before anything starts) for bad arguments.
     """
     overrides = overrides_from(args)
+    if getattr(args, "speedup", None) is not None:
+        overrides["speedup"] = args.speedup      # the nodes' plumbing parameter
     # A node plumbing parameter (stall_timeout: how long a node waits before it logs the
     # missing inputs) is the nodes' own, not the experiment's: the orchestrator's
     # parameter of the same name stays as its section says.
@@ -79,6 +122,7 @@ def main(args: argparse.Namespace) -> int:
                          "as a node graph in lockstep mode only (the vector blocks do not "
                          f"resynchronise after a realtime gap); mode is "
                          f"{config.experiment['mode']}")
+    check_speedup(overrides.get("speedup", 1.0), config, args.config)
     if config.experiment["plant"] == "hardware" and config.experiment["mode"] != "realtime":
         raise UsageError(f"{args.config}: plant: hardware runs in realtime mode only "
                          f"(mode is {config.experiment['mode']})")
@@ -89,7 +133,7 @@ def main(args: argparse.Namespace) -> int:
     plan = GraphPlan(config, args, overrides)
     if config.experiment["mode"] == "realtime" and not args.force \
             and config.experiment["plant"] == "sim":
-        check_sustainable(config, args)
+        check_sustainable(config, args, float(overrides.get("speedup", 1.0)))
     run = GraphRun(plan)
     code = run.execute()
     sys.stdout.flush()

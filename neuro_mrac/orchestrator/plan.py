@@ -61,6 +61,8 @@ class GraphPlan:
         # (n, r): the config plant's outputs and inputs; every node is started with them
         self.sizes = (self.config.n_outputs, self.config.n_inputs)
         self.pipelined = bool(exp["pipelined"])
+        # realtime against a simulated plant: the wall clock N times faster than Ts
+        self.speedup = float(self.overrides.get("speedup", 1.0))
         self.external_plant = exp["plant"] == "external"
         self.hardware_plant = exp["plant"] == "hardware"
         self.record = bool(exp["record"]) and not self.args.no_bag

@@ -68,7 +68,7 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
     plant_wall = float(st.get("wall_s", 0.0)) if st else 0.0
     out: dict[str, Any] = {
         "config": str(plan.config.path), "name": plan.config.name,
-        "domain_id": rec.domain, "mode": exp["mode"],
+        "domain_id": rec.domain, "mode": exp["mode"], "speedup": plan.speedup,
         "pipelined": bool(exp["pipelined"]), "seed": int(exp["seed"]),
         "samples": samples, "samples_expected": plan.samples,
         "wall_s": plant_wall,
