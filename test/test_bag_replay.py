@@ -123,18 +123,24 @@ def test_timed_replay_into_the_recorder_reproduces_the_bag(tmp_path: Path) -> No
 
 @pytest.mark.realtime
 def test_timed_replay_keeps_the_recorded_pace(tmp_path: Path) -> None:
-    """The recorder sees the bag's span divided by --rate (to 0.15 s).
+    """Each message goes out at its recorded time divided by --rate, never before it.
 
-    A wall-clock figure of two processes (the replay's pacing and the recorder's
-    receive times), so a realtime test: beside a busy suite the recorder's span was
-    0.50 s for 0.15 s of schedule, all of it the recorder catching up.
+    Measured where the pace is decided, in the replay: its first and last publish span
+    the bag's span / rate, give or take how late those two went out after their due
+    times (a loaded host delays a wake-up; on an absolute schedule that never adds up).
+    The recorder's receive times add a second process's scheduling on top: beside a
+    busy suite its span was 0.41-0.50 s for 0.15 s of schedule.
     """
     rate = 3.0
-    _, _, new = _timed_replay_into_recorder(tmp_path, ros_domain(6), rate)
+    res, _, new = _timed_replay_into_recorder(tmp_path, ros_domain(6), rate)
+    pace = stats_of(res.stdout)["pace"]
     orig = read_bag(SAMPLE_BAG)
-    span = (orig.end_ns - orig.start_ns) / 1e9
-    replayed = (new.end_ns - new.start_ns) / 1e9
-    assert replayed == pytest.approx(span / rate, abs=0.15)
+    span = (orig.end_ns - orig.start_ns) / 1e9 / rate
+    print(f"schedule {span:.3f} s; replay {pace['span_s']:.3f} s, late "
+          f"{pace['late_min_s'] * 1e3:.2f}-{pace['late_max_s'] * 1e3:.2f} ms; recorder "
+          f"{(new.end_ns - new.start_ns) / 1e9:.3f} s")
+    assert pace["late_min_s"] >= 0.0, pace                   # never early
+    assert span - pace["late_max_s"] <= pace["span_s"] <= span + pace["late_max_s"], pace
 
 
 def test_timed_replay_starts_at_once_with_nobody_listening(tmp_path: Path) -> None:

@@ -82,16 +82,17 @@ def test_sim_and_sweep_run_the_overridden_experiment(tmp_path):
 @pytest.mark.ros
 @pytest.mark.realtime
 def test_realtime_run_with_a_sample_time_override_counts_its_samples(domain, tmp_path):
-    """-p sample_time:=0.004 reaches the plant and the orchestrator: 250 samples in 1 s, ok."""
+    """-p sample_time:=0.02 reaches the plant and the orchestrator: 100 samples in 2 s, ok.
+
+    20 ms: a sample time with margin on a loaded 2-core host (README, Test); --force: the
+    sustainable-rate check has its own test (test_graph_sustainable.py).
+    """
     rc, s, err = run_orchestrator([find_config("example1"), "--mode", "realtime",
-                                   "--duration", 1.0, "-p", "sample_time:=0.004", "--no-bag",
-                                   # 250 samples: a 1 % miss budget is 2 late samples, which
-                                   # a loaded machine exceeds; this test is about the count
-                                   "-p", "deadline_miss_budget:=0.2"],
-                                  domain, tmp_path)
+                                   "--duration", 2.0, "-p", "sample_time:=0.02", "--no-bag",
+                                   "--force"], domain, tmp_path)
     assert rc == 0, err
-    assert s["ok"], (s["failure"], err)
-    assert s["samples"] == s["samples_expected"] == 250
-    assert "started (250 samples, realtime" in err
-    # the plant stepped on a 4 ms clock: the run took ~1 s of wall time, not 0.25 s or 4 s
-    assert 0.9 <= s["wall_s"] <= 1.3, s["wall_s"]
+    assert s["ok"], (s["failure"], s["reasons"], err)
+    assert s["samples"] == s["samples_expected"] == 100
+    assert "started (100 samples, realtime" in err
+    # the plant stepped on a 20 ms clock: the run took ~2 s of wall time, not 0.1 s or 20 s
+    assert 1.9 <= s["wall_s"] <= 2.3, s["wall_s"]

@@ -37,7 +37,13 @@ def verdicts(result: dict) -> dict[str, bool]:
 @pytest.mark.parametrize("mode", [
     "lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_simulated_plant_honours_the_contract(safety_domain, tmp_path, mode):
-    rc, res, text = check(safety_domain, PLANT, tmp_path, mode)
+    config, plant = RIG, PLANT
+    if mode == "realtime":   # Ts = 20 ms: a sample time with margin on a loaded host
+        config = tmp_path / "rig_20ms.yaml"
+        config.write_text(RIG.read_text().replace("sample_time: 0.001", "sample_time: 0.02"))
+        assert "sample_time: 0.02" in config.read_text()
+        plant = [*PLANT[:-1], str(config)]
+    rc, res, text = check(safety_domain, plant, tmp_path, mode, config)
     assert rc == 0, text
     v = verdicts(res)
     assert all(v.values()) and res["mode"] == mode, text

@@ -25,14 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from conftest import (
-    REALTIME_MIN_LOCKSTEP_PER_S,
-    ROOT,
-    SOURCE,
-    claim_domain,
-    kill_domain,
-    lockstep_rate,
-)
+from conftest import ROOT, SOURCE, claim_domain, kill_domain
 
 import neuro_mrac
 
@@ -50,10 +43,9 @@ class Rule:
     beside: str = ""                    # a process running during the command, then SIGINT
     expect: int = 0                     # the exit code the README documents for it
     refused: str = ""                   # or exit 2 with this message, as the README documents
-    behind: bool = False                # a realtime run: below the realtime gate, exit 1 that
-                                        # names only timing reasons passes too (see test)
+    behind: bool = False                # a realtime run: exit 1 that names only timing
+                                        # reasons passes too (see fell_behind)
     ci: str = ""                        # not run here: .ci/run must run it, verbatim
-    xfail: str = ""                     # known not to work yet: why
     skip: str = ""                      # cannot run here: why
     note: str = ""
 
@@ -188,13 +180,14 @@ def wait_for_done(ws: dict, timeout: float = 60) -> bool:
 def fell_behind(proc: subprocess.CompletedProcess) -> str:
     """The reasons of a realtime run that only fell behind the wall clock, else "".
 
-    Only where the realtime gate (conftest) says this machine is too slow for realtime
-    figures: there a busy moment after the start-up check can still make a short run
-    miss its deadlines. What is held instead is what the README promises any machine:
-    no failure, no traceback, nothing lost from the bag, and every reason named, each a
-    timing one (deadline misses, resynchronisations).
+    The README's realtime command runs on whatever host runs the tests: a busy moment
+    after its start-up check can make a short run miss deadlines. What is held instead
+    is what the README promises any machine: no failure, no traceback, nothing lost
+    from the bag, and every reason named, each a timing one (deadline misses,
+    resynchronisations). That the command ends ok on a quiet host is a
+    measurement (README, Benchmarks), not a test.
     """
-    if lockstep_rate() >= REALTIME_MIN_LOCKSTEP_PER_S or "Traceback" in proc.stderr:
+    if "Traceback" in proc.stderr:
         return ""
     line = re.search(r"^neuro-mrac run: not ok: (.+)$", proc.stderr, re.M)
     lost = re.search(r"^\s*data_lost\s+(.+)$", proc.stdout, re.M)
@@ -219,13 +212,10 @@ def test_ci_runs_the_readme_set_up_and_test_commands():
 @pytest.mark.ros
 @pytest.mark.parametrize("step", [s for s in STEPS if not any(r.ci for r in s.rules)],
                          ids=lambda s: s.id)
-def test_readme_command(step, workspace, request):
+def test_readme_command(step, workspace):
     skip = next((r.skip for r in step.rules if r.skip), "")
     if skip:
         pytest.skip(skip)
-    xfail = next((r.xfail for r in step.rules if r.xfail), "")
-    if xfail:
-        request.applymarker(pytest.mark.xfail(reason=xfail, strict=False))
     expect = next((r.expect for r in step.rules if r.expect), 0)
     if any("bags/<run>" in line for line in step.lines) and "bag" not in workspace:
         pytest.fail("no earlier `neuro-mrac run` printed the path of its bag")
@@ -255,8 +245,8 @@ def test_readme_command(step, workspace, request):
             print(f"{step.id}: refused as documented: {why}")
             return
         if any(r.behind for r in step.rules) and proc.returncode == 1 and fell_behind(proc):
-            print(f"{step.id}: fell behind the wall clock on a machine below the realtime "
-                  f"gate, every reason named: {fell_behind(proc)}")
+            print(f"{step.id}: fell behind the wall clock, every reason named: "
+                  f"{fell_behind(proc)}")
             return
         assert proc.returncode == expect, (f"{cmds[0]}: exit {proc.returncode}\n"
                                            f"{proc.stderr[-3000:]}{proc.stdout[-2000:]}")

@@ -51,9 +51,10 @@ def signals(bag: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
 @pytest.mark.parametrize("mode", [
     pytest.param("realtime", marks=pytest.mark.realtime), "lockstep"])
 def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
-    # realtime at 10 ms: the whole graph keeps up on 2 cores (at 1 ms most commands are
-    # late, and late commands rightly do not feed the watchdog)
-    cfg = rig_config(tmp_path, "stall", **{"/**": {"sample_time": 0.01}}) \
+    # realtime at 20 ms, a sample time with margin on a loaded 2-core host (README, Test):
+    # at 1 ms most commands would be late, and late commands rightly do not feed the
+    # watchdog
+    cfg = rig_config(tmp_path, "stall", **{"/**": {"sample_time": 0.02}}) \
         if mode == "realtime" else RIG
     watch = PlantWatch(safety_domain)
     try:

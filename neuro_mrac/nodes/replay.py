@@ -163,6 +163,9 @@ class Replayer:
         self.published: dict[str, int] = dict.fromkeys(self.pubs, 0)
         self.answer_k = -1
         self.answers = 0
+        # timed: how each publish kept its schedule (monotonic time of the first and the
+        # last, and how late after its due time each went out)
+        self.pace: dict[str, float] = {}
         self.await_sub = None
         self.recorder = None
         self._answer_cid = None
@@ -256,7 +259,13 @@ class Replayer:
                     if left <= 0:
                         break
                     self.executor.spin_once(timeout_sec=min(left, _SLICE_S))
+                now = time.monotonic()
                 self._publish(item)
+                late = now - due
+                pace = self.pace
+                pace.setdefault("first_t", now)
+                pace.update(last_t=now, late_min_s=min(pace.get("late_min_s", late), late),
+                            late_max_s=max(pace.get("late_max_s", late), late))
             if not self.opts.loop:
                 break
             start += (span / 1e9 + 1e-3) / rate
@@ -322,6 +331,8 @@ class Replayer:
                        last_answer_k=self.answer_k)
         if self.recorder is not None:
             out["record"] = str(self.recorder.bag_dir)
+        if self.pace:
+            out["pace"] = dict(self.pace, span_s=self.pace["last_t"] - self.pace["first_t"])
         return out
 
 

@@ -183,6 +183,13 @@ class Clauses:
                     f"{pr.statuses[-1][1] if pr.statuses else None}")
 
     # ------------------------------------------------------------ realtime
+    def span(self, seconds: float, samples: int) -> float:
+        """How long a realtime clause watches: ``seconds``, or ``samples`` samples if longer.
+
+        The windows were sized at Ts = 1-4 ms; at a longer Ts they hold as many samples.
+        """
+        return max(seconds, samples * self.spec.sample_time)
+
     def realtime(self, t_start: float) -> None:
         """Realtime: rate, applied commands, limits, invalid commands, watchdog, resume."""
         s, pr = self.spec, self.probe
@@ -191,7 +198,7 @@ class Clauses:
         pr.responder = lambda k: plan["u"](k) if plan["u"] is not None else None
         if not self.start_clause(t_start):
             return
-        pr.spin(REALTIME_WINDOW_S)
+        pr.spin(self.span(REALTIME_WINDOW_S, 30))
         outs = [o for o in pr.outputs if o.t >= pr.outputs[0].t]
         ts = np.diff([o.t for o in outs])
         ks = [o.k for o in outs]
@@ -214,9 +221,9 @@ class Clauses:
                     f"one, the rest held the last command (deadline misses)" if held else
                     "a sample applied neither its command nor the held one")
         # limits
-        plan["u"] = lambda k: s.u_max + 1.0 if (k // 20) % 2 == 0 else s.u_min - 1.0
+        plan["u"] = lambda k: s.u_max + 1.0 if (k // 5) % 2 == 0 else s.u_min - 1.0
         t0 = time.monotonic()
-        pr.spin(0.1)
+        pr.spin(self.span(0.1, 20))
         seen = {key(o.u_applied) for o in pr.outputs if o.t > t0 + 0.01}
         allowed = {key(v) for v in (s.u_max, s.u_min, a, b, s.safe_command)}
         ok = seen <= allowed and key(s.u_max) in seen and key(s.u_min) in seen
@@ -224,7 +231,7 @@ class Clauses:
                     f"{sorted(v[0] if len(v) == 1 else v for v in seen)}")
         # invalid commands: NaN then wrong length, while the plant holds b
         plan["u"] = lambda k: b
-        pr.spin(0.05)
+        pr.spin(self.span(0.05, 3))
         bad_kinds = iter([nan_command, short_command] * 20)
 
         def invalid(k: int) -> None:
@@ -233,7 +240,7 @@ class Clauses:
         plan["u"] = None
         pr.responder = lambda k: invalid(k)
         t0 = time.monotonic()
-        pr.spin(0.04)
+        pr.spin(self.span(0.04, 3))
         during = [o for o in pr.outputs if o.t > t0 + 0.002]
         held = bool(during) and all(same(o.u_applied, b) for o in during) \
             and not pr.invalid
@@ -248,10 +255,11 @@ class Clauses:
         plan["u"] = lambda k: a
         pr.responder = lambda k: plan["u"](k)
         t_res = time.monotonic()
-        pr.spin(0.3)
-        back = [o for o in pr.outputs if o.t > t_res + 0.05]
+        pr.spin(self.span(0.3, 15))
+        settle = self.span(0.05, 3)
+        back = [o for o in pr.outputs if o.t > t_res + settle]
         frac = float(np.mean([same(o.u_applied, a) for o in back])) if back else 0.0
-        resumed = frac >= REALTIME_MATCH and not (pr.statuses_since(t_res + 0.05) or [{}])[
+        resumed = frac >= REALTIME_MATCH and not (pr.statuses_since(t_res + settle) or [{}])[
             -1].get("watchdog")
         self.clause("resume", resumed, "commands applied again, watchdog released"
                     if resumed else
