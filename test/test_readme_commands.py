@@ -76,6 +76,8 @@ RULES: tuple[Rule, ...] = (
     Rule(r"bench/graph_bench\.py", add="--help", note="~30 s even at --duration 0.3"),
     Rule(r"bench/graph_cost\.py", add="--help",
          note="minutes: builds the baseline commit, alternates 10 s runs"),
+    Rule(r"bench/realtime_bench\.py", add="--help",
+         note="minutes: 18 realtime runs and a baseline install"),
     Rule(r"^ros2 run neuro_mrac ", sub=(r"^ros2 run neuro_mrac (\w+)", r".venv/lib/neuro_mrac/\1"),
          note="ros2cli is not installed: the same executables, as the README says"),
     Rule(r"^ros2 run neuro_mrac (?!recorder)", add=f"-p duration:={SHORT}"),
