@@ -61,7 +61,7 @@ RULES: tuple[Rule, ...] = (
          # with one line naming the figure; on a slow host that is the documented outcome.
          refused=r"^neuro-mrac run: error: realtime at Ts = [\d.]+ ms is more than this machine "
                  r"sustains", behind=True),
-    Rule(r"example5_modbus|example5_serial|rig-sim",
+    Rule(r"example5_modbus|example5_serial|example6_modbus|rig-sim",
          skip="needs the rig simulator serving the link: test/test_hardware_graph.py "
               "starts one and runs the link configs, check-plant and plant_hw against it"),
     Rule(r"neuro-mrac sweep ", sub=(r"--seeds 0-9", "--seeds 0"),
