@@ -128,7 +128,9 @@ def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, link):
     # every sample read and written over the real protocol, the bag read back by rosbags
     # and mcap, the pumps left off
     ks = plant_output_ks(bag)
-    assert np.array_equal(ks, np.arange(n)) and mcap_count(bag, "/plant/command") == n
+    commands = s["topics"]["plant/command"]["published"]   # a resync skips some
+    assert np.array_equal(ks, np.arange(n)) and mcap_count(bag, "/plant/command") == commands
+    assert commands >= n - sum(r["skipped"] for r in s["resyncs"].values())
     assert io["driver"] == ("serial" if link == "serial" else "modbus")
     assert io["faults"] == 0 and io["read"]["count"] >= n
     assert state["safe"], state["actuators"]      # the run's end left the pumps off

@@ -92,6 +92,7 @@ class Aligner:
     next_k: int = 0
     buffers: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
     incomplete: int = 0  # realtime samples run with a missing lagged input
+    first_incomplete: int | None = None   # the first of them
     resyncs: int = 0
     skipped: int = 0
     gaps: list[dict[str, Any]] = field(default_factory=list)
@@ -279,6 +280,8 @@ class Aligner:
                         break
                     if not all(self._has(i, k) for i in self._lagged):
                         self.incomplete += 1
+                        if self.first_incomplete is None:
+                            self.first_incomplete = k
                 elif self._gone(k):
                     newest = self._newest_runnable()
                     if newest is None:

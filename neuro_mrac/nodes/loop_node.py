@@ -387,6 +387,7 @@ class LoopNode:
             out["next_sample"] = self.aligner.next_k
             if self.aligner.realtime:
                 out["incomplete_samples"] = self.aligner.incomplete
+                out["first_incomplete_sample"] = self.aligner.first_incomplete
                 out["resynced"] = self.aligner.resync_stats()
         return out
 

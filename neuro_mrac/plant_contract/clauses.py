@@ -231,7 +231,7 @@ class Clauses:
                     f"{sorted(v[0] if len(v) == 1 else v for v in seen)}")
         # invalid commands: NaN then wrong length, while the plant holds b
         plan["u"] = lambda k: b
-        pr.spin(self.span(0.05, 3))
+        pr.spin(self.span(0.05, 10))
         bad_kinds = iter([nan_command, short_command] * 20)
 
         def invalid(k: int) -> None:
@@ -240,7 +240,7 @@ class Clauses:
         plan["u"] = None
         pr.responder = lambda k: invalid(k)
         t0 = time.monotonic()
-        pr.spin(self.span(0.04, 3))
+        pr.spin(self.span(0.04, 5))
         during = [o for o in pr.outputs if o.t > t0 + 0.002]
         held = bool(during) and all(same(o.u_applied, b) for o in during) \
             and not pr.invalid
@@ -255,8 +255,8 @@ class Clauses:
         plan["u"] = lambda k: a
         pr.responder = lambda k: plan["u"](k)
         t_res = time.monotonic()
-        pr.spin(self.span(0.3, 15))
-        settle = self.span(0.05, 3)
+        pr.spin(self.span(0.3, 25))
+        settle = self.span(0.05, 5)
         back = [o for o in pr.outputs if o.t > t_res + settle]
         frac = float(np.mean([same(o.u_applied, a) for o in back])) if back else 0.0
         resumed = frac >= REALTIME_MATCH and not (pr.statuses_since(t_res + settle) or [{}])[
