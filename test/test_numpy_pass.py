@@ -45,7 +45,7 @@ NOT_IN_NUMPY_PASS = {
     "test_graph_fuzz.py": GRAPH,
     "test_graph_malformed.py": GRAPH,
     "test_graph_mimo.py": GRAPH,
-    "test_graph_resync.py": GRAPH,
+    "test_graph_realtime.py": GRAPH,
 }
 
 
