@@ -1,9 +1,18 @@
 """The simulated rig behind ``neuro-mrac rig-sim``: a plant model on its own clock.
 
-The config's ``plant_sim`` model steps once per sample on an absolute wall-clock
-schedule, applying what its actuators hold; the protocol side (a Modbus server, a
-line protocol; ``neuro_mrac.hardware.rig_sim``) reads its outputs and writes its
-actuators. A plant of n outputs and r inputs (the quadruple tank) has n outputs and
+The config's ``plant_sim`` model steps once per sample, applying what its actuators
+hold; the protocol side (a Modbus server, a line protocol;
+``neuro_mrac.hardware.rig_sim``) reads its outputs and writes its actuators. A reading
+takes the step that is due (half a period or more since the last one), so what it reads
+holds every command written before it, as a tank integrating its pumps continuously
+would; the rig's own clock steps the plant when no reading comes for 1.5 periods (a
+stalled client, a mute link). A free-running step instead samples the actuators at a
+phase the first write sets: when that falls between a sample's reading and its write
+(the client's own read time after its first reading: 2.5 ms over Modbus RTU), every
+step applies the previous sample's command, a sample of dead time the plant does not
+have (Example 5 over RTU at Ts = 10 ms: y(k+1) answered u(k-1), settled rmse 4.8 gal).
+
+A plant of n outputs and r inputs (the quadruple tank) has n outputs and
 r commands: ``output(i)`` reads y[i] as the faults make it read, ``to_u`` turns the
 actuators' states into the r-vector u (the register map's ``index`` fields).
 
@@ -71,6 +80,8 @@ class Rig:
         self.comm_lost = False
         self.safe_since: float | None = None   # when the actuators last entered the safe state
         self.steps = 0
+        self.last_step_t = 0.0     # when the latest step was taken (wall clock)
+        self.step_lock = threading.Lock()
         self.driven_t: float | None = None   # the first write over the link
         self.driven = threading.Event()
         self.stop = threading.Event()
@@ -100,7 +111,8 @@ class Rig:
             self.event("comm_restored")
 
     def output(self, index: int = 0) -> float:
-        """Output ``index`` as the faults make it read."""
+        """Output ``index`` as the faults make it read, after the step that is due."""
+        self._step_on_read()
         if "nan" in self.faults:
             return math.nan
         if "range" in self.faults:
@@ -111,7 +123,7 @@ class Rig:
         """An actuator received a value (``driven``: over the link, not by the rig itself)."""
         now = time.monotonic()
         if driven and self.driven_t is None:
-            self.driven_t = now      # the physics starts
+            self.driven_t = self.last_step_t = now      # the physics starts
             self.driven.set()
         with self.lock:
             self.writes += 1
@@ -172,8 +184,24 @@ class Rig:
         self.y = self._reading(self.plant.step(float(u[0]) if self.siso else u))
         self.steps += 1
 
+    def _step_on_read(self) -> None:
+        """A reading half a period or more after the last step takes the next one now.
+
+        The further outputs of the same sample, read at once, find it taken.
+        """
+        if self.driven_t is None:
+            return
+        with self.step_lock:
+            now = time.monotonic()
+            if now - self.last_step_t >= 0.5 * self.wall_period:
+                self.step()
+                self.last_step_t = now
+
     def run_physics(self) -> None:
-        """One model step per wall period on an absolute schedule; snapshots every 50 ms.
+        """One model step per wall period; snapshots every 50 ms.
+
+        The readings take the steps (``_step_on_read``); this clock takes one when no
+        reading comes for 1.5 periods.
 
         The plant waits at its initial state until an actuator is first written over
         the link, as a rig brought to its operating point before the run: a graph that
@@ -185,16 +213,19 @@ class Rig:
                 self.write_state()
                 next_state += STATE_PERIOD_S
             self.driven.wait(max(0.0, min(next_state - time.monotonic(), STATE_PERIOD_S)))
-        t0 = self.driven_t if self.driven_t is not None else time.monotonic()
+        lag = 1.5 * self.wall_period
         while not self.stop.is_set():
             now = time.monotonic()
-            while t0 + (self.steps + 1) * self.wall_period <= now:
-                self._check_comm(now)
-                self.step()
+            self._check_comm(now)
+            with self.step_lock:
+                while self.last_step_t + lag <= now:   # no reading: the clock keeps time
+                    self.step()
+                    self.last_step_t += self.wall_period
+                due = self.last_step_t + lag
             if now >= next_state:
                 self.write_state()
                 next_state += STATE_PERIOD_S
-            wake = min(t0 + (self.steps + 1) * self.wall_period, next_state)
+            wake = min(due, now + self.wall_period, next_state)
             self.stop.wait(max(0.0, wake - time.monotonic()))
         self.write_state()
 
