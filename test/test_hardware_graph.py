@@ -35,6 +35,12 @@ SLACK_TS = 0.02
 # Tracking over the link: the rig's learning at Ts = 10 ms (in process, seeds 0-2, 12 s:
 # settled rmse 0.010-0.013 gal; at 20 ms 0.11-0.18, max 0.58-0.64: each step overshoots).
 TRACK_TS = 0.01
+# The tracking runs' device transaction timeout: a loaded host can stall the rig-sim or
+# plant_hw process for 0.2 s (a serial read took 228 ms at load ~1), which the config's
+# io_timeout of 0.2 s calls a device fault. A real link does not starve like that, so
+# here a stall up to 1 s is a late sample (counted, resynchronised); detecting a dead
+# device within io_timeout = 0.2 s is the fault rows' (below, the configs' own value).
+TRACK_IO_TIMEOUT = 1.0
 
 
 def modbus_rig(tmp_path, name: str = "modbus", faults: tuple[str, ...] = (), **changes):
@@ -97,7 +103,8 @@ LINKS = {"modbus": modbus_rig, "rtu": rtu_rig, "serial": serial_rig}
 def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, link):
     """the rig's steps tracked over Modbus TCP, Modbus RTU and the serial line protocol."""
     duration = 12.0       # steps to 5 gal at 5 s and to 8 gal at 10 s
-    cfg, rig = LINKS[link](tmp_path, glob__sample_time=TRACK_TS, glob__duration=duration)
+    cfg, rig = LINKS[link](tmp_path, glob__sample_time=TRACK_TS, glob__duration=duration,
+                           plant_hw__io_timeout=TRACK_IO_TIMEOUT)
     try:
         o = Orchestrator([cfg], domain, tmp_path)
         rc = o.wait(120)
@@ -112,24 +119,39 @@ def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, link):
         k = np.asarray(data.k)
         rows[field] = np.full(n, np.nan)
         rows[field][k[k < n]] = np.asarray(data.column(field), float)[k < n]
-    m = settled_tracking(rows["y"], rows["yd"], TRACK_TS)
+    # a resync of reference_model leaves its skipped samples out of the bag: the error
+    # counts where both are recorded (the settling window after a step then spans its
+    # samples, not its seconds)
+    present = ~np.isnan(rows["y"]) & ~np.isnan(rows["yd"])
+    m = settled_tracking(rows["y"][present], rows["yd"][present], TRACK_TS)
     io = s["plant_io"]
     print(f"{link}: settled rmse {m['settled_rmse']:.4f} gal, max "
           f"{m['settled_max_abs_error']:.4f} gal, misses {s['deadline_misses']} of {n}, "
           f"read {io['read']}, write {io['write']}; reasons {s['reasons']}")
     # The run's verdict: ok, or not ok for timing reasons alone, each named (at 10 ms a
     # busy moment of a loaded host can cost a few samples); never a failure, a device
-    # fault or lost data. Seen beside two other suites: 4-39 misses of 1200.
+    # fault or lost data. Seen beside two other suites: 4-39 misses of 1200. The plant's
+    # watchdog engaging is among them when commands were late: no valid command for
+    # watchdog_timeout (0.2 s) is what a controller stalled by the host looks like to
+    # the plant, and safe_command is the designed answer, released by the next command
+    # (never still engaged at the end; the tracking below holds with it).
     assert s["failure"] is None and not s["data_lost"], (s["failure"], o.stderr)
+    late = s["deadline_misses"] > 0 or bool(s["resyncs"])
     assert rc == (0 if s["ok"] else 1) and all(
-        r.startswith("deadline misses: ") or " resynchronised " in r for r in s["reasons"]), (
-        rc, s["reasons"])
+        r.startswith("deadline misses: ") or " resynchronised " in r
+        or (late and r.startswith("watchdog engaged ") and "still engaged" not in r)
+        for r in s["reasons"]), (rc, s["reasons"])
     assert n == int(round(duration / TRACK_TS))
     # every sample read and written over the real protocol, the bag read back by rosbags
-    # and mcap, the pumps left off
+    # and mcap, the pumps left off; plant_hw publishes every sample but those a resync of
+    # its own stepped unpublished (its gaps: from..to-1)
     ks = plant_output_ks(bag)
+    hw = s["resyncs"].get("plant_hw", {"skipped": 0, "gaps": []})
+    unpublished = [k for g in hw["gaps"] for k in range(g["from"], g["to"])]
+    assert len(unpublished) == hw["skipped"], hw
     commands = s["topics"]["plant/command"]["published"]   # a resync skips some
-    assert np.array_equal(ks, np.arange(n)) and mcap_count(bag, "/plant/command") == commands
+    assert np.array_equal(ks, np.setdiff1d(np.arange(n), unpublished)), hw
+    assert mcap_count(bag, "/plant/command") == commands
     assert commands >= n - sum(r["skipped"] for r in s["resyncs"].values())
     assert io["driver"] == ("serial" if link == "serial" else "modbus")
     assert io["faults"] == 0 and io["read"]["count"] >= n
