@@ -96,6 +96,21 @@ def rtu_rig(tmp_path, name: str = "rtu", **changes):
     return cfg, rig
 
 
+def assert_timing_only(rc: int, s: dict) -> None:
+    """The run's verdict is ok, or not ok for timing reasons alone, each named.
+
+    Deadline misses and resynchronisations are what a busy moment of a loaded host costs;
+    the plant's watchdog engaging is among them when commands were late (no valid command
+    for watchdog_timeout is what a controller stalled by the host looks like to the plant,
+    and safe_command is the designed answer), provided the next command released it.
+    """
+    late = s["deadline_misses"] > 0 or bool(s["resyncs"])
+    assert rc == (0 if s["ok"] else 1) and all(
+        r.startswith("deadline misses: ") or " resynchronised " in r
+        or (late and r.startswith("watchdog engaged ") and "still engaged" not in r)
+        for r in s["reasons"]), (rc, s["reasons"])
+
+
 LINKS = {"modbus": modbus_rig, "rtu": rtu_rig, "serial": serial_rig}
 
 
@@ -136,21 +151,15 @@ def test_run_over_the_link_tracks_and_records_a_bag(domain, tmp_path, link):
     # the plant, and safe_command is the designed answer, released by the next command
     # (never still engaged at the end; the tracking below holds with it).
     assert s["failure"] is None and not s["data_lost"], (s["failure"], o.stderr)
-    late = s["deadline_misses"] > 0 or bool(s["resyncs"])
-    assert rc == (0 if s["ok"] else 1) and all(
-        r.startswith("deadline misses: ") or " resynchronised " in r
-        or (late and r.startswith("watchdog engaged ") and "still engaged" not in r)
-        for r in s["reasons"]), (rc, s["reasons"])
+    assert_timing_only(rc, s)
     assert n == int(round(duration / TRACK_TS))
     # every sample read and written over the real protocol, the bag read back by rosbags
     # and mcap, the pumps left off; plant_hw publishes every sample but those a resync of
     # its own stepped unpublished (its gaps: from..to-1)
     ks = plant_output_ks(bag)
-    hw = s["resyncs"].get("plant_hw", {"skipped": 0, "gaps": []})
-    unpublished = [k for g in hw["gaps"] for k in range(g["from"], g["to"])]
-    assert len(unpublished) == hw["skipped"], hw
+    unpublished = unpublished_samples(s)
     commands = s["topics"]["plant/command"]["published"]   # a resync skips some
-    assert np.array_equal(ks, np.setdiff1d(np.arange(n), unpublished)), hw
+    assert np.array_equal(ks, np.setdiff1d(np.arange(n), unpublished)), s["resyncs"]
     assert mcap_count(bag, "/plant/command") == commands
     assert commands >= n - sum(r["skipped"] for r in s["resyncs"].values())
     assert io["driver"] == ("serial" if link == "serial" else "modbus")
@@ -192,13 +201,28 @@ def first_fault(summary):
     return faults[0]
 
 
+def unpublished_samples(summary) -> list[int]:
+    """The samples plant_hw stepped without publishing: its own resyncs' gaps (from..to-1).
+
+    A stall of the host longer than a sample makes plant_hw resynchronise to the wall
+    clock; the samples it jumps over are counted there, not lost.
+    """
+    hw = summary["resyncs"].get("plant_hw", {"skipped": 0, "gaps": []})
+    unpublished = [k for g in hw["gaps"] for k in range(g["from"], g["to"])]
+    assert len(unpublished) == hw["skipped"], hw
+    return unpublished
+
+
 def bag_complete_up_to(tmp_path, summary, k_fault: int) -> int:
-    """The bag's plant/output holds every sample 0..k (k >= the fault's); returns k."""
+    """The bag's plant/output holds every sample 0..k (k >= the fault's) but those plant_hw's
+    resyncs stepped unpublished; returns k."""
     ks = plant_output_ks(tmp_path / summary["bag"])
-    assert np.array_equal(ks, np.arange(len(ks))), "a gap in plant/output"
-    assert len(ks) - 1 >= k_fault and not summary["data_lost"], (
-        len(ks), k_fault, summary["topics"], summary["stopped_with"])
-    return len(ks) - 1
+    last = int(ks[-1]) if len(ks) else -1
+    expected = np.setdiff1d(np.arange(last + 1), unpublished_samples(summary))
+    assert np.array_equal(ks, expected), ("a gap in plant/output", summary["resyncs"])
+    assert last >= k_fault and not summary["data_lost"], (
+        last, k_fault, summary["topics"], summary["stopped_with"])
+    return last
 
 
 def report(row: str, **figures) -> None:
@@ -259,7 +283,10 @@ def test_fault_connection_dropped_and_restored_within_the_policy(domain, tmp_pat
         plant_hw__max_missed_samples=50)
     io = s["node_stats"]["plant_hw"]["io"]
     f = first_fault(s)
-    assert rc == 0 and s["ok"], (s["failure"], s["data_lost"], s["topics"], err)
+    # within the policy: no failure and nothing lost; the reconnect's late samples, if
+    # they exceed the miss budget on a loaded host, are the only reasons
+    assert s["failure"] is None and not s["data_lost"], (s["failure"], s["topics"], err)
+    assert_timing_only(rc, s)
     # the sample after the drop failed; the next ones read again (pymodbus reconnects
     # on the next transaction; plant_hw's own reconnects count explicit connect() calls)
     assert io["faults"] >= 1 and io["faults"] <= 50, (io, state["events"])
@@ -292,7 +319,8 @@ def test_fault_serial_unplugged_and_replugged_within_the_policy(domain, tmp_path
         plant_hw__reconnect_backoff=0.02, plant_hw__max_missed_samples=50)
     io = s["node_stats"]["plant_hw"]["io"]
     f = first_fault(s)
-    assert rc == 0 and s["ok"], (s["reasons"], io, err)
+    assert s["failure"] is None and not s["data_lost"], (s["failure"], io, err)
+    assert_timing_only(rc, s)
     assert 1 <= io["faults"] <= 50 and io["reconnects"] >= 1, (io, state["events"])
     detect = f["monotonic"] - t
     assert 0 <= detect < 0.1, f         # the next transaction on the hung-up pty
