@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from neuro_mrac.core.arx import PROBE_SAMPLES
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
-from neuro_mrac.core.identifier import PROBE_SAMPLES, Identifier
+from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.sensitivity import Sensitivity
 
@@ -55,22 +56,22 @@ def test_increment_choice_by_hand_on_an_integrator():
     rng = np.random.default_rng(3)
     y, u, steps = 0.0, 0.0, []
     for _ in range(PROBE_SAMPLES + 1):
-        ident.observe(y, u)
+        ident.observe([y], [u])
         u = float(rng.uniform(-1.0, 1.0))
         steps.append(0.1 * abs(u))
         y += 0.1 * u
-    assert ident.increment
+    assert ident.increment == [True]
     why = ident.choices["predict_increment"]
     assert "a1 + a2 = 1 " in why
-    assert ident.out_scale == pytest.approx(max(steps[:PROBE_SAMPLES - 1]))
+    assert ident.out_scale == [pytest.approx(max(steps[:PROBE_SAMPLES - 1]))]
     sens = Sensitivity.from_params(UNGATED)
-    j = sens.jacobian(ident.weights_payload(), 0.3, ident.weights_shapes)
+    [j] = sens.jacobian(ident.weights_payload(), [0.3], ident.weights_shapes)
     x = ident.x.copy()
     x[ident.ny] = 0.3
     h = 1e-6
     x2 = x.copy()
     x2[ident.ny] += h
-    numeric = (ident.predict(x2) - ident.predict(x)) / h
+    numeric = (ident.predict(x2)[0] - ident.predict(x)[0]) / h
     assert j == pytest.approx(numeric, rel=1e-4)
 
 
@@ -95,12 +96,11 @@ def test_output_range_sets_remark2_and_excitation_sits_mid_actuator():
     about 5 V (not clipped at 0)."""
     p = {"sample_time": 0.1, "u_min": 0.0, "u_max": 10.0, "y_min": 0.0, "y_max": 20.0}
     ctrl = Controller.from_params(resolve("controller", p), 0)
-    assert (ctrl.y_offset, ctrl.y_scale, ctrl.r_offset, ctrl.r_scale) == (10.0, 10.0, 10.0,
-                                                                          10.0)
+    assert (ctrl.y_offset, ctrl.y_scale, ctrl.r_offset, ctrl.r_scale) == ((10.0,),) * 4
     ident = Identifier.from_params(
         resolve("identifier", {k: v for k, v in p.items() if k != "sample_time"}), 0)
-    assert (ident.y_offset, ident.y_scale) == (10.0, 10.0)
-    u = [ctrl.step(k, 5.0, 8.0, 8.0, None, None) for k in range(100)]
+    assert (ident.y_offset, ident.y_scale) == ((10.0,), (10.0,))
+    u = [ctrl.step(k, [5.0], [8.0], [8.0], None, None)[0] for k in range(100)]
     assert 2.5 <= min(u) and max(u) <= 7.5 and np.mean(u) == pytest.approx(5.0, abs=0.5)
 
 
@@ -112,7 +112,7 @@ def test_reexcitation_after_the_command_sat_at_a_limit():
     ctrl = Controller.from_params(p, 0)
     y, k = 0.0, 0
     while "reexcite1" not in ctrl.choices and k < 2000:
-        u = ctrl.step(k, y, 1.0, 1.0, 1.0, -0.5)     # the plant's true gain is +0.5
+        [u] = ctrl.step(k, [y], [1.0], [1.0], [1.0], [-0.5])   # the plant's true gain is +0.5
         y = 0.5 * u
         k += 1
     assert "reexcite1" in ctrl.choices, "never re-excited"
@@ -150,9 +150,9 @@ def test_dead_time_identifier_scores_the_regressor_d_plus_1_back():
     line, y, errs = [0.0, 0.0], 0.0, []
     u = 0.0
     for _ in range(6000):
-        y_hat = ident.observe(y, u)
-        if y_hat is not None and np.isfinite(y_hat):
-            errs.append(y - y_hat)
+        y_hat = ident.observe([y], [u])
+        if y_hat is not None and np.isfinite(y_hat[0]):
+            errs.append(y - y_hat[0])
         u = float(rng.uniform(-1.0, 1.0))
         line.insert(0, u)
         y = 0.5 * y + 0.4 * line.pop()
@@ -190,7 +190,7 @@ def test_weak_feedback_choice_by_hand(pole, weak):
     w1 = drawn.net.W1.copy()
     y = 0.0
     for k in range(PROBE_SAMPLES):
-        u = ctrl.step(k, y, 0.0, 0.0, None, None)
+        [u] = ctrl.step(k, [y], [0.0], [0.0], None, None)
         y = pole * y + 0.1 * u
     assert f"radius {pole:.4g} " in ctrl.choices["feedback_init"]
     fb = ctrl.ny + ctrl.nu

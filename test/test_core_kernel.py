@@ -20,7 +20,7 @@ from neuro_mrac.core import kernel, mlp
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.mlp import MLP
-from neuro_mrac.core.sensitivity import Sensitivity, identifier_jacobian
+from neuro_mrac.core.sensitivity import Sensitivity, identifier_jacobian, payload_jacobian
 
 SIZES = [(1, 1), (5, 5), (6, 5), (9, 12)]
 REQUIRED = os.environ.get("CI") == "true" and os.environ.get("NEURO_MRAC_KERNEL") != "numpy"
@@ -67,7 +67,9 @@ def test_methods_of_an_uninitialised_net_raise():
                  lambda: net.normalised_step(1.0, 1.0, 0.5, 0.1, 0.0),
                  lambda: net.write_weights(np.zeros(40)), lambda: net.backward_s2(1.0),
                  lambda: net.train_step_s2(1.0, 0.1),
-                 lambda: net.input_jacobian(np.array([0]), np.zeros(1))):
+                 lambda: net.input_jacobian(np.array([0]), np.zeros(1)),
+                 lambda: net.nlms([1.0], None, 0.5, 0.1, 0.0),
+                 lambda: net.write_block(np.zeros(40), 0, 0, 0, 1, 0, 1.0)):
         with pytest.raises(RuntimeError, match="not initialised"):
             call()
     half = kernel.compiled.Net.__new__(kernel.compiled.Net)
@@ -81,14 +83,16 @@ def test_methods_of_an_uninitialised_net_raise():
 def test_conversions_are_checked():
     """wrong argument types are TypeErrors, an out-of-range u_slot a ValueError naming it."""
     payload, x = np.zeros(6 * 7 + 1 + 5), np.zeros(5)
-    jac = kernel.compiled.payload_jacobian
-    for bad in (("6", 5, 0, 0.1), (6, 5.5, 0, 0.1), (6, 5, None, 0.1), (6, 5, 0, "u"),
-                (6, 5, 2**80, 0.1)):
+    jac = kernel.compiled.payload_sensitivity
+    for bad in (("6", 5, 1, [0], [0.1]), (6, 5.5, 1, [0], [0.1]), (6, 5, 1, [None], [0.1]),
+                (6, 5, 1, [0], ["u"]), (6, 5, 1, [2**80], [0.1]), (6, 5, 1, 0, [0.1])):
         with pytest.raises((TypeError, OverflowError)):
             jac(payload, *bad, x)
     for slot in (-1, 5):
         with pytest.raises(ValueError, match="u_slot index"):
-            jac(payload, 6, 5, slot, 0.1, x)
+            jac(payload, 6, 5, 1, [slot], [0.1], x)
+    with pytest.raises(ValueError, match="u_n has 2 values, expected 1"):
+        jac(payload, 6, 5, 1, [0], [0.1, 0.2], x)
     net = MLP(4, 5, 1, np.random.default_rng(0))._k
     with pytest.raises(TypeError):
         net.backward("s2")
@@ -151,11 +155,11 @@ def test_payload_jacobian_matches_the_reference(slot):
                               [slot, u_offset, u_scale, y_scale]])
     shapes = ((h, n), (h,), (1, h), (1,), (n,), (4,))
     u = 1.7
-    j = Sensitivity.from_params(UNGATED).jacobian(payload, u, shapes)
+    [j] = Sensitivity.from_params(UNGATED).jacobian(payload, [u], shapes)
     xu = x.copy()
     xu[slot] = (u - u_offset) / u_scale
-    expect = identifier_jacobian(W1, b1, W2, xu, slot, u_scale, y_scale)
-    assert j == pytest.approx(expect, rel=1e-12)
+    expect = identifier_jacobian(W1, b1, W2, xu, [slot], [u_scale], [y_scale])
+    assert j == pytest.approx(float(expect[0, 0]), rel=1e-12)
 
 
 def test_a_whole_run_matches_the_numpy_reference():
@@ -245,29 +249,110 @@ def payload_of(h: int, n: int, m: int, seed: int) -> tuple[np.ndarray, tuple]:
 
 
 @pytest.mark.parametrize("n,h,m", [(5, 6, 1), (5, 6, 2), (8, 5, 4)])
-def test_payload_jacobians_match_the_reference_and_finite_differences(n, h, m):
-    """the n x r Jacobian of a payload equals input_jacobian_at (numpy) and differences."""
+def test_payload_sensitivity_matches_the_reference_and_finite_differences(n, h, m):
+    """the m x r Jacobian of a payload (row-major) and its output equal the numpy reference
+    (``sensitivity.payload_jacobian``) to 1e-12, and the Jacobian central differences."""
     payload, (W1, b1, W2, b2, x) = payload_of(h, n, m, seed=m)
-    cols = np.array([1, 3, 4][:min(3, m + 1)], dtype=np.int64)
-    u_n = np.array([0.3, -0.7, 1.1][:len(cols)])
-    xu, jac, pred = np.empty(n), np.empty((m, len(cols))), np.empty(m)
-    kernel.compiled.payload_jacobians(payload, h, n, m, cols, u_n, xu, jac, pred)
+    cols = [1, 3, 4][:min(3, m + 1)]
+    u_n = [0.3, -0.7, 1.1][:len(cols)]
+    xu = np.empty(n)
+    jac, pred = kernel.compiled.payload_sensitivity(payload, h, n, m, cols, u_n, xu)
     expect_x = x.copy()
     expect_x[cols] = u_n
     np.testing.assert_array_equal(xu, expect_x)
-    J_ref, out_ref = mlp.input_jacobian_at(W1, b1, W2, b2, expect_x, cols)
-    np.testing.assert_allclose(jac, J_ref, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(pred, out_ref, rtol=0, atol=1e-12)
-    fd = finite_difference(lambda v: mlp.input_jacobian_at(W1, b1, W2, b2, v, cols)[1],
-                           expect_x, cols)
-    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-8)
-    if m == 1:
-        # one output, one input: the single-output payload_jacobian's numbers
-        one = kernel.compiled.payload_jacobian(payload, h, n, int(cols[0]), float(u_n[0]),
-                                               np.empty(n))
-        xs, j1, p1 = np.empty(n), np.empty((1, 1)), np.empty(1)
-        kernel.compiled.payload_jacobians(payload, h, n, 1, cols[:1], u_n[:1], xs, j1, p1)
-        assert one == pytest.approx((j1[0, 0], p1[0]), rel=1e-14)
+    ref_jac, ref_pred = payload_jacobian((W1, b1, W2, b2, x), cols, u_n, np.empty(n),
+                                         np.empty(h))
+    np.testing.assert_allclose(jac, ref_jac, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pred, ref_pred, rtol=0, atol=1e-12)
+
+    def out(v):
+        return W2 @ np.tanh(W1 @ v + b1) + b2
+    fd = finite_difference(out, expect_x, cols)
+    np.testing.assert_allclose(np.reshape(jac, (m, len(cols))), fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("n,h,m", MULTI_SIZES)
+@pytest.mark.parametrize("errors, with_gain", [(1, True), (2, True), (3, True), (0, False)])
+def test_nlms_matches_the_numpy_reference(n, h, m, errors, with_gain):
+    """the NLMS step of several errors through a gain matrix (or the identity) agrees with
+    numpy to 1e-12 over 100 steps, for any number of outputs."""
+    fast, ref = pair_m(n, h, m)
+    rng = np.random.default_rng(5)
+    ne = errors if with_gain else m
+    for _ in range(100):
+        x = rng.normal(size=n)
+        fast.forward(x)
+        ref.forward(x)
+        e = rng.normal(size=ne).tolist()
+        gain = rng.normal(size=ne * m).tolist() if with_gain else None
+        fast.nlms(e, gain, 0.4, 0.05, 0.2)
+        ref.nlms(e, gain, 0.4, 0.05, 0.2)
+        np.testing.assert_allclose(fast.params, ref.params, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.velocity, ref.velocity, rtol=0, atol=1e-12)
+
+
+def test_nlms_of_one_error_is_the_single_output_step_exactly():
+    """nlms([e], [g]) and nlms([e], None) of a single-output network are normalised_step's
+    numbers, bit for bit, on the kernel and on numpy."""
+    for compiled in (True, False):
+        a, b, c = (MLP(5, 4, 1, np.random.default_rng(2), compiled=compiled) for _ in range(3))
+        rng = np.random.default_rng(3)
+        for _ in range(50):
+            x = rng.normal(size=5)
+            for net in (a, b, c):
+                net.forward(x)
+            e, g = float(rng.normal()), float(rng.normal())
+            a.normalised_step(e, g, 0.5, 0.1, 0.01)
+            b.nlms([e], [g], 0.5, 0.1, 0.01)
+            c.normalised_step(e, 1.0, 0.5, 0.1, 0.01)
+            np.testing.assert_array_equal(a.params, b.params)
+            b.params[:] = a.params       # the identity path against the float gain 1.0
+            b.velocity[:] = a.velocity
+            b.forward(x)
+            c.forward(x)
+            b.nlms([e], None, 0.5, 0.1, 0.01)
+            c.params[:] = a.params
+            c.velocity[:] = a.velocity
+            c.forward(x)
+            c.normalised_step(e, 1.0, 0.5, 0.1, 0.01)
+            np.testing.assert_array_equal(b.params, c.params)
+            a.params[:] = b.params
+            a.velocity[:] = b.velocity
+
+
+def test_nlms_step_moves_gain_out_by_the_step_times_the_error():
+    """the normalised step to first order: with A = gain d out / d w (ne x P), one step
+    (no momentum, delta ~ 0) moves gain out by step A A^T e / |A|_F^2 (for one error and
+    one output: by step e)."""
+    for m, ne in ((1, 1), (2, 2), (3, 2)):
+        net = MLP(4, 6, m, np.random.default_rng(7), compiled=False)
+        x = np.random.default_rng(8).normal(size=4)
+        gain = np.random.default_rng(9).normal(size=(ne, m))
+        e = 1e-5 * np.random.default_rng(10).normal(size=ne)
+        before = net.forward(x).copy()
+        G = np.zeros((m, net.size))
+        for j in range(m):
+            net._output_gradient(j, G[j])
+        A = gain @ G
+        net.nlms(e.tolist(), gain.ravel().tolist(), 0.5, 1e-12, 0.0)
+        moved = gain @ (net.forward(x) - before)
+        np.testing.assert_allclose(moved, 0.5 * (A @ A.T) @ e / np.sum(A * A), rtol=1e-3)
+
+
+@pytest.mark.parametrize("m", [1, 3])
+def test_write_block_is_the_reference(m):
+    """the kernel writes W1, b1, W2 and b2 (rows times their ratios) where the numpy
+    reference does, and nothing else."""
+    fast, ref = pair_m(5, 4, m)
+    a, b = np.full(200, -1.0), np.full(200, -1.0)
+    ratios = 0.7 if m == 1 else [0.7, 1.0, 2.5]
+    for net, out in ((fast, a), (ref, b)):
+        net.write_block(out, 3, 40, 60, 9, 100, ratios)
+    np.testing.assert_array_equal(a, b)
+    assert np.array_equal(a[3:23].reshape(4, 5), fast.W1) and (a[:3] == -1.0).all()
+    np.testing.assert_allclose(a[60:64], fast.W2[0] * 0.7, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="offsets do not fit"):
+        fast.write_block(np.zeros(20), 3, 40, 60, 9, 100, ratios)
 
 
 def test_multi_output_calls_are_checked():
@@ -290,6 +375,12 @@ def test_multi_output_calls_are_checked():
         k.input_jacobian(np.array([0.0, 1.0]), np.empty(4))
     with pytest.raises(ValueError, match="out must be 4 contiguous float64"):
         k.input_jacobian(np.array([0, 1]), np.empty(3))
+    with pytest.raises(ValueError, match="nlms: errors has 3 values, expected 2"):
+        k.nlms([1.0, 2.0, 3.0], None, 0.5, 0.1, 0.0)
+    with pytest.raises(ValueError, match="nlms: gain has 2 values, expected 4"):
+        k.nlms([1.0, 2.0], [1.0, 0.0], 0.5, 0.1, 0.0)
+    with pytest.raises(TypeError):
+        k.nlms([1.0, "e"], None, 0.5, 0.1, 0.0)
     buffers = [np.zeros(s) for s in (37, 37, 37, 5, 6, 5, 2, 5)]
     with pytest.raises(TypeError, match="needs its s2 buffer"):
         kernel.compiled.Net(*buffers, 4, 5, 2)
@@ -300,25 +391,24 @@ def test_multi_output_calls_are_checked():
         single.backward_s2(1.0)
 
 
-def test_payload_jacobians_conversions_are_checked():
+def test_payload_sensitivity_conversions_are_checked():
     """wrong types are TypeErrors; sizes and input indices out of range are ValueErrors."""
     h, n, m = 6, 5, 2
     payload, _ = payload_of(h, n, m, seed=0)
-    cols, u_n = np.array([0, 4]), np.zeros(2)
-    outs = (np.empty(n), np.empty((m, 2)), np.empty(m))
-    f = kernel.compiled.payload_jacobians
+    cols, u_n, x = [0, 4], [0.0, 0.0], np.empty(n)
+    f = kernel.compiled.payload_sensitivity
     for bad in (("6", n, m), (h, 5.5, m), (h, n, None)):
         with pytest.raises(TypeError):
-            f(payload, *bad, cols, u_n, *outs)
-    with pytest.raises(TypeError, match="9 arguments"):
-        f(payload, h, n, m, cols, u_n, *outs[:2])
-    with pytest.raises(ValueError, match="input index 5"):
-        f(payload, h, n, m, np.array([0, 5]), u_n, *outs)
+            f(payload, *bad, cols, u_n, x)
+    with pytest.raises(TypeError, match="7 arguments"):
+        f(payload, h, n, m, cols, u_n)
+    with pytest.raises(ValueError, match="u_slot index 5"):
+        f(payload, h, n, m, [0, 5], u_n, x)
     with pytest.raises(ValueError, match="at least 55"):      # 6*5 + 6 + 2*6 + 2 + 5
-        f(payload[:54], h, n, m, cols, u_n, *outs)
-    with pytest.raises(ValueError, match="jac must be 4"):
-        f(payload, h, n, m, cols, u_n, outs[0], np.empty(3), outs[2])
-    with pytest.raises(ValueError, match="u_n must be 2"):
-        f(payload, h, n, m, cols, np.zeros(3), *outs)
+        f(payload[:54], h, n, m, cols, u_n, x)
+    with pytest.raises(ValueError, match="x must be 5"):
+        f(payload, h, n, m, cols, u_n, np.empty(4))
+    with pytest.raises(ValueError, match="u_n has 3 values, expected 2"):
+        f(payload, h, n, m, cols, [0.0] * 3, x)
     with pytest.raises(ValueError, match="must be >= 1"):
-        f(payload, h, n, 0, cols, u_n, *outs)
+        f(payload, h, n, 0, cols, u_n, x)

@@ -1,4 +1,7 @@
-"""The core for plants of n outputs and r inputs: sizes, the vector blocks, the loop, metrics."""
+"""Plants of n outputs and r inputs: sizes at load, eq 4 with matrices, the loop, metrics.
+
+The blocks over a matrix of shapes are test_core_shapes.py.
+"""
 
 from pathlib import Path
 
@@ -8,15 +11,13 @@ import yaml
 
 from neuro_mrac import topics
 from neuro_mrac.cli import main as cli_main
+from neuro_mrac.core.arx import arx_fit
 from neuro_mrac.core.augmented import AugmentedOutput, augmented_output, is_stable
 from neuro_mrac.core.config import from_dict, load_config, resolve
-from neuro_mrac.core.identifier import arx_poles
+from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import ConfigError
-from neuro_mrac.core.sensitivity import VectorSensitivity, controller_error_gradient
-from neuro_mrac.core.vector_controller import VectorController, floored_pinv
-from neuro_mrac.core.vector_identifier import VectorIdentifier, arx_fit
 from neuro_mrac.core.vector_plants import (
     Decoupled,
     ScalarAdapter,
@@ -52,56 +53,27 @@ def config_of(raw: dict, **sections):
     return from_dict(out, Path("x.yaml"))
 
 
-def identifier(n: int = 2, r: int = 2, **given) -> VectorIdentifier:
-    p = resolve("identifier", {"u_min": -2.0, "u_max": 3.0, **given})
-    ident = VectorIdentifier.from_params(p, 3, n, r)
+def test_per_output_networks_learn_each_from_its_own_output():
+    """networks: per_output: n single-output networks on one input buffer; an error on
+    output 0 alone moves network 0 and leaves network 1 as it was, the payload's W2 stays
+    block-diagonal, and its network's output is the identifier's prediction."""
+    p = resolve("identifier", {"u_min": -2.0, "u_max": 3.0, "networks": "per_output",
+                               "increment_detection": False})
+    ident = Identifier.from_params(p, 3, 2, 2)
     rng = np.random.default_rng(1)
     for net in ident.nets:
         net.params[:] = rng.normal(0.0, 0.7, net.size)
-    ident.Y[:] = rng.normal(size=ident.Y.shape)
-    ident.U[:] = rng.normal(size=ident.U.shape)
-    ident.U[:, 0] = 0.0
-    return ident
-
-
-@pytest.mark.parametrize("networks", ["shared", "per_output"])
-@pytest.mark.parametrize("increment", [False, True])
-def test_jacobian_is_the_finite_difference_of_the_identifier(increment, networks):
-    """J = dyhat(k+1)/du(k), n x r from the weights payload, equals central differences of
-    NNI's de-normalised prediction in u (with and without the per-output skip units; one
-    network, or one per output carried as one block network)."""
-    ident = identifier(predict_increment=increment, increment_scale=0.3,
-                       increment_detection=False, networks=networks)
-    sens = VectorSensitivity.from_params(resolve("sensitivity", {"gate_error_ratio": 0.0}))
-    u = np.array([0.4, -1.1])
-    J = sens.jacobian(ident.weights_payload(), u, ident.weights_shapes)
-    assert J.shape == (2, 2)
-
-    def predict(u_vec):
-        x = ident.regressor
-        x[ident.u_slots] = (u_vec - ident.u_offset) / ident.u_scale
-        return ident.predict(x)
-
-    h = 1e-6
-    fd = np.column_stack([(predict(u + h * e) - predict(u - h * e)) / (2 * h)
-                          for e in np.eye(2)])
-    np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-9)
-
-
-def test_per_output_networks_learn_each_from_its_own_output():
-    """networks: per_output: n single-output networks; an error on output 0 alone moves
-    network 0 and leaves network 1 as it was, the payload's W2 stays block-diagonal, and
-    each network's prediction is the payload network's output row."""
-    ident = identifier(networks="per_output", increment_detection=False)
+    ident.x[:] = rng.normal(size=ident.nx)
     assert len(ident.nets) == 2 and all(net.n_out == 1 for net in ident.nets)
+    assert ident.nets[0].xa is ident.nets[1].xa
     h = ident.params.hidden
     assert ident.weights_shapes[:4] == ((2 * h, ident.nx), (2 * h,), (2, 2 * h), (2,))
     with pytest.raises(AttributeError, match="per_output"):
         ident.net   # noqa: B018 - the shared network's accessor refuses
     before = [net.params.copy() for net in ident.nets]
-    x = ident.regressor
+    x = ident.x.copy()
     ident.predict(x)                        # the forward pass the step learns at
-    ident._learn(np.array([0.3, 0.0]))
+    ident._learn([0.3, 0.0])
     assert not np.array_equal(ident.nets[0].params, before[0])
     np.testing.assert_array_equal(ident.nets[1].params, before[1])
     payload = ident.weights_payload()
@@ -111,45 +83,19 @@ def test_per_output_networks_learn_each_from_its_own_output():
                           strict=True))
     assert not W2[0, h:].any() and not W2[1, :h].any()
     out = W2 @ np.tanh(W1 @ x + b1) + b2
-    np.testing.assert_allclose(ident.y_offset + ident.y_scale * out, ident.predict(x),
-                               rtol=1e-12)
+    np.testing.assert_allclose(np.array(ident.y_offset) + np.array(ident.y_scale) * out,
+                               ident.predict(x), rtol=1e-12)
 
 
 def test_per_output_is_the_shared_network_for_one_output():
     """For n = 1 both choices are one network: the same predictions, bit for bit."""
-    a = identifier(1, 1, networks="shared", increment_detection=False)
-    b = identifier(1, 1, networks="per_output", increment_detection=False)
+    a, b = (Identifier.from_params(resolve("identifier", {"networks": kind,
+                                                          "increment_detection": False}), 3)
+            for kind in ("shared", "per_output"))
     assert len(b.nets) == 1 and b.nets[0].n_out == 1
     for k in range(50):
-        y, u = np.array([np.sin(0.1 * k)]), np.array([np.cos(0.07 * k)])
-        ya, yb = a.observe(y, u), b.observe(y, u)
-        assert (ya is None and yb is None) or np.array_equal(ya, yb)
-
-
-def test_controller_gradient_is_the_finite_difference_of_eps_squared():
-    """-2 J^T eps (eq 11 with F_c = eps^T eps) back-propagated through NNC equals central
-    differences of F_c = |eps - J (u(w) - u(w0))|^2 in NNC's weights."""
-    p = resolve("controller", {"u_min": -1.0, "u_max": 2.0, "init_output_scale": 1.0})
-    ctrl = VectorController.from_params(p, 0, 2, 2)
-    net, rng = ctrl.net, np.random.default_rng(4)
-    x = rng.normal(size=net.n_in)
-    J, eps = np.array([[0.8, -0.3], [0.2, 1.1]]), np.array([0.5, -0.25])
-    u0 = ctrl.u_offset + ctrl.u_scale * net.forward(x).copy()
-
-    def cost(w):
-        saved = net.params.copy()
-        net.params[:] = w
-        d = eps - J @ (ctrl.u_offset + ctrl.u_scale * net.forward(x) - u0)
-        net.params[:] = saved
-        return float(d @ d)
-
-    net.forward(x)
-    dF_du = controller_error_gradient(eps, J)
-    np.testing.assert_allclose(dF_du, -2.0 * J.T @ eps)
-    grad = net.backward(dF_du * ctrl.u_scale).copy()
-    w0, h = net.params.copy(), 1e-6
-    fd = np.array([(cost(w0 + h * e) - cost(w0 - h * e)) / (2 * h) for e in np.eye(net.size)])
-    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-8)
+        y, u = [np.sin(0.1 * k)], [np.cos(0.07 * k)]
+        assert a.observe(y, u) == b.observe(y, u)
 
 
 def test_augmented_output_with_2x2_matrices_by_hand():
@@ -162,8 +108,8 @@ def test_augmented_output_with_2x2_matrices_by_hand():
                                [3.0 + 0.3 - 0.025, 4.0 + 0.6 - 0.025])
     block = AugmentedOutput.from_params(resolve("augmented_output", {
         "A": A.ravel().tolist(), "B": B.ravel().tolist()}))
-    block.update(np.array([0.0, 0.0]), e_prev, yd_next)        # y = 0: e(k-1) = e_prev
-    ym = block.update(np.array([2.0, 1.0]), np.array([3.0, -1.0]), yd_next)   # e = (1, -2)
+    block.update([0.0, 0.0], e_prev.tolist(), yd_next.tolist())   # y = 0: e(k-1) = e_prev
+    ym = block.update([2.0, 1.0], [3.0, -1.0], yd_next.tolist())   # e = (1, -2)
     np.testing.assert_allclose(ym, [3.275, 4.575])
     np.testing.assert_allclose(block.terms[0], [-0.3, -0.6])
 
@@ -186,7 +132,6 @@ def test_eigenvalue_check_refuses_an_unstable_2x2_pair():
      r"'u_min' has 3 entries; the plant has 2 inputs"),
     ("mimo", {"identifier": {"y_scale": [1.0]}}, r"'y_scale' has 1 entries; the plant has 2 "
      "outputs"),
-    ("mimo", {"/**": {"input_delay": 1}}, r"'input_delay' = 1 is refused for n = 2, r = 2"),
     ("mimo", {"/**": {"u_min": [-1.0, 5.0], "u_max": [1.0, 4.0]}},
      r"'u_min' = \[-1.0, 5.0\] must be below 'u_max'"),
     ("mimo", {"reference_model": {"levels": [1.0, 2.0, 3.0]}}, "not a whole number of 2-vectors"),
@@ -220,18 +165,19 @@ def test_topic_columns_are_todays_fields_for_siso():
                                                 "dyhat_du.1.0", "dyhat_du.1.1")
 
 
-def test_a_float_plant_still_runs_and_runs_through_the_adapter():
-    """a 1 x 1 plant of today's float form runs the SISO loop ((N,) signals) as before, and
-    the vector loop through ScalarAdapter."""
+def test_a_float_plant_runs_with_floats_and_adapters_give_each_form():
+    """a 1 x 1 plant of the float form runs the loop ((N,) signals), stepped with floats;
+    ScalarAdapter gives it the vector form, ScalarView a 1 x 1 vector plant the float one."""
     c = load_config(ROOT / "config" / "example2.yaml", {"duration": 0.5})
-    siso = run_loop(c, record_weights=False)
-    assert siso.y.shape == (siso.samples,) and siso.u.shape == (siso.samples,)
-    vec = run_loop(c, record_weights=False, vector=True)
-    assert vec.y.shape == (vec.samples,) and np.all(np.isfinite(vec.y))   # 1 x 1: (N,)
-    np.testing.assert_array_equal(vec.y[:5], siso.y[:5])    # the same warm-up start
+    traj = run_loop(c, record_weights=False)
+    assert traj.y.shape == (traj.samples,) and traj.u.shape == (traj.samples,)
     plant = as_vector(type("P", (), {"reset": lambda s: 1.5, "step": lambda s, u: 2 * u})())
     assert isinstance(plant, ScalarAdapter)
     assert plant.reset().tolist() == [1.5] and plant.step(np.array([2.0])).tolist() == [4.0]
+    view = as_scalar(Decoupled(PlantParams.of(resolve("plant_sim", {"model": "decoupled",
+                                                                   "channels": 1}))))
+    assert isinstance(view, ScalarView) and isinstance(view.reset(), float)
+    assert view.step(1.0) == pytest.approx(0.1)
 
 
 def test_decoupled_two_channels_track_in_sim():
@@ -247,37 +193,33 @@ def test_decoupled_two_channels_track_in_sim():
 
 def test_decoupled_plant_and_arx_fit():
     """the plant's one-step Jacobian is 0.1 (I + c (ones - I)/(N - 1)); for one output the
-    vector ARX fit is the identifier's ARX(2, 2) (a1 + a2 and the spectral radius)."""
+    ARX fit is the scalar least squares of y(k) on y(k-1), y(k-2), u(k-1-d), u(k-2-d) (a1 + a2,
+    and the largest root of z^2 - a1 z - a2)."""
     p = config_of(DECOUPLED, plant_sim={"coupling": 0.5}).params("plant_sim")
     plant = Decoupled(type("P", (), p)(), None)
     plant.reset()
     np.testing.assert_allclose(plant.step(np.array([1.0, 0.0])), [0.1, 0.05])
     rng = np.random.default_rng(0)
     y, u = rng.normal(size=(300, 1)), rng.normal(size=(300, 1))
-    ratio, radius = arx_fit(y, u)
-    want = arx_poles(list(zip(y[:, 0], u[:, 0], strict=True)), 0)
-    assert (float(ratio[0]), radius) == pytest.approx(want, rel=1e-9)
+    for d in (0, 2):
+        ratios, radius = arx_fit(y, u, d)
+        k = np.arange(d + 2, 300)       # y(k) on y(k-1), y(k-2), u(k-1-d), u(k-2-d), 1
+        rows = np.column_stack([y[k - 1, 0], y[k - 2, 0], u[k - d, 0], u[k - d - 1, 0],
+                                np.ones(len(k))])
+        a1, a2 = np.linalg.lstsq(rows, y[k, 0], rcond=None)[0][:2]
+        assert ratios == pytest.approx((a1 + a2,), rel=1e-9)
+        assert radius == pytest.approx(max(abs(np.roots([1.0, -a1, -a2]))), rel=1e-9)
 
 
-def test_floored_pseudo_inverse():
-    """1 x 1: sign kept, |J| floored; a zero Jacobian gives no step."""
-    np.testing.assert_allclose(floored_pinv(np.array([[-0.01]]), 0.5), [[-2.0]])
-    assert floored_pinv(np.zeros((2, 2)), 0.0) is None
-    J = np.array([[2.0, 0.0], [0.0, 4.0]])
-    np.testing.assert_allclose(floored_pinv(J, 0.0), np.linalg.inv(J))
-
-
-def test_node_graph_refuses_a_realtime_mimo_config(tmp_path, capsys):
-    """neuro-mrac run of a MIMO config in realtime: one line at load, exit 2, nothing started.
-
-    (In lockstep the graph runs it: test_graph_mimo.)
-    """
+def test_a_realtime_mimo_config_is_not_refused_at_load(tmp_path, capsys):
+    """neuro-mrac run of a MIMO config in realtime passes the checks a config must pass before
+    anything starts (the vector blocks resynchronise after a gap like the SISO ones did):
+    here the bad --domain-id, checked after them, is the one line and exit 2."""
     path = tmp_path / "dec.yaml"
     path.write_text(yaml.safe_dump(DECOUPLED))
-    assert cli_main(["run", str(path), "--mode", "realtime"]) == 2
+    assert cli_main(["run", str(path), "--mode", "realtime", "--domain-id", "999"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "n = 2, r = 2 runs as a node graph in lockstep mode only" in err, err
-    assert "\n" not in err
+    assert "--domain-id 999: must be within 0-232" in err and "\n" not in err, err
 
 
 @pytest.mark.parametrize("section, values", [
@@ -289,6 +231,8 @@ def test_node_graph_refuses_a_realtime_mimo_config(tmp_path, capsys):
     ("identifier", {"predict_increment": True, "increment_scale": 0.5}),
     ("identifier", {"rate_normalisation": False, "learning_rate": 0.05,
                     "increment_detection": False}),
+    ("identifier", {"networks": "shared"}),
+    ("/**", {"input_delay": 1}),
     ("sensitivity", {"gate_error_ratio": 0.0}),
     ("/**", {"pipelined": True, "u_min": [-10.0, -5.0], "u_max": [10.0, 5.0],
              "y_min": [-3.0, -3.0], "y_max": 3.0}),
@@ -323,22 +267,3 @@ def test_a_sinusoid_drives_every_output_alike():
     yd = run_loop(cfg, record_weights=False).yd
     assert yd.shape == (40, 2) and np.array_equal(yd[:, 0], yd[:, 1])
     assert np.ptp(yd[:, 0]) > 0.0
-
-
-def test_a_one_by_one_plant_of_the_vector_form_runs_the_siso_loop():
-    """``decoupled`` with one channel (reset() -> shape (1,), step takes shape (1,)) is a
-    1 x 1 plant: the SISO loop steps it through ``as_scalar`` and tracks; the vector loop
-    runs it as it is, from the same start."""
-    cfg = config_of(DECOUPLED, plant_sim={"channels": 1},
-                    augmented_output={"A": [0.1], "B": [0.0]})
-    assert (cfg.n_outputs, cfg.n_inputs) == (1, 1)
-    siso = run_loop(cfg, record_weights=False)
-    assert siso.y.shape == (siso.samples,)
-    s = siso.summary()
-    assert not s["diverged"] and s["rmse_last_third"] < 0.05 * s["yd_peak_to_peak"], s
-    vec = run_loop(cfg, record_weights=False, vector=True)
-    np.testing.assert_array_equal(vec.y[:5], siso.y[:5])
-    view = as_scalar(Decoupled(PlantParams.of(resolve("plant_sim", {"model": "decoupled",
-                                                                   "channels": 1}))))
-    assert isinstance(view, ScalarView) and isinstance(view.reset(), float)
-    assert view.step(1.0) == pytest.approx(0.1)

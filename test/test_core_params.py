@@ -70,6 +70,9 @@ def test_core_blocks_restate_no_default(path):
 
 def test_network_sizes():
     """the records give the networks' input counts: NNI 5 (3 y, 2 u) plus d u taps, NNC 6."""
-    assert params.IdentifierParams.of(resolve("identifier", {})).inputs == 5
-    assert params.IdentifierParams.of(resolve("identifier", {"input_delay": 2})).inputs == 7
-    assert params.ControllerParams.of(resolve("controller", {})).inputs == 6
+    assert params.IdentifierParams.of(resolve("identifier", {})).inputs() == 5
+    assert params.IdentifierParams.of(resolve("identifier", {"input_delay": 2})).inputs() == 7
+    assert params.IdentifierParams.of(resolve("identifier", {"input_delay": 1})).inputs(2, 3) \
+        == 2 * 3 + 3 * (2 + 1)
+    assert params.ControllerParams.of(resolve("controller", {})).inputs() == 6
+    assert params.ControllerParams.of(resolve("controller", {})).inputs(2, 3) == 2 * 4 + 3 * 2

@@ -22,7 +22,7 @@ def test_eq15_margin_matches_a_hand_computation(e_next, margin):
     e(k+1) = 1.2: eps 0.6, right 0.6 + 0.12 + 0.1 + 0.01 + 0.36 = 1.19, margin -0.44."""
     A, B, e, e_prev = 0.5, 0.2, 1.0, 0.5
     eps = e_next - A * e - B * e_prev
-    assert eq15_margin(eps, e, A * e, B * e_prev) == pytest.approx(margin, abs=1e-12)
+    assert eq15_margin([eps], [e], [A * e], [B * e_prev]) == pytest.approx(margin, abs=1e-12)
     # and the sign says what eq 15 promises: Delta V = e(k+1)^2 - e(k)^2 < 0 iff it held
     assert (margin > 0) == (e_next ** 2 < e ** 2)
 
@@ -63,9 +63,9 @@ def controller_move(updates: int) -> float:
     p = load_config(CONFIGS / "paper" / "example1.yaml").params("controller")
     p.update(updates_per_sample=updates, warmup=0.0, momentum=0.0)
     ctrl = Controller.from_params(p, seed=0)
-    ctrl.step(0, 0.0, 0.5, 0.3, None, None)
+    ctrl.step(0, [0.0], [0.5], [0.3], None, None)
     x0, out0 = ctrl.x.copy(), float(ctrl.net.out[0])
-    ctrl.step(1, 0.1, 0.5, 0.3, 0.4, 0.8)          # eps(1) = 0.3, J(0) = 0.8
+    ctrl.step(1, [0.1], [0.5], [0.3], [0.4], [0.8])      # eps(1) = 0.3, J(0) = 0.8
     return ctrl.net.forward1(x0) - out0
 
 

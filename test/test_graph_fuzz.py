@@ -78,15 +78,15 @@ def test_u_slot_is_checked_in_the_core():
     ungated = resolve("sensitivity", {"gate_error_ratio": 0.0})   # eq 11's Jacobian alone
     shapes = ((3, 4), (3,), (1, 3), (1,), (4,), (4,))
     base = np.r_[np.full(3 * 4 + 3 + 3 + 1 + 4, 0.1), 0, 0.0, 1.0, 1.0]
-    assert Sensitivity.from_params(ungated).jacobian(base.copy(), 0.5, shapes) != 0.0
+    assert Sensitivity.from_params(ungated).jacobian(base.copy(), [0.5], shapes) != [0.0]
     for slot in (-1, 4, 2.5, np.nan):
         bad = base.copy()
         bad[-4] = slot
         assert u_slot_error(bad[-4:], 4)
         with pytest.raises(ValueError, match="u_slot"):
-            Sensitivity.from_params(ungated).jacobian(bad, 0.5, shapes)
+            Sensitivity.from_params(ungated).jacobian(bad, [0.5], shapes)
     with pytest.raises(ValueError, match="W2"):
-        Sensitivity.from_params(ungated).jacobian(base.copy(), 0.5,
+        Sensitivity.from_params(ungated).jacobian(base.copy(), [0.5],
                                                   ((3, 4), (3,), (2, 3), (1,), (4,), (4,)))
 
 

@@ -218,18 +218,6 @@ def test_the_summary_json_is_clean(mimo_run):
     json.dumps(summary, allow_nan=False)
 
 
-def test_a_realtime_mimo_run_is_refused_in_one_line(tmp_path):
-    """the vector blocks have no realtime resync: `run --mode realtime` says so, exit 2."""
-    config = tmp_path / "decoupled2.yaml"
-    config.write_text(CONFIG)
-    r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(config), "--mode",
-                        "realtime", "--no-bag"], cwd=tmp_path, capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "lockstep mode only" in lines[0], r.stderr
-
-
 def test_lockstep_replay_into_a_sized_identifier_reproduces_its_weights(mimo_run,
                                                                          module_domain,
                                                                          tmp_path):

@@ -185,7 +185,7 @@ def switched_in_controller() -> tuple[Controller, int]:
     ctrl = Controller.from_params(example1_params("controller"), 0)
     switch = ctrl.warmup_max_samples + 5
     for k in range(switch):
-        ctrl.step(k, 0.1 * np.sin(k / 20), np.sin(k / 20), 0.1, 0.1, 0.5)
+        ctrl.step(k, [0.1 * np.sin(k / 20)], [np.sin(k / 20)], [0.1], [0.1], [0.5])
     assert ctrl.switch_k is not None
     return ctrl, switch
 
@@ -193,12 +193,12 @@ def switched_in_controller() -> tuple[Controller, int]:
 def test_controller_resync_keeps_weights_and_learns_from_the_next_error():
     """after resync(k) the step at k does not learn; the one at k+1 does."""
     ctrl, switch = switched_in_controller()
-    ctrl.resync(switch + 400, u_applied=0.0, learn_from=switch + 401)
+    ctrl.resync(switch + 400, u_applied=[0.0], learn_from=switch + 401)
     before = ctrl.net.params.copy()
-    ctrl.step(switch + 400, 0.3, 0.5, 0.1, 0.9, 0.5)
+    ctrl.step(switch + 400, [0.3], [0.5], [0.1], [0.9], [0.5])
     assert np.array_equal(ctrl.net.params, before)       # no step across the gap
     assert np.all(ctrl.x[1:ctrl.ny] == ctrl.x[0])         # y taps held at y(k)
-    ctrl.step(switch + 401, 0.3, 0.5, 0.1, 0.9, 0.5)
+    ctrl.step(switch + 401, [0.3], [0.5], [0.1], [0.9], [0.5])
     assert not np.array_equal(ctrl.net.params, before)   # eps(k+1): learning again
 
 
@@ -206,12 +206,12 @@ def test_controller_does_not_learn_from_a_command_the_plant_did_not_apply():
     """u_applied differs from the u(k-1) sent (held over, watchdog): no step at k."""
     ctrl, switch = switched_in_controller()
     # eps < 0 here: a step would lower u, away from the limit the output is clipped at
-    u = ctrl.step(switch, 0.2, 0.5, 0.1, -0.5, 0.5)
+    [u] = ctrl.step(switch, [0.2], [0.5], [0.1], [-0.5], [0.5])
     before = ctrl.net.params.copy()
-    ctrl.step(switch + 1, 0.3, 0.5, 0.1, -0.5, 0.5, u_applied=u + 0.25)
+    ctrl.step(switch + 1, [0.3], [0.5], [0.1], [-0.5], [0.5], u_applied=[u + 0.25])
     assert np.array_equal(ctrl.net.params, before)
     u = ctrl.u_prev
-    ctrl.step(switch + 2, 0.3, 0.5, 0.1, -0.5, 0.5, u_applied=u)
+    ctrl.step(switch + 2, [0.3], [0.5], [0.1], [-0.5], [0.5], u_applied=u)
     assert not np.array_equal(ctrl.net.params, before)
 
 
@@ -219,12 +219,12 @@ def test_identifier_resync_neither_scores_nor_learns_across_the_gap():
     """the first observe after resync returns no prediction and leaves the weights."""
     ident = Identifier.from_params(example1_params("identifier"), 0)
     for k in range(50):
-        ident.observe(np.sin(k / 10), np.cos(k / 10))
+        ident.observe([np.sin(k / 10)], [np.cos(k / 10)])
     ident.resync()
     before = ident.net.params.copy()
-    assert ident.observe(2.0, 0.5) is None
+    assert ident.observe([2.0], [0.5]) is None
     assert np.array_equal(ident.net.params, before)
-    assert ident.observe(2.1, 0.5) is not None
+    assert ident.observe([2.1], [0.5]) is not None
     assert not np.array_equal(ident.net.params, before)
 
 

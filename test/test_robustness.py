@@ -106,7 +106,7 @@ def test_identifier_guard_keeps_weights_finite():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for _ in range(200):
-            ident.observe(y, float(rng.uniform(-1, 1)))
+            ident.observe([y], [float(rng.uniform(-1, 1))])
             y = float(rng.uniform(-1, 1))
     assert ident.failure and not ident.learning
     assert np.isfinite(ident.weights_payload()).all()
@@ -133,27 +133,27 @@ def controller(**kw) -> Controller:
 def test_actuator_normalisation_and_excitation_from_range():
     """Remark 2 and the warm-up amplitude come from [u_min, u_max]."""
     c = controller(excitation_range_fraction=0.5)
-    assert (c.u_offset, c.u_scale) == (0.0, 2.0)
-    us = [c.step(k, 0.0, 0.0, 0.0, None, None) for k in range(10)]
+    assert (c.u_offset, c.u_scale) == ((0.0,), (2.0,))
+    us = [c.step(k, [0.0], [0.0], [0.0], None, None)[0] for k in range(10)]
     assert max(abs(u) for u in us) <= 1.0 and max(abs(u) for u in us) > 0.5
-    assert Controller.from_params(resolve("controller", {}), 0).u_scale == 1.0   # no range: manual
+    assert Controller.from_params(resolve("controller", {}), 0).u_scale == (1.0,)   # manual
 
 
 def test_init_output_scale_zero_starts_at_u_offset():
     """NNC's output layer starts at zero: no random kick at switch-in."""
     c = controller(init_output_scale=0.0, warmup=0.0, warmup_max=0.0)
-    assert c.step(0, 0.3, 0.5, 0.2, None, None) == 0.0
+    assert c.step(0, [0.3], [0.5], [0.2], None, None) == [0.0]
 
 
 def test_warmup_extends_until_the_jacobian_is_sane():
     """J = 0 (gate closed) keeps the excitation on up to warmup_max; a steady J ends it."""
     c = controller()
     for k in range(320):
-        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.0)
+        c.step(k, [0.0], [0.0], [0.0], [0.0], [0.0])
     assert c.switch_k == 300                       # warmup_max / Ts
     c = controller()
     for k in range(320):
-        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
+        c.step(k, [0.0], [0.0], [0.0], [0.0], [0.8])
     assert c.switch_k == 250                       # warmup / Ts
 
 
@@ -161,10 +161,11 @@ def test_jacobian_floor_keeps_the_learned_sign():
     """after switch-in a wrong-signed or tiny J is replaced by sign * floor."""
     c = controller(jacobian_floor=0.1)
     for k in range(260):
-        c.step(k, 0.0, 0.0, 0.0, 0.0, 0.8)
-    assert c._sane_jacobian(-0.5) == pytest.approx(0.1 * c.j_floor / 0.1)
-    assert c._sane_jacobian(0.6) == 0.6
-    assert c.j_floor > 0.0 and c._sane_jacobian(0.0) == c.j_floor
+        c.step(k, [0.0], [0.0], [0.0], [0.0], [0.8])
+    [floor] = c.jacobian.floor
+    assert c.jacobian.sane([-0.5]) == [pytest.approx(floor)]
+    assert c.jacobian.sane([0.6]) == [0.6]
+    assert floor > 0.0 and c.jacobian.sane([0.0]) == [floor]
 
 
 def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
@@ -174,17 +175,20 @@ def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
     def fed(js, **kw):
         c = controller(jacobian_floor=0.5, **kw)
         for k, j in enumerate(js):
-            c.step(k, 0.0, 0.0, 0.0, None, j)
+            c.step(k, [0.0], [0.0], [0.0], None, [j])
         return c
+
+    def sane(c, v):
+        return c.jacobian.sane([v])[0]
     js = [0.0] * 260 + [0.8] * 30                  # gate closed for 260 samples, then J = 0.8
     plain, slow = fed(js), fed(js, jacobian_floor_window=1.0)
     assert plain.switch_k == slow.switch_k == 260   # consistent at the first non-zero J
-    assert plain._sane_jacobian(0.01) < 0.05        # 0.5 x a mean diluted by the zeros
-    assert slow._sane_jacobian(0.01) == pytest.approx(0.4)
-    assert slow._sane_jacobian(-0.3) == pytest.approx(0.4)     # the learned sign is kept
+    assert sane(plain, 0.01) < 0.05        # 0.5 x a mean diluted by the zeros
+    assert sane(slow, 0.01) == pytest.approx(0.4)
+    assert sane(slow, -0.3) == pytest.approx(0.4)     # the learned sign is kept
     slow = fed(js + [-0.2] * 20, jacobian_floor_window=1.0)    # a short wrong-signed spell
-    assert slow._sane_jacobian(0.01) == pytest.approx(0.5 * (30 * 0.8 + 20 * 0.2) / 50)
-    assert slow._sane_jacobian(-0.2) > 0.0          # mean J (30 x 0.8 - 20 x 0.2) / 50 > 0
+    assert sane(slow, 0.01) == pytest.approx(0.5 * (30 * 0.8 + 20 * 0.2) / 50)
+    assert sane(slow, -0.2) > 0.0          # mean J (30 x 0.8 - 20 x 0.2) / 50 > 0
 
 
 def test_sensitivity_gate_publishes_zero_until_the_identifier_predicts():
@@ -196,9 +200,9 @@ def test_sensitivity_gate_publishes_zero_until_the_identifier_predicts():
     rng = np.random.default_rng(0)
     y, u, js, opened = 0.0, 0.0, [], None
     for k in range(4000):
-        ident.observe(y, u)
+        ident.observe([y], [u])
         u = float(rng.uniform(-1, 1))
-        js.append(sens.jacobian(ident.weights_payload(), u, ident.weights_shapes))
+        js.append(sens.jacobian(ident.weights_payload(), [u], ident.weights_shapes)[0])
         if sens.gate_open and opened is None:
             opened = k
         y = 0.5 * y + u
@@ -213,7 +217,7 @@ def test_stability_check_reduces_the_rate_when_delta_v_fails():
                        stability_dead_zone=0.0, anti_windup=False)
         out = []
         for k, e in enumerate(errors):
-            c.step(k, -e, 0.0, 0.0, 0.01, 0.5)
+            c.step(k, [-e], [0.0], [0.0], [0.01], [0.5])
             out.append(c.learning_rate)
         return out, c
     growing = [0.1 * 1.05 ** k for k in range(30)]
@@ -230,10 +234,10 @@ def test_anti_windup_skips_steps_past_the_limit():
     """a saturated command is not pushed further: the step is skipped (rate 0)."""
     c = controller(warmup=0.0, warmup_max=0.0, init_output_scale=0.0, stability_check=False)
     c.net.b2[:] = 5.0                          # out = 10 > u_max = 2: clipped high
-    c.step(0, 0.0, 0.0, 0.0, None, None)
-    c.step(1, 0.0, 0.0, 1.0, 1.0, 0.5)           # eps > 0, J > 0: wants more u
+    c.step(0, [0.0], [0.0], [0.0], None, None)
+    c.step(1, [0.0], [0.0], [1.0], [1.0], [0.5])     # eps > 0, J > 0: wants more u
     assert c.learning_rate == 0.0
-    c.step(2, 0.0, 0.0, -1.0, -1.0, 0.5)         # wants less u: learns
+    c.step(2, [0.0], [0.0], [-1.0], [-1.0], [0.5])   # wants less u: learns
     assert c.learning_rate > 0.0
 
 
@@ -264,7 +268,7 @@ def fed_increment_identifier() -> Identifier:
     rng = np.random.default_rng(2)
     y, u = 4.0, 0.0
     for _ in range(300):
-        ident.observe(y, u)
+        ident.observe([y], [u])
         u = float(rng.uniform(-10, 10))
         y += pump_flow(u)
     return ident
@@ -276,12 +280,12 @@ def test_increment_identifier_sensitivity_matches_finite_difference():
     payload = ident.weights_payload().copy()
     sens = Sensitivity.from_params(UNGATED)
     for u in (-9.0, -0.3, -0.005, 0.0, 0.4, 6.0):
-        jac = sens.jacobian(payload, u, ident.weights_shapes)
+        [jac] = sens.jacobian(payload, [u], ident.weights_shapes)
 
         def y_hat(uu):
             x = ident.x.copy()
-            x[ident.ny] = (uu - ident.u_offset) / ident.u_scale
-            return ident.predict(x)
+            x[ident.ny] = (uu - ident.u_offset[0]) / ident.u_scale[0]
+            return ident.predict(x)[0]
         h = 1e-4
         fd = (y_hat(u + h) - y_hat(u - h)) / (2 * h)
         assert jac == pytest.approx(fd, rel=1e-5, abs=1e-12)
@@ -299,14 +303,15 @@ def test_increment_payload_network_outputs_the_prediction():
     b1 = payload[h * n:h * n + h]
     w2 = payload[h * n + h:h * n + 2 * h]
     b2 = payload[h * n + 2 * h]
-    assert payload[-1] == ident.y_scale
+    [y_offset], [y_scale] = ident.y_offset, ident.y_scale
+    assert payload[-1] == y_scale
     for u in (-5.0, 0.0, 3.0):
         x = ident.x.copy()
-        x[ident.ny] = (u - ident.u_offset) / ident.u_scale
+        x[ident.ny] = (u - ident.u_offset[0]) / ident.u_scale[0]
         out = float(w2 @ np.tanh(W1 @ x + b1) + b2)
-        y_hat = ident.predict(x)
-        assert ident.y_offset + ident.y_scale * out == pytest.approx(y_hat, abs=1e-6)
-        assert y_hat - (ident.y_offset + ident.y_scale * x[0]) != 0.0
+        [y_hat] = ident.predict(x)
+        assert y_offset + y_scale * out == pytest.approx(y_hat, abs=1e-6)
+        assert y_hat - (y_offset + y_scale * x[0]) != 0.0
 
 
 def test_increment_identifier_learns_the_pump_map():
@@ -321,9 +326,9 @@ def test_increment_identifier_learns_the_pump_map():
         rng = np.random.default_rng(0)
         y, u, e, dy = 5.0, 0.0, [], []
         for _ in range(10000):
-            y_hat = ident.observe(y, u)
+            y_hat = ident.observe([y], [u])
             if y_hat is not None:
-                e.append(y - y_hat)
+                e.append(y - y_hat[0])
             u = float(rng.uniform(0.0, 10.0))
             u = u if y < 5.0 else -u                      # keep the level near 5 gal
             dy.append(pump_flow(u))
@@ -340,8 +345,8 @@ def test_gauss_newton_step_moves_u_by_eps_over_j():
         c = controller(warmup=0.0, warmup_max=0.0, step_rule="gauss_newton",
                        rate_a1=0.0, rate_a0=0.5, stability_check=False, jacobian_floor=0.0,
                        rate_delta=1e-9, momentum=0.0, **kw)
-        u0 = c.step(0, 0.0, 0.0, 0.0, None, None)
-        u1 = c.step(1, 0.0, 0.0, 0.0, eps, jac)   # y, r unchanged: same regressor but u taps
+        [u0] = c.step(0, [0.0], [0.0], [0.0], None, None)
+        [u1] = c.step(1, [0.0], [0.0], [0.0], [eps], [jac])   # y, r unchanged but the u taps
         return u0, u1
     u0, u1 = moved(0.01, 0.02)
     assert u0 == 0.0 and u1 == pytest.approx(0.5 * 0.01 / 0.02, rel=0.05)

@@ -37,10 +37,18 @@ typedef struct {
     int ready;   /* every view held and checked: the methods may use the pointers */
     Py_ssize_t n, h, m, size;
     double *p, *v, *g, *xa, *aa, *d1, *out, *s1, *s2;
+    /* nlms's work space, allocated once at init: the m output gradients (m x size), their
+     * Gram matrix (m x m), gain^T gain (m x m), the numerators (m), the errors and the
+     * gain as parsed (NLMS_MAX_ERRORS and NLMS_MAX_ERRORS x m). */
+    double *work;
 } Net;
+
+/* At most this many errors in one NLMS step (the plant's outputs; the schema allows 64). */
+#define NLMS_MAX_ERRORS 64
 
 static void Net_dealloc(Net *self) {
     for (int i = 0; i < self->held; i++) PyBuffer_Release(&self->views[i]);
+    PyMem_Free(self->work);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -100,6 +108,12 @@ static int Net_init(Net *self, PyObject *args, PyObject *kwds) {
     self->h = h;
     self->m = m;
     self->size = size;
+    self->work = PyMem_Malloc((size_t)(m * size + 2 * m * m + m + NLMS_MAX_ERRORS
+                                       + NLMS_MAX_ERRORS * m) * sizeof(double));
+    if (!self->work) {
+        PyErr_NoMemory();
+        return -1;
+    }
     self->ready = 1;
     return 0;
 }
@@ -343,20 +357,174 @@ static PyObject *Net_input_jacobian(Net *self, PyObject *const *args, Py_ssize_t
     Py_RETURN_NONE;
 }
 
-/* normalised_step(error, gain, step, delta, momentum): identifier.normalised_step. */
+/* row = d out_j / d w at the last forward pass, in the params layout (eq 9, 10 for
+ * dF/d(out) = unit j): the W1 part s1 [x;1]^T with s1 = W2_j * d1, the W2 part [a1;1] in
+ * row j and 0 elsewhere. For one output it is backward(1.0)'s gradient, value for value. */
+static void output_gradient(const Net *s, Py_ssize_t j, double *row) {
+    const Py_ssize_t n1 = s->n + 1, h = s->h, m = s->m;
+    const double *w2 = s->p + h * n1 + j * (h + 1);
+    for (Py_ssize_t i = 0; i < h; i++) {
+        const double si = w2[i] * s->d1[i];
+        for (Py_ssize_t c = 0; c < n1; c++) row[i * n1 + c] = si * s->xa[c];
+    }
+    double *r2 = row + h * n1;
+    for (Py_ssize_t c = 0; c < m * (h + 1); c++) r2[c] = 0.0;
+    for (Py_ssize_t c = 0; c <= h; c++) r2[j * (h + 1) + c] = s->aa[c];
+}
+
+/* The NLMS-scaled eq 8 step on F = |e - gain d out|^2 (ne errors, gain ne x m, NULL: the
+ * identity, ne = m), at the last forward pass: with G_j = d out_j / d w,
+ *   dw = (1 - gamma) step sum_j c_j G_j,  c = gain^T e / (delta + |gain G|_F^2),
+ * |gain G|_F^2 = sum_jl (gain^T gain)_jl <G_j, G_l>; then the momentum update. Every sum
+ * starts from its first term as the single-output step always did, so for m = ne = 1 the
+ * numbers are those of (-(1 - gamma) step e gain) / (delta + gain gain |g|^2) times g. */
+static void nlms(Net *s, const double *e, Py_ssize_t ne, const double *gain, double step,
+                 double delta, double momentum) {
+    const Py_ssize_t m = s->m, size = s->size;
+    double *rows = s->work, *gram = rows + m * size, *gtg = gram + m * m, *num = gtg + m * m;
+    for (Py_ssize_t j = 0; j < m; j++) output_gradient(s, j, rows + j * size);
+    for (Py_ssize_t j = 0; j < m; j++)
+        for (Py_ssize_t l = 0; l <= j; l++) {
+            const double *a = rows + j * size, *b = rows + l * size;
+            double t = 0.0;
+            for (Py_ssize_t i = 0; i < size; i++) t += a[i] * b[i];
+            gram[j * m + l] = gram[l * m + j] = t;
+        }
+    const double t = -(1.0 - momentum) * step;
+    double norm;
+    if (gain) {
+        for (Py_ssize_t j = 0; j < m; j++) {
+            double acc = (t * e[0]) * gain[j];
+            for (Py_ssize_t i = 1; i < ne; i++) acc += (t * e[i]) * gain[i * m + j];
+            num[j] = acc;
+            for (Py_ssize_t l = 0; l < m; l++) {
+                double g2 = gain[j] * gain[l];
+                for (Py_ssize_t i = 1; i < ne; i++) g2 += gain[i * m + j] * gain[i * m + l];
+                gtg[j * m + l] = g2;
+            }
+        }
+        norm = gtg[0] * gram[0];
+        for (Py_ssize_t jl = 1; jl < m * m; jl++) norm += gtg[jl] * gram[jl];
+    } else {
+        for (Py_ssize_t j = 0; j < m; j++) num[j] = t * e[j];
+        norm = gram[0];
+        for (Py_ssize_t j = 1; j < m; j++) norm += gram[j * m + j];
+    }
+    const double den = delta + norm;
+    for (Py_ssize_t j = 0; j < m; j++) num[j] /= den;
+    for (Py_ssize_t i = 0; i < size; i++) {
+        double g = rows[i] * num[0];
+        for (Py_ssize_t j = 1; j < m; j++) g += rows[j * size + i] * num[j];
+        s->g[i] = g;
+    }
+    momentum_update(s, momentum);
+}
+
+/* count floats of a sequence into out (count given: -1 for any length up to max), or -1 with
+ * a TypeError / ValueError naming `what`; returns the length. */
+static Py_ssize_t float_sequence(PyObject *obj, double *out, Py_ssize_t count, Py_ssize_t max,
+                                 const char *what) {
+    PyObject *seq = PySequence_Fast(obj, what);
+    if (!seq) return -1;
+    const Py_ssize_t len = PySequence_Fast_GET_SIZE(seq);
+    if ((count >= 0 && len != count) || len < 1 || len > max) {
+        if (count >= 0)
+            PyErr_Format(PyExc_ValueError, "%s has %zd values, expected %zd", what, len, count);
+        else
+            PyErr_Format(PyExc_ValueError, "%s has %zd values, expected 1 to %zd", what, len,
+                         max);
+        Py_DECREF(seq);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(seq);
+    for (Py_ssize_t i = 0; i < len; i++) {
+        out[i] = PyFloat_AsDouble(items[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return len;
+}
+
+/* normalised_step(error, gain, step, delta, momentum): nlms of one error through a float
+ * gain, for a single-output Net (MLP.normalised_step). */
 static PyObject *Net_normalised_step(Net *self, PyObject *const *args, Py_ssize_t nargs) {
     double a[5];
     if (check_ready(self) < 0) return NULL;
     if (check_single(self, "normalised_step") < 0) return NULL;
     if (float_args(args, nargs, 5, "normalised_step", a) < 0) return NULL;
-    const double error = a[0], gain = a[1], step = a[2], delta = a[3], momentum = a[4];
-    const Py_ssize_t size = self->size;
-    backward(self, 1.0);
-    double gg = 0.0;
-    for (Py_ssize_t i = 0; i < size; i++) gg += self->g[i] * self->g[i];
-    const double coef = -(1.0 - momentum) * step * error * gain / (delta + gain * gain * gg);
-    for (Py_ssize_t i = 0; i < size; i++) self->g[i] *= coef;
-    momentum_update(self, momentum);
+    nlms(self, &a[0], 1, &a[1], a[2], a[3], a[4]);
+    Py_RETURN_NONE;
+}
+
+/* nlms(errors, gain, step, delta, momentum): the NLMS step of ne errors through the
+ * ne x m gain (a flat row-major sequence; None: the identity, ne = m) (MLP.nlms). */
+static PyObject *Net_nlms(Net *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[3];
+    if (check_ready(self) < 0) return NULL;
+    if (check_nargs(nargs, 5, "nlms") < 0) return NULL;
+    for (int i = 0; i < 3; i++) {
+        a[i] = PyFloat_AsDouble(args[2 + i]);
+        if (a[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    const Py_ssize_t m = self->m;
+    double *e = self->work + m * self->size + 2 * m * m + m, *gain = e + NLMS_MAX_ERRORS;
+    const Py_ssize_t ne = float_sequence(args[0], e, args[1] == Py_None ? m : -1,
+                                         NLMS_MAX_ERRORS, "nlms: errors");
+    if (ne < 0) return NULL;
+    if (args[1] != Py_None
+        && float_sequence(args[1], gain, ne * m, ne * m, "nlms: gain") < 0) return NULL;
+    nlms(self, e, ne, args[1] == Py_None ? NULL : gain, a[0], a[1], a[2]);
+    Py_RETURN_NONE;
+}
+
+/* write_block(payload, w1_at, b1_at, w2_at, w2_stride, b2_at, ratios): this network's W1 (h
+ * rows of n), b1, W2 (m rows of h, row k at w2_at + k w2_stride, times ratios[k]) and b2
+ * (times ratios[k]) into a weights payload at those offsets (an identifier's block of the
+ * wire's W1, b1, W2, b2; ratios a float for every row, or m of them). */
+static PyObject *Net_write_block(Net *self, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer b;
+    Py_ssize_t at[5];
+    double ratios[NLMS_MAX_ERRORS];
+    if (check_ready(self) < 0) return NULL;
+    if (check_nargs(nargs, 7, "write_block") < 0) return NULL;
+    if (ssize_args(args + 1, 5, at) < 0) return NULL;
+    const Py_ssize_t n = self->n, h = self->h, m = self->m, n1 = n + 1;
+    if (m > NLMS_MAX_ERRORS) {
+        PyErr_Format(PyExc_ValueError, "write_block: at most %d outputs", NLMS_MAX_ERRORS);
+        return NULL;
+    }
+    if (PyFloat_Check(args[6])) {
+        for (Py_ssize_t k = 0; k < m; k++) ratios[k] = PyFloat_AS_DOUBLE(args[6]);
+    } else if (float_sequence(args[6], ratios, m, m, "write_block: ratios") < 0) {
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &b, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
+        return NULL;
+    const Py_ssize_t len = b.len / 8, w1_at = at[0], b1_at = at[1], w2_at = at[2],
+                     w2_stride = at[3], b2_at = at[4];
+    if (b.itemsize != 8 || !b.format || strcmp(b.format, "d") != 0 || w1_at < 0 || b1_at < 0
+        || w2_at < 0 || w2_stride < h || b2_at < 0 || w1_at + h * n > len || b1_at + h > len
+        || w2_at + (m - 1) * w2_stride + h > len || b2_at + m > len) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "write_block: the offsets do not fit the payload "
+                                          "(contiguous float64)");
+        return NULL;
+    }
+    double *o = (double *)b.buf;
+    const double *p = self->p, *l2 = p + h * n1;
+    for (Py_ssize_t i = 0; i < h; i++) {
+        for (Py_ssize_t c = 0; c < n; c++) o[w1_at + i * n + c] = p[i * n1 + c];
+        o[b1_at + i] = p[i * n1 + n];
+    }
+    for (Py_ssize_t k = 0; k < m; k++) {
+        for (Py_ssize_t i = 0; i < h; i++)
+            o[w2_at + k * w2_stride + i] = l2[k * (h + 1) + i] * ratios[k];
+        o[b2_at + k] = l2[k * (h + 1) + h] * ratios[k];
+    }
+    PyBuffer_Release(&b);
     Py_RETURN_NONE;
 }
 
@@ -402,6 +570,12 @@ static PyMethodDef Net_methods[] = {
      "input_jacobian(cols, out): d out / d x[cols] at the last forward (MLP.input_jacobian)."},
     {"normalised_step", (PyCFunction)(void (*)(void))Net_normalised_step, METH_FASTCALL,
      "normalised_step(error, gain, step, delta, momentum): the NLMS-scaled eq 8 step."},
+    {"nlms", (PyCFunction)(void (*)(void))Net_nlms, METH_FASTCALL,
+     "nlms(errors, gain, step, delta, momentum): the NLMS-scaled eq 8 step of several errors "
+     "through a gain matrix (None: the identity), any number of outputs (MLP.nlms)."},
+    {"write_block", (PyCFunction)(void (*)(void))Net_write_block, METH_FASTCALL,
+     "write_block(payload, w1_at, b1_at, w2_at, w2_stride, b2_at, ratios): W1, b1, W2, b2 "
+     "into a weights payload, W2 and b2 rows times ratios."},
     {"write_weights", (PyCFunction)Net_write_weights, METH_O,
      "write_weights(out): the wire layout W1, b1, W2, b2 (MLP.write_weights)."},
     {NULL, NULL, 0, NULL}};
@@ -418,134 +592,248 @@ static PyTypeObject NetType = {
     .tp_new = PyType_GenericNew,
 };
 
-/* payload_jacobian(payload, h, n, slot, u_n, x) -> (d out / d x_slot, out):
- * the identifier network of a weights payload (W1, b1, W2, b2, x) at its regressor
- * with entry `slot` set to u_n (Sensitivity.jacobian, section 2.6): with
- * a1 = tanh(W1 x + b1), d out/d x_slot = sum_i W2_i (1 - a1_i^2) W1_i,slot and
- * out = W2 a1 + b2. The completed regressor is written into x. */
-static PyObject *payload_jacobian(PyObject *Py_UNUSED(m), PyObject *const *args, Py_ssize_t nargs) {
-    if (check_nargs(nargs, 6, "payload_jacobian") < 0) return NULL;
-    Py_ssize_t ints[3];
-    if (ssize_args(args + 1, 3, ints) < 0) return NULL;
-    const Py_ssize_t h = ints[0], n = ints[1], slot = ints[2];
-    const double u_n = PyFloat_AsDouble(args[4]);
-    if (u_n == -1.0 && PyErr_Occurred()) return NULL;
-    if (h < 1 || n < 1) {
-        PyErr_Format(PyExc_ValueError, "payload_jacobian: h = %zd and n = %zd must be >= 1", h, n);
-        return NULL;
+/* At most this many outputs and inputs (the plant's n and r; the schema allows 64). */
+#define MAX_SIZE 64
+
+/* Integers of a sequence into out (1 to max of them), each in [0, bound); -1 with an error. */
+static Py_ssize_t index_sequence(PyObject *obj, Py_ssize_t *out, Py_ssize_t max,
+                                 Py_ssize_t bound, const char *name) {
+    PyObject *seq = PySequence_Fast(obj, name);
+    if (!seq) return -1;
+    const Py_ssize_t len = PySequence_Fast_GET_SIZE(seq);
+    if (len < 1 || len > max) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd input indices, expected 1 to %zd", name, len,
+                     max);
+        Py_DECREF(seq);
+        return -1;
     }
-    if (slot < 0 || slot >= n) {
-        PyErr_Format(PyExc_ValueError, "payload_jacobian: u_slot index %zd is not an index "
-                     "into the %zd-entry regressor", slot, n);
-        return NULL;
+    PyObject **items = PySequence_Fast_ITEMS(seq);
+    for (Py_ssize_t i = 0; i < len; i++) {
+        out[i] = PyLong_AsSsize_t(items[i]);
+        if (out[i] == -1 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+        if (out[i] < 0 || out[i] >= bound) {
+            PyErr_Format(PyExc_ValueError, "%s: u_slot index %zd is not an index into the "
+                         "%zd-entry regressor", name, out[i], bound);
+            Py_DECREF(seq);
+            return -1;
+        }
     }
-    Py_buffer pb, xb;
-    if (PyObject_GetBuffer(args[0], &pb, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    if (PyObject_GetBuffer(args[5], &xb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&pb);
-        return NULL;
-    }
-    const Py_ssize_t need = h * (n + 2) + 1 + n;
-    if (pb.itemsize != 8 || !pb.format || strcmp(pb.format, "d") != 0 || pb.len < need * 8
-        || xb.itemsize != 8 || !xb.format || strcmp(xb.format, "d") != 0 || xb.len != n * 8) {
-        PyBuffer_Release(&pb);
-        PyBuffer_Release(&xb);
-        PyErr_SetString(PyExc_ValueError, "payload_jacobian: payload or x has the wrong size");
-        return NULL;
-    }
-    const double *W1 = (const double *)pb.buf, *b1 = W1 + h * n, *w2 = b1 + h;
-    const double b2 = w2[h], *x_src = w2 + h + 1;
-    double *x = (double *)xb.buf;
-    memcpy(x, x_src, (size_t)n * sizeof(double));
-    x[slot] = u_n;
-    double jac = 0.0, out = 0.0;
-    for (Py_ssize_t i = 0; i < h; i++) {
-        double z = 0.0;
-        for (Py_ssize_t j = 0; j < n; j++) z += W1[i * n + j] * x[j];
-        const double a = tanh(z + b1[i]);
-        out += w2[i] * a;
-        jac += (1.0 - a * a) * w2[i] * W1[i * n + slot];
-    }
-    PyBuffer_Release(&pb);
-    PyBuffer_Release(&xb);
-    return Py_BuildValue("(dd)", jac, out + b2);
+    Py_DECREF(seq);
+    return len;
 }
 
-/* payload_jacobians(payload, h, n, m, cols, u_n, x, jac, pred): the m-output identifier
- * network of a weights payload (W1 (h x n), b1, W2 (m x h), b2, x (n), then anything) at
- * its regressor with entry cols[j] set to u_n[j] (payload_jacobian for m outputs and r =
- * len(cols) inputs): jac (m x r, row-major) = W2 diag(1 - a1^2) W1[:, cols] and
- * pred = W2 a1 + b2, a1 = tanh(W1 x + b1). The completed regressor is written into x. */
-static PyObject *payload_jacobians(PyObject *Py_UNUSED(mod), PyObject *const *args,
-                                   Py_ssize_t nargs) {
-    if (check_nargs(nargs, 9, "payload_jacobians") < 0) return NULL;
-    Py_ssize_t ints[3];
+/* A new tuple of the count doubles at v, or NULL. */
+static PyObject *float_tuple(const double *v, Py_ssize_t count) {
+    PyObject *t = PyTuple_New(count);
+    if (!t) return NULL;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        PyObject *f = PyFloat_FromDouble(v[i]);
+        if (!f) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, f);
+    }
+    return t;
+}
+
+/* payload_sensitivity(payload, h, nx, n, slots, u_n, x) -> (jac, pred): the identifier
+ * network of a weights payload (W1 (h x nx), b1, W2 (n x h), b2, x (nx), then anything)
+ * at its regressor with entry slots[c] set to u_n[c] (section 2.6), for n outputs and
+ * r = len(slots) inputs: jac (n r values, row-major) = W2 diag(1 - a1^2) W1[:, slots] and
+ * pred (n) = W2 a1 + b2, a1 = tanh(W1 x + b1). The completed regressor is written into x.
+ * The sums run over the hidden units from 0.0, so one output and one input give the
+ * numbers the single-output kernel always gave. */
+static PyObject *payload_sensitivity(PyObject *Py_UNUSED(mod), PyObject *const *args,
+                                     Py_ssize_t nargs) {
+    if (check_nargs(nargs, 7, "payload_sensitivity") < 0) return NULL;
+    Py_ssize_t ints[3], slots[MAX_SIZE];
+    double u_n[MAX_SIZE], J[MAX_SIZE * MAX_SIZE], pred[MAX_SIZE];
     if (ssize_args(args + 1, 3, ints) < 0) return NULL;
-    const Py_ssize_t h = ints[0], n = ints[1], m = ints[2];
-    if (h < 1 || n < 1 || m < 1) {
-        PyErr_Format(PyExc_ValueError, "payload_jacobians: h = %zd, n = %zd and m = %zd must "
-                     "be >= 1", h, n, m);
+    const Py_ssize_t h = ints[0], nx = ints[1], n = ints[2];
+    if (h < 1 || nx < 1 || n < 1 || n > MAX_SIZE) {
+        PyErr_Format(PyExc_ValueError, "payload_sensitivity: h = %zd, nx = %zd must be >= 1 "
+                     "and n = %zd within 1..%d", h, nx, n, MAX_SIZE);
         return NULL;
     }
-    Py_buffer pb, cb, ub, xb, jb, yb;
-    PyObject *result = NULL;
-    Py_ssize_t r = 0;
-    const Py_ssize_t need = h * n + h + m * h + m + n;
+    const Py_ssize_t r = index_sequence(args[4], slots, MAX_SIZE, nx, "payload_sensitivity");
+    if (r < 0) return NULL;
+    if (float_sequence(args[5], u_n, r, r, "payload_sensitivity: u_n") < 0) return NULL;
+    Py_buffer pb, xb;
+    const Py_ssize_t need = h * nx + h + n * h + n + nx;
     if (PyObject_GetBuffer(args[0], &pb, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
     if (pb.itemsize != 8 || !pb.format || strcmp(pb.format, "d") != 0 || pb.len < need * 8) {
-        PyErr_Format(PyExc_ValueError, "payload_jacobians: the payload must hold at least "
+        PyBuffer_Release(&pb);
+        PyErr_Format(PyExc_ValueError, "payload_sensitivity: the payload must hold at least "
                      "%zd contiguous float64 values", need);
-        goto release_p;
+        return NULL;
     }
-    if (get_columns(args[4], &cb, n, "payload_jacobians") < 0) goto release_p;
-    r = cb.len / 8;
-    if (get_doubles(args[5], &ub, 0, r, "u_n") < 0) goto release_c;
-    if (get_doubles(args[6], &xb, PyBUF_WRITABLE, n, "x") < 0) goto release_u;
-    if (get_doubles(args[7], &jb, PyBUF_WRITABLE, m * r, "jac") < 0) goto release_x;
-    if (get_doubles(args[8], &yb, PyBUF_WRITABLE, m, "pred") < 0) goto release_j;
-    {
-        const double *W1 = (const double *)pb.buf, *b1 = W1 + h * n, *W2 = b1 + h;
-        const double *b2 = W2 + m * h, *x_src = b2 + m, *u_n = (const double *)ub.buf;
-        const long long *cols = (const long long *)cb.buf;
-        double *x = (double *)xb.buf, *J = (double *)jb.buf, *pred = (double *)yb.buf;
-        memcpy(x, x_src, (size_t)n * sizeof(double));
-        for (Py_ssize_t c = 0; c < r; c++) x[cols[c]] = u_n[c];
-        for (Py_ssize_t k = 0; k < m * r; k++) J[k] = 0.0;
-        for (Py_ssize_t k = 0; k < m; k++) pred[k] = 0.0;
-        for (Py_ssize_t i = 0; i < h; i++) {
-            double z = 0.0;
-            for (Py_ssize_t j = 0; j < n; j++) z += W1[i * n + j] * x[j];
-            const double a = tanh(z + b1[i]), d = 1.0 - a * a;
-            for (Py_ssize_t k = 0; k < m; k++) {
-                pred[k] += W2[k * h + i] * a;
-                for (Py_ssize_t c = 0; c < r; c++)
-                    J[k * r + c] += W2[k * h + i] * d * W1[i * n + cols[c]];
+    if (get_doubles(args[6], &xb, PyBUF_WRITABLE, nx, "x") < 0) {
+        PyBuffer_Release(&pb);
+        return NULL;
+    }
+    const double *W1 = (const double *)pb.buf, *b1 = W1 + h * nx, *W2 = b1 + h;
+    const double *b2 = W2 + n * h, *x_src = b2 + n;
+    double *x = (double *)xb.buf;
+    memcpy(x, x_src, (size_t)nx * sizeof(double));
+    for (Py_ssize_t c = 0; c < r; c++) x[slots[c]] = u_n[c];
+    for (Py_ssize_t k = 0; k < n * r; k++) J[k] = 0.0;
+    for (Py_ssize_t k = 0; k < n; k++) pred[k] = 0.0;
+    for (Py_ssize_t i = 0; i < h; i++) {
+        double z = 0.0;
+        for (Py_ssize_t j = 0; j < nx; j++) z += W1[i * nx + j] * x[j];
+        const double a = tanh(z + b1[i]), d = 1.0 - a * a;
+        for (Py_ssize_t k = 0; k < n; k++) {
+            pred[k] += W2[k * h + i] * a;
+            for (Py_ssize_t c = 0; c < r; c++)
+                J[k * r + c] += d * W2[k * h + i] * W1[i * nx + slots[c]];
+        }
+    }
+    for (Py_ssize_t k = 0; k < n; k++) pred[k] += b2[k];
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&xb);
+    PyObject *jac = float_tuple(J, n * r), *out = float_tuple(pred, n);
+    if (!jac || !out) {
+        Py_XDECREF(jac);
+        Py_XDECREF(out);
+        return NULL;
+    }
+    return Py_BuildValue("(NN)", jac, out);
+}
+
+/* max|v| sqrt(sum (v / max|v|)^2): the 2-norm of count values `stride` apart, exactly |v|
+ * for one value (no square of a tiny or huge value is formed). */
+static double scaled_norm(const double *v, Py_ssize_t count, Py_ssize_t stride) {
+    double top = 0.0;
+    for (Py_ssize_t k = 0; k < count; k++) top = fmax(top, fabs(v[k * stride]));
+    if (top == 0.0) return 0.0;
+    double s = 0.0;
+    for (Py_ssize_t k = 0; k < count; k++) {
+        const double q = v[k * stride] / top;
+        s += q * q;
+    }
+    return top * sqrt(s);
+}
+
+/* Rotations of one-sided (Hestenes) Jacobi until the columns of B (p x q, row-major) are
+ * orthogonal: B A-rotated in place, R (q x q) the product of the rotations, so the B given
+ * equals B R^T after. */
+static void jacobi_columns(double *B, Py_ssize_t p, Py_ssize_t q, double *R) {
+    for (Py_ssize_t i = 0; i < q * q; i++) R[i] = (i % (q + 1)) ? 0.0 : 1.0;
+    for (int sweep = 0; sweep < 60; sweep++) {
+        int rotated = 0;
+        for (Py_ssize_t a = 0; a < q; a++)
+            for (Py_ssize_t b = a + 1; b < q; b++) {
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (Py_ssize_t k = 0; k < p; k++) {
+                    const double x = B[k * q + a], y = B[k * q + b];
+                    alpha += x * x;
+                    beta += y * y;
+                    gamma += x * y;
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) continue;
+                rotated = 1;
+                const double zeta = (beta - alpha) / (2.0 * gamma);
+                const double t = copysign(1.0, zeta) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                const double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
+                for (Py_ssize_t k = 0; k < p; k++) {
+                    const double x = B[k * q + a], y = B[k * q + b];
+                    B[k * q + a] = c * x - s * y;
+                    B[k * q + b] = s * x + c * y;
+                }
+                for (Py_ssize_t k = 0; k < q; k++) {
+                    const double x = R[k * q + a], y = R[k * q + b];
+                    R[k * q + a] = c * x - s * y;
+                    R[k * q + b] = s * x + c * y;
+                }
+            }
+        if (!rotated) break;
+    }
+}
+
+/* floored_solve(J, w, n, r, floor) -> x (r values) or None: x = J^+ w with J's singular
+ * values floored at floor (pseudo_inverse.floored_solve, whose reference this computes value
+ * for value). J is n x r (row-major); a singular value 0 with floor 0 is left out (None
+ * when all are). */
+static PyObject *floored_solve(PyObject *Py_UNUSED(mod), PyObject *const *args,
+                               Py_ssize_t nargs) {
+    static double A[MAX_SIZE * MAX_SIZE], B[MAX_SIZE * MAX_SIZE], R[MAX_SIZE * MAX_SIZE];
+    double w[MAX_SIZE], sigma[MAX_SIZE], t[MAX_SIZE], x[MAX_SIZE];
+    int have[MAX_SIZE];
+    if (check_nargs(nargs, 5, "floored_solve") < 0) return NULL;
+    Py_ssize_t ints[2];
+    if (ssize_args(args + 2, 2, ints) < 0) return NULL;
+    const Py_ssize_t n = ints[0], r = ints[1];
+    const double floor = PyFloat_AsDouble(args[4]);
+    if (floor == -1.0 && PyErr_Occurred()) return NULL;
+    if (n < 1 || r < 1 || n > MAX_SIZE || r > MAX_SIZE) {
+        PyErr_Format(PyExc_ValueError, "floored_solve: n = %zd and r = %zd must be within "
+                     "1..%d", n, r, MAX_SIZE);
+        return NULL;
+    }
+    if (float_sequence(args[0], A, n * r, n * r, "floored_solve: J") < 0) return NULL;
+    if (float_sequence(args[1], w, n, n, "floored_solve: w") < 0) return NULL;
+    /* B = J (tall: J = Q S R^T) or J^T (wide: J = R S Q^T): q <= p columns */
+    const int wide = r > n;
+    const Py_ssize_t p = wide ? r : n, q = wide ? n : r;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < r; j++) B[wide ? j * q + i : i * q + j] = A[i * r + j];
+    jacobi_columns(B, p, q, R);
+    for (Py_ssize_t j = 0; j < q; j++) {
+        sigma[j] = scaled_norm(B + j, p, q);
+        have[j] = sigma[j] > 0.0;
+        if (have[j])
+            for (Py_ssize_t k = 0; k < p; k++) B[k * q + j] /= sigma[j];
+    }
+    /* a zero singular value that the floor keeps needs its column of Q: the first unit
+     * vector not in the span of the columns there are, made orthogonal to them */
+    for (Py_ssize_t j = 0; j < q && floor > 0.0; j++) {
+        for (Py_ssize_t e = 0; e < p && !have[j]; e++) {
+            for (Py_ssize_t k = 0; k < p; k++) B[k * q + j] = k == e ? 1.0 : 0.0;
+            for (Py_ssize_t l = 0; l < q; l++) {
+                if (l == j || !have[l]) continue;
+                const double proj = B[e * q + l];
+                for (Py_ssize_t k = 0; k < p; k++) B[k * q + j] -= proj * B[k * q + l];
+            }
+            const double len = scaled_norm(B + j, p, q);
+            if (len > 0.5) {
+                for (Py_ssize_t k = 0; k < p; k++) B[k * q + j] /= len;
+                have[j] = 1;
             }
         }
-        for (Py_ssize_t k = 0; k < m; k++) pred[k] += b2[k];
     }
-    result = Py_None;
-    Py_INCREF(result);
-    PyBuffer_Release(&yb);
-release_j:
-    PyBuffer_Release(&jb);
-release_x:
-    PyBuffer_Release(&xb);
-release_u:
-    PyBuffer_Release(&ub);
-release_c:
-    PyBuffer_Release(&cb);
-release_p:
-    PyBuffer_Release(&pb);
-    return result;
+    /* tall: x = R diag(1 / s) Q^T w; wide: x = Q diag(1 / s) R^T w */
+    int any = 0;
+    for (Py_ssize_t j = 0; j < q; j++) {
+        const double s = fmax(sigma[j], floor);
+        if (!have[j] || s == 0.0) {
+            t[j] = 0.0;
+            continue;
+        }
+        any = 1;
+        double acc = (wide ? R[j] : B[j]) * w[0];
+        for (Py_ssize_t k = 1; k < n; k++) acc += (wide ? R[k * q + j] : B[k * q + j]) * w[k];
+        t[j] = acc / s;
+    }
+    if (!any) Py_RETURN_NONE;
+    for (Py_ssize_t i = 0; i < r; i++) {
+        const double *row = wide ? B + i * q : R + i * q;
+        double acc = row[0] * t[0];
+        for (Py_ssize_t j = 1; j < q; j++) acc += row[j] * t[j];
+        x[i] = acc;
+    }
+    return float_tuple(x, r);
 }
 
 static PyMethodDef module_methods[] = {
-    {"payload_jacobian", (PyCFunction)(void (*)(void))payload_jacobian, METH_FASTCALL,
-     "payload_jacobian(payload, h, n, slot, u_n, x) -> (d out/d x_slot, out)."},
-    {"payload_jacobians", (PyCFunction)(void (*)(void))payload_jacobians, METH_FASTCALL,
-     "payload_jacobians(payload, h, n, m, cols, u_n, x, jac, pred): d out/d x[cols] (m x r) "
-     "and out of an m-output identifier payload."},
+    {"payload_sensitivity", (PyCFunction)(void (*)(void))payload_sensitivity, METH_FASTCALL,
+     "payload_sensitivity(payload, h, nx, n, slots, u_n, x) -> (jac, pred): d out/d x[slots] "
+     "(n x r, row-major) and out of an identifier weights payload."},
+    {"floored_solve", (PyCFunction)(void (*)(void))floored_solve, METH_FASTCALL,
+     "floored_solve(J, w, n, r, floor) -> x or None: J^+ w, J's singular values floored."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef moduledef = {

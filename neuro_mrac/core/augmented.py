@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -33,17 +33,25 @@ def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
     return yd_next - A @ e - B @ e_prev
 
 
-def eq15_margin(eps_next: float | np.ndarray, e: float | np.ndarray,
-                A_e: float | np.ndarray, B_e_prev: float | np.ndarray) -> float:
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    """``a . b`` from its first term (one entry: exactly ``a b``)."""
+    acc = a[0] * b[0]
+    for i in range(1, len(a)):
+        acc += a[i] * b[i]
+    return acc
+
+
+def eq15_margin(eps_next: Sequence[float], e: Sequence[float], A_e: Sequence[float],
+                B_e_prev: Sequence[float]) -> float:
     """Left minus right side of eq 15 for the step e(k) -> e(k+1): > 0 when it holds.
 
     Parameters
     ----------
-    eps_next : float or array
-        eps(k+1) = ym(k+1) - y(k+1), the modified error.
-    e : float or array
+    eps_next : sequence of float
+        eps(k+1) = ym(k+1) - y(k+1), the modified error (n entries).
+    e : sequence of float
         e(k) = yd(k) - y(k).
-    A_e, B_e_prev : float or array
+    A_e, B_e_prev : sequence of float
         The two terms of eq 4, A e(k) and B e(k-1).
 
     Notes
@@ -62,18 +70,13 @@ def eq15_margin(eps_next: float | np.ndarray, e: float | np.ndarray,
     A = 0.5, B = 0.2, e(k) = 1, e(k-1) = 0.5, eps(k+1) = 0.1: the left side is
     1 - 0.25 = 0.75, the right side 0.1 + 0.02 + 0.1 + 0.01 + 0.01 = 0.24.
 
-    >>> round(eq15_margin(0.1, 1.0, 0.5 * 1.0, 0.2 * 0.5), 12)
+    >>> round(eq15_margin([0.1], [1.0], [0.5 * 1.0], [0.2 * 0.5]), 12)
     0.51
     """
-    if isinstance(e, float):
-        # SISO, every sample of the loop: the same sums in scalars (no numpy call overhead).
-        eps, a, b = float(eps_next), float(A_e), float(B_e_prev)
-        return (e * e - a * a) - (2.0 * eps * a + 2.0 * eps * b + 2.0 * a * b + b * b
-                                  + eps * eps)
-    eps, e = np.atleast_1d(eps_next), np.atleast_1d(e)
-    a, b = np.atleast_1d(A_e), np.atleast_1d(B_e_prev)
-    lhs = float(e @ e - a @ a)                     # -e^T Q e, Q = A^T A - I
-    rhs = float(2.0 * (eps @ a) + 2.0 * (eps @ b) + 2.0 * (a @ b) + b @ b + eps @ eps)
+    eps, a, b = eps_next, A_e, B_e_prev
+    lhs = _dot(e, e) - _dot(a, a)                 # -e^T Q e, Q = A^T A - I
+    rhs = (2.0 * _dot(eps, a) + 2.0 * _dot(eps, b) + 2.0 * _dot(a, b) + _dot(b, b)
+           + _dot(eps, eps))
     return lhs - rhs
 
 
@@ -99,7 +102,7 @@ def is_stable(A: np.ndarray, B: np.ndarray) -> bool:
 
 
 class AugmentedOutput:
-    """Computes ym(k+1) once per sample, keeping e(k-1) between calls."""
+    """Computes ym(k+1) once per sample, keeping e(k-1) between calls (n outputs)."""
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> AugmentedOutput:
@@ -116,39 +119,26 @@ class AugmentedOutput:
             raise ConfigError("augmented_output: z^2 - A z - B has a root outside the unit "
                               "disc, so the error dynamics of eq 12 would be unstable")
         self.n = len(self.A)
-        self.e_prev = np.zeros(self.n)
-        self.a, self.b = float(self.A[0, 0]), float(self.B[0, 0])
-        self.e_prev_scalar = 0.0
+        self._a, self._b = self.A.tolist(), self.B.tolist()    # rows, as floats
+        self.e_prev = [0.0] * self.n
         # A e(k) and B e(k-1) of the last update: the terms eq 15 is written in.
-        self.terms: tuple[Any, Any] = (0.0, 0.0)
+        self.terms: tuple[list[float], list[float]] = ([0.0] * self.n, [0.0] * self.n)
         self._fresh = False
 
     def resync(self) -> None:
         """Samples were skipped: the next update takes e(k-1) = e(k) (the gap is unseen)."""
         self._fresh = True
 
-    def update(self, y: float | np.ndarray, yd: float | np.ndarray,
-               yd_next: float | np.ndarray) -> float | np.ndarray:
-        """ym(k+1) from y(k), yd(k), yd(k+1) (and the stored e(k-1))."""
-        if self.n == 1 and isinstance(y, float | int):
-            # SISO: the same eq 4 in scalars, ~20x cheaper than 1x1 matrix products.
-            e = float(yd) - float(y)
-            if self._fresh:
-                self._fresh = False
-                self.e_prev_scalar = e
-            a_e, b_e = self.a * e, self.b * self.e_prev_scalar
-            ym = float(yd_next) - a_e - b_e
-            self.terms = (a_e, b_e)
-            self.e_prev_scalar = e
-            return ym
-        e = np.atleast_1d(np.asarray(yd, dtype=float) - np.asarray(y, dtype=float))
+    def update(self, y: Sequence[float], yd: Sequence[float],
+               yd_next: Sequence[float]) -> list[float]:
+        """ym(k+1) (n floats) from y(k), yd(k), yd(k+1) (and the stored e(k-1)): eq 4."""
+        n = self.n
+        e = [yd[i] - y[i] for i in range(n)]
         if self._fresh:
             self._fresh = False
             self.e_prev = e
-        ym = augmented_output(np.atleast_1d(np.asarray(yd_next, dtype=float)), e, self.e_prev,
-                              self.A, self.B)
-        a_e, b_e = self.A @ e, self.B @ self.e_prev
-        # n > 1: the terms are n-vectors (augmented_output's A_e, B_e_prev fields).
-        self.terms = (float(a_e[0]), float(b_e[0])) if self.n == 1 else (a_e, b_e)
+        a_e = [_dot(row, e) for row in self._a]
+        b_e = [_dot(row, self.e_prev) for row in self._b]
+        self.terms = (a_e, b_e)
         self.e_prev = e
-        return float(ym[0]) if self.n == 1 and np.ndim(y) == 0 else ym
+        return [yd_next[i] - a_e[i] - b_e[i] for i in range(n)]

@@ -12,12 +12,10 @@ state, so the order only has to respect data dependencies):
 5. ``J(k) = sensitivity.jacobian(W(k), x(k), u(k))`` = dy_hat(k+1)/du(k)
 6. ``y(k+1) = plant.step(u(k))``
 
-Signals are stored per topic, laid out exactly as the topic's payload, so a
-recorded bag compares column by column: for a plant of n outputs and r inputs
-each field at its size (``topics.columns``). n = r = 1 runs the SISO blocks
-(``Identifier``, ``Controller``, float signals: the numbers the trajectory
-hashes pin); otherwise the vector blocks (``VectorIdentifier``,
-``VectorSensitivity``, ``VectorController``) in the same order.
+Every block is written for n outputs and r inputs, and the loop hands them lists of
+floats (a SISO plant is n = r = 1; a plant of the float form is stepped with floats).
+Signals are stored per topic, laid out exactly as the topic's payload, so a recorded
+bag compares column by column: each field at its size (``topics.columns``).
 """
 
 from __future__ import annotations
@@ -38,13 +36,11 @@ from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.metrics import eq15_summary, summarize, summarize_vector
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.reference import ReferenceModel
-from neuro_mrac.core.sensitivity import Sensitivity, VectorSensitivity
+from neuro_mrac.core.sensitivity import Sensitivity
 from neuro_mrac.core.sizes import entries
-from neuro_mrac.core.vector_controller import VectorController
-from neuro_mrac.core.vector_identifier import VectorIdentifier
-from neuro_mrac.core.vector_plants import as_scalar, as_vector
+from neuro_mrac.core.vector_plants import EntryPlant, as_entries
 
-__all__ = ["RUNAWAY_LIMIT", "LoopBlocks", "Trajectory", "run_loop", "run_vector_loop"]
+__all__ = ["RUNAWAY_LIMIT", "LoopBlocks", "Trajectory", "run_loop"]
 
 # Past this magnitude the plant output is a runaway: stop instead of overflowing.
 RUNAWAY_LIMIT = 1e8
@@ -54,7 +50,7 @@ RUNAWAY_LIMIT = 1e8
 class LoopBlocks:
     """Every block of the loop, built from a config exactly as the nodes build theirs."""
 
-    plant: Any
+    plant: EntryPlant
     reference: ReferenceModel
     augmented: AugmentedOutput
     identifier: Identifier
@@ -63,17 +59,18 @@ class LoopBlocks:
 
     @classmethod
     def from_config(cls, config: Config) -> LoopBlocks:
-        """Build the blocks, each from its own node section and the shared seed."""
+        """Build the blocks, each from its own node section, the shared seed and (n, r)."""
         p = config.params
         seed = config.experiment["seed"]
+        n, r = config.n_outputs, config.n_inputs
         return cls(
-            plant=as_scalar(make_plant(p("plant_sim"),
-                                       seeds.generator(seed, seeds.DISTURBANCE))),
-            reference=ReferenceModel.from_params(p("reference_model")),
+            plant=as_entries(make_plant(p("plant_sim"),
+                                        seeds.generator(seed, seeds.DISTURBANCE)), n),
+            reference=ReferenceModel.from_params(p("reference_model"), n),
             augmented=AugmentedOutput.from_params(p("augmented_output")),
-            identifier=Identifier.from_params(p("identifier"), seed),
-            sensitivity=Sensitivity.from_params(p("sensitivity")),
-            controller=Controller.from_params(p("controller"), seed),
+            identifier=Identifier.from_params(p("identifier"), seed, n, r),
+            sensitivity=Sensitivity.from_params(p("sensitivity"), n, r),
+            controller=Controller.from_params(p("controller"), seed, n, r),
         )
 
 
@@ -156,136 +153,68 @@ class Trajectory:
         return s
 
 
-def run_loop(config: Config, *, record_weights: bool = True,
-             vector: bool = False) -> Trajectory:
+def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     """Run the closed loop for ``config.samples`` samples, deterministically.
 
     Parameters
     ----------
     config : Config
-        A loaded config; seed and duration come from its shared section.
+        A loaded config; seed and duration come from its shared section, n and r from
+        its plant.
     record_weights : bool
         Also keep the identifier's weights message of every sample.
-    vector : bool
-        Run the vector blocks even for n = r = 1 (they run whenever n or r > 1).
 
     Returns
     -------
     Trajectory
     """
-    if vector or config.n_outputs > 1 or config.n_inputs > 1:
-        return run_vector_loop(config, record_weights=record_weights)
     b = LoopBlocks.from_config(config)
-    exp = config.experiment
-    n = config.samples
+    n, r = config.n_outputs, config.n_inputs
+    samples = config.samples
     pipelined = b.controller.params.pipelined   # the block that uses it
     ident, ctrl, sens, aug, ref, plant = (b.identifier, b.controller, b.sensitivity,
                                           b.augmented, b.reference, b.plant)
     shapes = ident.weights_shapes
-    # Rows are appended as tuples and stacked once at the end: cheaper per
-    # sample than writing into numpy rows.
+    # Rows are appended as tuples of floats and stacked once at the end: cheaper per
+    # sample than writing into numpy rows (and, unlike lists, tuples of floats leave the
+    # garbage collector's sight, which would otherwise walk every row kept).
     rows: dict[str, list] = {t.name: [] for t in topics.DATA_TOPICS}
     out_y, cmd, refs, augm, pred, weights, sens_s, status = (
         rows[t.name] for t in topics.DATA_TOPICS)
     failure = None
-    y = float(plant.reset())
-    u_prev = 0.0
+    y = plant.reset()
+    u_prev = [0.0] * r
     ym_k = terms_k = None
     j_prev = j_prev2 = None
     start = time.perf_counter()
-    for k in range(n):
-        out_y.append((y, u_prev))
-        r, yd, yd_next = ref.sample(k)
-        refs.append((r, yd, yd_next))
+    for k in range(samples):
+        out_y.append((*y, *u_prev))
+        r_k, yd, yd_next = ref.sample(k)
+        refs.append((*r_k, *yd, *yd_next))
         y_hat = ident.observe(y, u_prev)
         if y_hat is not None:
-            pred.append((y_hat,))
+            pred.append((*y_hat,))
         w = ident.weights_payload()
         if record_weights:
             weights.append(w.copy())
         ym_next = aug.update(y, yd, yd_next)
         terms = aug.terms
-        augm.append((ym_next, *terms))
-        u = ctrl.step(k, y, r, yd, ym_k, j_prev2 if pipelined else j_prev, terms_k)
-        cmd.append((u,))
-        status.append(ctrl.status)
-        j = sens.jacobian(w, u, shapes)
-        sens_s.append((j,))
-        if failure is None and (ctrl.failure or ident.failure):
-            failure = (f"controller: {ctrl.failure}" if ctrl.failure
-                       else f"identifier: {ident.failure}")
-        if k == n - 1:
-            break
-        y = float(plant.step(u))
-        if not math.isfinite(y) or abs(y) > RUNAWAY_LIMIT:
-            failure = failure or f"plant output ran away at sample {k + 1} (y = {y!r})"
-            out_y.append((y, u))
-            break
-        u_prev, ym_k, terms_k, j_prev2, j_prev = u, ym_next, terms, j_prev, j
-    wall = time.perf_counter() - start
-    width = {t.name: len(t.fields) for t in topics.DATA_TOPICS}
-    width["identifier/weights"] = sum(int(np.prod(s)) for s in shapes)
-    sig = {}
-    for name, rs in rows.items():
-        if name == "identifier/weights" and not record_weights:
-            continue
-        a = np.full((n, width[name]), np.nan)
-        if rs:
-            a[:len(rs)] = rs
-        sig[name] = a
-    choices = {f"identifier.{k}": v for k, v in ident.choices.items()}
-    choices.update({f"controller.{k}": v for k, v in ctrl.choices.items()})
-    return Trajectory(float(exp["sample_time"]), sig, n, wall, failure, shapes, choices)
-
-
-def run_vector_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
-    """``run_loop`` with the vector blocks: y, r, yd, ym of size n, u of size r, J n x r."""
-    p, seed = config.params, config.experiment["seed"]
-    n, r = config.n_outputs, config.n_inputs
-    plant = as_vector(make_plant(p("plant_sim"), seeds.generator(seed, seeds.DISTURBANCE)))
-    ref = ReferenceModel.from_params(p("reference_model"), n)
-    aug = AugmentedOutput.from_params(p("augmented_output"))
-    ident = VectorIdentifier.from_params(p("identifier"), seed, n, r)
-    sens = VectorSensitivity.from_params(p("sensitivity"))
-    ctrl = VectorController.from_params(p("controller"), seed, n, r)
-    pipelined = ctrl.params.pipelined
-    shapes = ident.weights_shapes
-    samples = config.samples
-    rows: dict[str, list] = {t.name: [] for t in topics.DATA_TOPICS}
-    out_y, cmd, refs, augm, pred, weights, sens_s, status = (
-        rows[t.name] for t in topics.DATA_TOPICS)
-    failure = None
-    y = np.asarray(plant.reset(), dtype=float).reshape(n)
-    u_prev = np.zeros(r)
-    ym_k = terms_k = j_prev = j_prev2 = None
-    start = time.perf_counter()
-    for k in range(samples):
-        out_y.append(np.concatenate([y, u_prev]))
-        r_k, yd, yd_next = (np.atleast_1d(v).astype(float) for v in ref.sample(k))
-        refs.append(np.concatenate([r_k, yd, yd_next]))
-        y_hat = ident.observe(y, u_prev)
-        if y_hat is not None:
-            pred.append(y_hat)
-        w = ident.weights_payload()
-        if record_weights:
-            weights.append(w)
-        ym_next = np.atleast_1d(aug.update(y, yd, yd_next))
-        terms = tuple(np.atleast_1d(t) for t in aug.terms)
-        augm.append(np.concatenate([ym_next, *terms]))
+        augm.append((*ym_next, *terms[0], *terms[1]))
         u = ctrl.step(k, y, r_k, yd, ym_k, j_prev2 if pipelined else j_prev, terms_k)
-        cmd.append(u)
+        cmd.append((*u,))
         status.append(ctrl.status)
         j = sens.jacobian(w, u, shapes)
-        sens_s.append(j.ravel())
+        sens_s.append((*j,))
         if failure is None and (ctrl.failure or ident.failure):
             failure = (f"controller: {ctrl.failure}" if ctrl.failure
                        else f"identifier: {ident.failure}")
         if k == samples - 1:
             break
-        y = np.asarray(plant.step(u), dtype=float).reshape(n)
-        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > RUNAWAY_LIMIT:
-            failure = failure or f"plant output ran away at sample {k + 1} (y = {y.tolist()})"
-            out_y.append(np.concatenate([y, u]))
+        y = plant.step(u)
+        if not all(math.isfinite(v) and abs(v) <= RUNAWAY_LIMIT for v in y):
+            shown = y[0] if n == 1 else y
+            failure = failure or f"plant output ran away at sample {k + 1} (y = {shown!r})"
+            out_y.append((*y, *u))
             break
         u_prev, ym_k, terms_k, j_prev2, j_prev = u, ym_next, terms, j_prev, j
     wall = time.perf_counter() - start
@@ -299,11 +228,11 @@ def run_vector_loop(config: Config, *, record_weights: bool = True) -> Trajector
             width = len(t.columns(n, r))
         a = np.full((samples, width), np.nan)
         if rows[t.name]:
-            a[:len(rows[t.name])] = np.asarray(rows[t.name])
+            a[:len(rows[t.name])] = rows[t.name]
         sig[t.name] = a
     choices = {f"identifier.{k}": v for k, v in ident.choices.items()}
     choices.update({f"controller.{k}": v for k, v in ctrl.choices.items()})
-    c = p("controller")
+    c = config.params("controller")
     u_range = (entries(c["u_min"], r), entries(c["u_max"], r))
     return Trajectory(float(config.experiment["sample_time"]), sig, samples, wall, failure,
                       shapes, choices, n, r, u_range)

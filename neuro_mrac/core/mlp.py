@@ -12,10 +12,14 @@ in-place vector operations.
 Kernel: a network runs its per-sample steps in the compiled kernel
 (:mod:`neuro_mrac.core.kernel`) when it was built, on these same buffers: each
 step is then one call instead of 5-12 numpy calls of ~0.5 us overhead on a
-handful of numbers. A single-output network (this package's SISO ones) passes
-its output sensitivity as a float, a network of m outputs through ``s2``. The
-numpy methods here are the reference it is tested against
-(``NEURO_MRAC_KERNEL=numpy`` selects them); the two agree to rounding.
+handful of numbers. A single-output network passes its output sensitivity as a
+float, a network of m outputs through ``s2``; the NLMS step (``nlms``) takes any
+number of errors through a gain matrix for any number of outputs. The numpy
+methods here are the reference it is tested against (``NEURO_MRAC_KERNEL=numpy``
+selects them); the two agree to rounding.
+
+Networks may share one input buffer (``xa``): the identifier's n single-output
+networks all read its one regressor, written once per sample.
 """
 
 from __future__ import annotations
@@ -24,31 +28,16 @@ import numpy as np
 
 from neuro_mrac.core import kernel
 
-__all__ = ["KERNEL", "MLP", "input_jacobian_at"]
+__all__ = ["KERNEL", "MLP"]
 
 KERNEL = kernel.NAME
 
 
-def input_jacobian_at(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, b2: np.ndarray,
-                      x: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(d out / d x[inputs], out)`` of ``out = W2 tanh(W1 x + b1) + b2`` at ``x``.
-
-    The numpy reference of the kernel's ``payload_jacobians`` (an identifier's weights
-    payload, section 2.6): shapes ``(m, len(inputs))`` and ``(m,)``.
-
-    Notes
-    -----
-    ``d out / d x = W2 diag(1 - a1∘a1) W1``, a1 = tanh(W1 x + b1); its columns
-    ``inputs`` are the entries of x that hold u(k), so for an n-output identifier
-    and r inputs it is the n×r Jacobian dy_hat(k+1)/du(k) in normalised units.
-    """
-    a1 = np.tanh(W1 @ x + b1)
-    return (W2 * (1.0 - a1 * a1)) @ W1[:, inputs], W2 @ a1 + b2
-
-
 def _scalar(v: np.ndarray | float) -> float:
     """The output sensitivity of a single-output network as a float."""
-    return v if isinstance(v, float) else float(np.asarray(v).reshape(-1)[0])
+    if isinstance(v, float):
+        return v
+    return float(v[0]) if isinstance(v, list | tuple) else float(np.asarray(v).reshape(-1)[0])
 
 
 class MLP:
@@ -65,6 +54,9 @@ class MLP:
     compiled : bool
         Run the per-sample steps in the compiled kernel when it was built; False
         runs the numpy reference.
+    xa : numpy.ndarray, optional
+        The input buffer ``[x; 1]`` (``n_in + 1`` values, the last 1) to read, shared
+        with other networks; by default the network's own.
 
     Examples
     --------
@@ -74,7 +66,8 @@ class MLP:
     """
 
     def __init__(self, n_in: int, hidden: int, n_out: int, rng: np.random.Generator,
-                 init_scale: float = 1.0, compiled: bool = True) -> None:
+                 init_scale: float = 1.0, compiled: bool = True,
+                 xa: np.ndarray | None = None) -> None:
         for name, v in (("n_in", n_in), ("hidden", hidden), ("n_out", n_out)):
             if int(v) < 1:
                 raise ValueError(f"{name} must be >= 1, got {v!r}")
@@ -92,7 +85,11 @@ class MLP:
         self.W1[:] = rng.uniform(-init_scale, init_scale, (h, n)) / np.sqrt(n)
         self.W2[:] = rng.uniform(-init_scale, init_scale, (m, h)) / np.sqrt(h)
         # Work buffers of the last forward pass, reused by backward and the Jacobian.
-        self.xa = np.zeros(n + 1)            # [x; 1]
+        if xa is None:
+            xa = np.zeros(n + 1)              # [x; 1]
+        elif xa.shape != (n + 1,) or xa.dtype != np.float64:
+            raise ValueError(f"xa must be {n + 1} float64 values ([x; 1]), got {xa.shape}")
+        self.xa = xa
         self.xa[n] = 1.0
         self.x = self.xa[:n]
         self.aa = np.ones(h + 1)             # [a1; 1]
@@ -104,6 +101,8 @@ class MLP:
         self._s1_col, self._xa_row = self.s1[:, None], self.xa[None, :]
         self._s2_col, self._aa_row = self.s2[:, None], self.aa[None, :]
         self._w2_row, self._g2_row = self.W2[0], self.G2[0]   # single-output fast path
+        # nlms (numpy reference): the m output gradients d out_j / d w, one row each
+        self._rows = np.zeros((m, self.size))
         net = (kernel.compiled.Net(self.params, self.velocity, self.grad, self.xa, self.aa,
                                    self.d1, self.out, self.s1, n, h, m, self.s2)
                if compiled and kernel.compiled is not None else None)
@@ -117,13 +116,14 @@ class MLP:
         h, n, m = self.hidden, self.n_in, self.n_out
         return (flat[:h * (n + 1)].reshape(h, n + 1), flat[h * (n + 1):].reshape(m, h + 1))
 
-    def forward(self, x: np.ndarray) -> np.ndarray:
+    def forward(self, x: np.ndarray | None = None) -> np.ndarray:
         """Network output for input ``x``; keeps the activations for ``backward``.
 
         The returned array is a work buffer, overwritten by the next call. An owner
-        may build its regressor in ``self.x`` directly and pass it, saving a copy.
+        may build its regressor in ``self.x`` directly and pass it (or None: the
+        input buffer as it is), saving a copy.
         """
-        if x is not self.x:
+        if x is not None and x is not self.x:
             self.x[:] = x
         if self._net is not None:
             self._net.forward()
@@ -135,9 +135,9 @@ class MLP:
         np.dot(self.L2, self.aa, out=self.out)
         return self.out
 
-    def forward1(self, x: np.ndarray) -> float:
+    def forward1(self, x: np.ndarray | None = None) -> float:
         """``forward`` of a single-output network, as a float."""
-        if x is not self.x:
+        if x is not None and x is not self.x:
             self.x[:] = x
         if self._k is not None:
             return self._k.forward()
@@ -196,7 +196,9 @@ class MLP:
 
     def normalised_step(self, error: float, gain: float, step: float, delta: float,
                         momentum: float) -> None:
-        """One NLMS-scaled eq 8 momentum step on ``F = error^2``, ``dF/d out = -2 error gain``.
+        """One NLMS-scaled eq 8 step on ``F = error^2`` through a float gain (single output).
+
+        ``nlms`` of one error for a single-output network.
 
         Notes
         -----
@@ -208,38 +210,69 @@ class MLP:
         if self._k is not None:
             self._k.normalised_step(error, gain, step, delta, momentum)
             return
-        g = self.backward(1.0)
-        gg = float(np.dot(g, g))
-        # (1 - gamma) alpha s2 with s2 = -2 error gain: the eq 8 increment is -coef * g.
-        coef = -(1.0 - momentum) * step * error * gain / (delta + gain * gain * gg)
-        g *= coef
+        self.nlms((error,), (gain,), step, delta, momentum)
+
+    def nlms(self, errors: tuple[float, ...] | list[float], gain: tuple[float, ...] |
+             list[float] | None, step: float, delta: float, momentum: float) -> None:
+        """One NLMS-scaled eq 8 momentum step for ``ne`` errors through an ``ne x m`` gain.
+
+        ``gain`` is row-major (``ne * m`` values); None is the identity (``ne = m``).
+
+        Notes
+        -----
+        ``F = |e - gain d out|^2``: with ``G_j = d out_j / d w`` at the last forward
+        pass, the eq 8 increment is ``(1 - gamma) step sum_j c_j G_j``, ``c = gain^T e /
+        (delta + |gain G|_F^2)``, ``|gain G|_F^2 = sum_jl (gain^T gain)_jl <G_j, G_l>``:
+        one step moves ``gain out`` by about ``step e``, whatever the scales. For one error
+        and one output it is ``normalised_step``, and its numbers are that step's (every
+        sum starts from its first term).
+        """
+        if self._net is not None:
+            self._net.nlms(errors, gain, step, delta, momentum)
+            return
+        m, rows = self.n_out, self._rows
+        for j in range(m):
+            self._output_gradient(j, rows[j])
+        gram = [[float(np.dot(rows[j], rows[el])) for el in range(m)] for j in range(m)]
+        t = -(1.0 - momentum) * step
+        ne = len(errors)
+        if gain is None:
+            num = [t * errors[j] for j in range(m)]
+            norm = gram[0][0]
+            for j in range(1, m):
+                norm += gram[j][j]
+        else:
+            num = []
+            norm = None
+            for j in range(m):
+                acc = (t * errors[0]) * gain[j]
+                for i in range(1, ne):
+                    acc += (t * errors[i]) * gain[i * m + j]
+                num.append(acc)
+                for el in range(m):
+                    g2 = gain[j] * gain[el]
+                    for i in range(1, ne):
+                        g2 += gain[i * m + j] * gain[i * m + el]
+                    term = g2 * gram[j][el]
+                    norm = term if norm is None else norm + term
+        den = delta + norm
+        g = self.grad
+        np.multiply(rows[0], num[0] / den, out=g)
+        for j in range(1, m):
+            g += rows[j] * (num[j] / den)
         self.velocity *= momentum
         self.velocity -= g
         self.params += self.velocity
 
-    def normalised_step_matrix(self, error: np.ndarray, gain: np.ndarray, step: float,
-                               delta: float, momentum: float) -> None:
-        """``normalised_step`` for a vector error through a matrix gain (n errors, m outputs).
-
-        Notes
-        -----
-        ``F = |error - gain d out|^2`` with ``gain`` n x m: the eq 8 gradient is
-        ``-2 G^T gain^T error``, ``G = d out / d w`` (m x P), and the NLMS rate
-        divides it by ``2 (delta + |gain G|_F^2)``. ``|gain G|_F^2 = sum(gain^T gain *
-        Gram)`` with ``Gram = <g_j, g_l> = |aa|^2 I + |xa|^2 S S^T``, ``S = W2 diag(1 -
-        a1∘a1)``, so it costs one backward pass. For n = m = 1 this is ``normalised_step``.
-        The numpy reference only (a network built with ``compiled=False``).
-        """
-        s = gain.T @ error
-        S = self.W2 * self.d1
-        gram = float(self.xa @ self.xa) * (S @ S.T) + float(self.aa @ self.aa) * np.eye(
-            self.n_out)
-        norm = delta + float(np.sum((gain.T @ gain) * gram))
-        g = self.backward(s if self.n_out > 1 else float(s[0]))
-        g *= (1.0 - momentum) * step / norm
-        self.velocity *= momentum
-        self.velocity += g
-        self.params += self.velocity
+    def _output_gradient(self, j: int, row: np.ndarray) -> None:
+        """``d out_j / d w`` at the last forward pass into ``row`` (the params layout)."""
+        h, n, m = self.hidden, self.n_in, self.n_out
+        s1 = self.s1
+        np.multiply(self.W2[j], self.d1, out=s1)
+        np.multiply(s1[:, None], self._xa_row, out=row[:h * (n + 1)].reshape(h, n + 1))
+        r2 = row[h * (n + 1):].reshape(m, h + 1)
+        r2[:] = 0.0
+        r2[j] = self.aa
 
     def input_jacobian(self, inputs: np.ndarray | None = None) -> np.ndarray:
         """``d out / d x[inputs]`` at the last forward pass (section 2.6).
@@ -277,6 +310,26 @@ class MLP:
         i += h
         out[i:i + m * h].reshape(m, h)[:] = self.W2
         out[i + m * h:i + m * h + m] = self.b2
+
+    def write_block(self, payload: np.ndarray, w1_at: int, b1_at: int, w2_at: int,
+                    w2_stride: int, b2_at: int, ratios: float | list[float]) -> None:
+        """Write W1, b1, W2 and b2 into a weights payload at the given offsets.
+
+        W1's h rows of n_in at ``w1_at`` (contiguous), b1 at ``b1_at``, W2's row k at
+        ``w2_at + k w2_stride`` and b2 at ``b2_at``, both times ``ratios[k]`` (a float: the
+        same for every row): one block of a payload carrying several networks as one.
+        """
+        if self._net is not None:
+            self._net.write_block(payload, w1_at, b1_at, w2_at, w2_stride, b2_at, ratios)
+            return
+        h, n, m = self.hidden, self.n_in, self.n_out
+        payload[w1_at:w1_at + h * n].reshape(h, n)[:] = self.W1
+        payload[b1_at:b1_at + h] = self.b1
+        for k in range(m):
+            ratio = ratios if isinstance(ratios, float) else float(ratios[k])
+            at = w2_at + k * w2_stride
+            np.multiply(self.W2[k], ratio, out=payload[at:at + h])
+            payload[b2_at + k] = self.b2[k] * ratio
 
     def read_weights(self, flat: np.ndarray) -> None:
         """Overwrite every parameter from a vector in the wire layout of ``write_weights``."""

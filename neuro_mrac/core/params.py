@@ -246,10 +246,12 @@ class IdentifierParams(SectionParams):
     y_max: Entries
     input_delay: int
 
-    @property
-    def inputs(self) -> int:
-        """NNI's input count: y_taps + u_taps, plus input_delay more u taps (the 5 of 5-5-1)."""
-        return self.y_taps + self.u_taps + self.input_delay
+    def inputs(self, n: int = 1, r: int = 1) -> int:
+        """NNI's input count for n outputs and r inputs (SISO: the 5 of 5-5-1).
+
+        y_taps per output, u_taps plus input_delay more per input.
+        """
+        return n * self.y_taps + r * (self.u_taps + self.input_delay)
 
 
 @dataclass(frozen=True)
@@ -375,7 +377,9 @@ class ControllerParams(SectionParams):
     y_max: Entries
     input_delay: int
 
-    @property
-    def inputs(self) -> int:
-        """NNC's input count: y_taps + u_taps + r_taps (the 6 of Example 1's 6-8-1)."""
-        return self.y_taps + self.u_taps + self.r_taps
+    def inputs(self, n: int = 1, r: int = 1) -> int:
+        """NNC's input count for n outputs and r inputs (SISO: the 6 of Example 1's 6-8-1).
+
+        y_taps and r_taps per output, u_taps per input.
+        """
+        return n * (self.y_taps + self.r_taps) + r * self.u_taps

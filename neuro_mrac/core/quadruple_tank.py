@@ -31,6 +31,9 @@ Physical limits: a pump gives 0 .. 10 V (it cannot run backwards); a tank holds
 0 .. 20 cm (below empty there is nothing to drain, above 20 cm it overflows and
 the level stays at the rim). Within each sample the ODE is integrated by
 ``qt_substeps`` fixed RK4 steps, the levels clipped to the tanks after each.
+With ``input_delay`` d the pumps act d samples late (a transport delay, Example 6
+with ``input_delay: 1``): u(k) drives the tanks over [k+d, k+d+1), and before the
+start the pumps ran at the setting's v^0.
 This is the vector form of the plant protocol (``core.plants``): class sizes
 ``n_outputs``, ``n_inputs``; ``reset()`` and ``step(u)`` give arrays of shape (2,).
 """
@@ -44,6 +47,7 @@ import numpy as np
 from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import ConfigError
+from neuro_mrac.core.vector_plants import DeadTime
 
 __all__ = ["SETTINGS", "QuadrupleTank", "Setting", "check_quadruple_tank"]
 
@@ -151,11 +155,13 @@ class QuadrupleTank:
         self.feed = self.pumps / self.AREA[:, None]
         self.substeps = params.qt_substeps
         self.dt = params.sample_time / params.qt_substeps
+        self.dead_time = DeadTime(params.input_delay, np.array(setting.v0))
         self.reset()
 
     def reset(self) -> np.ndarray:
         """Start at the configured levels; return y(0) = (h1, h2)."""
         self.h = self.h0.copy()
+        self.dead_time.reset()
         return self.h[:2].copy()
 
     def rate(self, h: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -199,9 +205,10 @@ class QuadrupleTank:
         """Hold the pump voltages ``u`` (2,) for one sample; return y(k+1) = (h1, h2).
 
         ``u`` is clipped to the pumps' 0 .. 10 V, the levels to the tanks' 0 .. 20 cm
-        after every RK4 sub-step.
+        after every RK4 sub-step; under dead time the pumps get u(k-d).
         """
-        v = np.clip(np.asarray(u, dtype=float).reshape(self.n_inputs), 0.0, self.V_MAX)
+        u = self.dead_time(np.asarray(u, dtype=float).reshape(self.n_inputs))
+        v = np.clip(u, 0.0, self.V_MAX)
         h, inflow = self.h, self.feed @ v
         for _ in range(self.substeps):
             h = np.minimum(np.maximum(rk4_step(lambda x: self._rate(x, inflow), h, self.dt),

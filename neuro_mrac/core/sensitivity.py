@@ -2,14 +2,16 @@
 
 The true ``dy(k+1)/du(k)`` is unknown; the scheme replaces it by
 ``dy_hat(k+1)/du(k)``, back-propagated through NNI at the weights W(k) and the
-regressor x(k) that produced the prediction y_hat(k+1) (eq 11, Fig. 8).
+regressor x(k) that produced the prediction y_hat(k+1) (eq 11, Fig. 8). For a plant of
+n outputs and r inputs it is the n x r matrix J(k), carried row-major as n r floats;
+for a SISO plant one float.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,39 +21,53 @@ from neuro_mrac.core.params import SensitivityParams
 from neuro_mrac.core.schema import TIMEOUT_MIN_SAMPLES, samples_of_seconds
 
 __all__ = [
-    "Sensitivity", "Shapes", "VectorSensitivity", "controller_error_gradient",
-    "identifier_jacobian", "identifier_jacobian_matrix", "u_slot_error", "weights_shapes_error",
+    "Sensitivity", "Shapes", "controller_error_gradient", "identifier_jacobian",
+    "payload_jacobian", "u_slot_error", "weights_shapes_error",
 ]
 
 
-def identifier_jacobian_matrix(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
-                               slots: np.ndarray, u_scale: np.ndarray,
-                               y_scale: np.ndarray) -> np.ndarray:
+def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
+                        slots: Sequence[int], u_scale: Sequence[float],
+                        y_scale: Sequence[float]) -> np.ndarray:
     """``J = d y_hat / d u`` (n x r) for a normalised regressor whose entries ``slots`` are u.
 
     Notes
     -----
-    Back-propagated through NNI (section 2.6, Fig. 8), every output at once:
-    ``d out / d x[slots] = W2 diag(1 - a1∘a1) W1[:, slots]``, de-normalised as
-    ``J_ij = y_scale_i / u_scale_j d out_i / d x_slot_j``. For n = r = 1 it is
-    :func:`identifier_jacobian`.
+    ``out = W2 tanh(W1 x + b1) + b2``, back-propagated through NNI (section 2.6, Fig. 8)
+    for every output at once: ``d out / d x[slots] = W2 diag(1 - a1∘a1) W1[:, slots]``,
+    de-normalised as ``J_ij = y_scale_i / u_scale_j d out_i / d x_slot_j``. The matrix form
+    the tests hold ``Sensitivity`` to.
     """
     a1 = np.tanh(W1 @ x + b1)
-    return (y_scale[:, None] * ((W2 * (1.0 - a1 * a1)) @ W1[:, slots])) / u_scale[None, :]
+    d = (W2 * (1.0 - a1 * a1)) @ W1[:, list(slots)]
+    return (np.asarray(y_scale)[:, None] / np.asarray(u_scale)[None, :]) * d
 
 
-def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.ndarray,
-                        slot: int, in_scale: float, out_scale: float) -> float:
-    """``d y_hat / d u`` for a normalised regressor ``x`` whose entry ``slot`` is u.
+def payload_jacobian(views: tuple[np.ndarray, ...], slots: Sequence[int],
+                     u_n: Sequence[float], x: np.ndarray, work: np.ndarray
+                     ) -> tuple[list[float], list[float]]:
+    """``(d out / d x[slots] row-major, out)`` of a weights payload's network at its regressor.
 
-    Notes
-    -----
-    ``out = W2 tanh(W1 x + b1) + b2`` gives ``d out / d x_slot =
-    W2 diag(1 - a1∘a1) W1[:, slot]``; de-normalising, ``d y_hat / d u =
-    (out_scale / in_scale) d out / d x_slot``.
+    ``views`` = (W1, b1, W2, b2, x(k)) of the payload; x(k) with its entries ``slots``
+    set to the normalised u(k) ``u_n`` is written into ``x``. The compiled kernel's
+    ``payload_sensitivity`` where it was built, else these numpy steps of the same sums.
     """
-    a1 = np.tanh(W1 @ x + b1)
-    return out_scale / in_scale * float(np.dot(W2[0] * (1.0 - a1 * a1), W1[:, slot]))
+    W1, b1, W2, b2, x_src = views
+    x[:] = x_src
+    for c, slot in enumerate(slots):
+        x[slot] = u_n[c]
+    a1 = work
+    np.dot(W1, x, out=a1)
+    a1 += b1
+    np.tanh(a1, out=a1)
+    pred = [float(np.dot(W2[k], a1)) + float(b2[k]) for k in range(len(b2))]
+    np.multiply(a1, a1, out=a1)
+    np.subtract(1.0, a1, out=a1)          # tanh' = 1 - a1^2
+    jac = []
+    for k in range(len(b2)):
+        row = a1 * W2[k]
+        jac.extend(float(np.dot(row, W1[:, slot])) for slot in slots)
+    return jac, pred
 
 
 Shapes = tuple[tuple[int, ...], ...]
@@ -79,57 +95,67 @@ def weights_shapes_error(shapes: Shapes, n: int = 1, r: int = 1) -> str | None:
     return None
 
 
-def u_slot_error(meta: np.ndarray | list[float], n: int) -> str | None:
-    """What is wrong with ``u_slot = (index of u in x, u offset, u scale, y scale)``, or None.
+def u_slot_error(meta: np.ndarray | Sequence[float], nx: int, n: int = 1,
+                 r: int = 1) -> str | None:
+    """What is wrong with a payload's ``u_slot`` block, or None.
 
-    The index must be an integer entry of the ``n``-long regressor (a negative one
-    would wrap in numpy and address another entry), the scales positive and every
-    value finite (Remark 2's normalisation divides by u scale).
+    ``u_slot`` = (r indices of u in x, r u offsets, r u scales, n y scales); for a SISO
+    plant (index, u offset, u scale, y scale). Each index must be an integer entry of the
+    ``nx``-long regressor (a negative one would wrap in numpy and address another entry),
+    the scales positive and every value finite (Remark 2's normalisation divides by them).
     """
-    slot, u_offset, u_scale, y_scale = (float(v) for v in meta)
-    if not all(math.isfinite(v) for v in (slot, u_offset, u_scale, y_scale)):
-        return f"u_slot {list(map(float, meta))} is not finite"
-    if slot != int(slot) or not 0 <= slot < n:
-        return f"u_slot index {slot!r} is not an index into the {n}-entry regressor"
-    if u_scale <= 0.0 or y_scale <= 0.0:
-        return f"u_slot scales (u {u_scale!r}, y {y_scale!r}) must be positive"
+    values = [float(v) for v in meta]
+    if not all(math.isfinite(v) for v in values):
+        return f"u_slot {values} is not finite"
+    for slot in values[:r]:
+        if slot != int(slot) or not 0 <= slot < nx:
+            return f"u_slot index {slot!r} is not an index into the {nx}-entry regressor"
+    u_scale, y_scale = values[2 * r:3 * r], values[3 * r:3 * r + n]
+    if min(u_scale) <= 0.0 or min(y_scale) <= 0.0:
+        shown = (lambda v: v[0] if len(v) == 1 else v)    # noqa: E731 - a SISO plant's floats
+        return f"u_slot scales (u {shown(u_scale)!r}, y {shown(y_scale)!r}) must be positive"
     return None
 
 
-def controller_error_gradient(eps: float | np.ndarray, jacobian: float | np.ndarray
-                              ) -> float | np.ndarray:
+def controller_error_gradient(eps: Sequence[float], jacobian: Sequence[float],
+                              r: int = 1) -> list[float]:
     """``dF_c/du(k)`` for ``F_c = eps(k+1)^T eps(k+1)`` (eq 7, 11): ``-2 J^T eps(k+1)``.
 
-    ``J = dy_hat(k+1)/du(k)``: a float for one output and input (then ``-2 eps J``),
-    else the n x r matrix with ``eps`` an n-vector (the result an r-vector).
+    ``eps`` has n entries, ``jacobian`` = dy_hat(k+1)/du(k) n x r row-major; r entries
+    (for a SISO plant ``-2 eps J``).
     """
-    if isinstance(jacobian, np.ndarray):
-        return -2.0 * (jacobian.T @ eps)
-    return -2.0 * eps * jacobian
+    n = len(eps)
+    out = []
+    for j in range(r):
+        g = (-2.0 * eps[0]) * jacobian[j]
+        for i in range(1, n):
+            g += (-2.0 * eps[i]) * jacobian[i * r + j]
+        out.append(g)
+    return out
 
 
 class Sensitivity:
-    """Completes the identifier's regressor with u(k) and returns dy_hat(k+1)/du(k).
+    """Completes the identifier's regressor with u(k) and returns J(k) = dy_hat(k+1)/du(k).
 
     Jacobian sanity gate (``gate_error_ratio`` > 0): the weights payload alone
-    tells how good the identifier is. Its regressor's first entry is the
-    normalised y(k), so the prediction of y(k) this block computed at k-1 from
-    W(k-1), x(k-1) and u(k-1) is scored here, against the output's own change
-    y(k) - y(k-1). Until the RMS of the first is below ``gate_error_ratio``
-    times the RMS of the second (over ``gate_window`` samples), or until
-    ``gate_timeout`` seconds, J = 0 is published: "no trusted sensitivity yet",
-    which keeps the controller in its warm-up (``Controller``'s ``warmup_max``).
+    tells how good the identifier is. Its regressor holds the normalised y_i(k), so
+    the prediction of y(k) this block computed at k-1 from W(k-1), x(k-1) and u(k-1) is
+    scored here, against the outputs' own change y(k) - y(k-1) (mean squares over the
+    outputs). Until the RMS of the first is below ``gate_error_ratio`` times the RMS of
+    the second (over ``gate_window`` samples), or until ``gate_timeout`` seconds, J = 0
+    is published: "no trusted sensitivity yet", which keeps the controller in its
+    warm-up (``Controller``'s ``warmup_max``).
     """
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> Sensitivity:
-        """The block of a resolved ``sensitivity`` section (``Config.params``)."""
-        return cls(SensitivityParams.of(params))
+    def from_params(cls, params: Mapping[str, Any], n: int = 1, r: int = 1) -> Sensitivity:
+        """The block of a resolved ``sensitivity`` section for n outputs, r inputs."""
+        return cls(SensitivityParams.of(params), n, r)
 
-    def __init__(self, params: SensitivityParams) -> None:
+    def __init__(self, params: SensitivityParams, n: int = 1, r: int = 1) -> None:
         self.params = params
+        self.n, self.r = n, r
         self._buf: np.ndarray | None = None
-        self._compiled = False
         self._views: tuple = ()
         self.gate_ratio = params.gate_error_ratio
         window = params.gate_window
@@ -141,44 +167,50 @@ class Sensitivity:
         self._min_count = window
         self._err2 = self._dy2 = 0.0
         # Dead time d: the prediction made at k-1 is of y(k+d); y(k) scores the one made
-        # d+1 samples earlier, against the output's change over those d+1 samples.
-        self._past: deque[tuple[float, float]] = deque(
-            [(float("nan"), float("nan"))] * (params.input_delay + 1))
+        # d+1 samples earlier, against the outputs' change over those d+1 samples.
+        self._past: deque[tuple[list[float] | None, list[float]]] = deque(
+            [(None, [])] * (params.input_delay + 1))
 
     def _parse(self, payload: np.ndarray, shapes: Shapes) -> tuple:
-        # Views into the payload, cached while the caller reuses one buffer (the
-        # in-process loop does; a node decodes a fresh buffer per message).
+        # The payload's views and its u_slot block, checked once per buffer: cached while
+        # the caller reuses one buffer (the in-process loop does; a node decodes a fresh
+        # buffer per message).
         if payload is self._buf and self._views:
             return self._views
-        problem = weights_shapes_error(shapes)
-        (h, n), _, (m, _), _, _, _ = shapes if problem is None else ((1, 1),) * 6
-        if problem is None and payload.shape != (h * (n + 2) + 1 + n + 4,):
+        n, r = self.n, self.r
+        problem = weights_shapes_error(shapes, n, r)
+        (h, nx) = shapes[0] if problem is None else (1, 1)
+        size = h * (nx + 1) + n * h + n + nx + 3 * r + n
+        if problem is None and payload.shape != (size,):
             problem = f"payload of shape {payload.shape} for blocks {shapes}"
+        meta = payload[-(3 * r + n):]
         if problem is None:
-            problem = u_slot_error(payload[-4:], n)
+            problem = u_slot_error(meta, nx, n, r)
         if problem is not None:
             raise ValueError(f"identifier weights: {problem}")
-        i = h * n
-        W1 = payload[:i].reshape(h, n)
+        i = h * nx
+        W1 = payload[:i].reshape(h, nx)
         b1 = payload[i:i + h]
-        i += h
-        w2 = payload[i:i + h]        # first output row of W2 (SISO)
-        i += m * h + m
-        self._b2 = payload[i - m:i]
-        x_src = payload[i:i + n]
-        meta = payload[i + n:i + n + 4]
+        W2 = payload[i + h:i + h + n * h].reshape(n, h)
+        b2 = payload[i + h + n * h:i + h + n * h + n]
+        x_src = payload[i + h + n * h + n:i + h + n * h + n + nx]
+        values = meta.tolist()
+        slots = tuple(int(s) for s in values[:r])
+        u_offset, u_scale = values[r:2 * r], values[2 * r:3 * r]
+        y_scale = values[3 * r:]
+        # y_i(k) is entry i ny of x, ny = the first u slot / n
+        y_slots = tuple(i * (slots[0] // n) for i in range(n))
         self._buf = payload
-        slot, u_offset, u_scale, y_scale = meta.tolist()
-        self._views = (W1, b1, w2, x_src, (int(slot), u_offset, u_scale, y_scale), np.empty(n),
-                       np.empty(h))
-        self._compiled = kernel.compiled is not None and m == 1
+        self._views = (h, nx, slots, u_offset, u_scale, y_scale, y_slots,
+                       (W1, b1, W2, b2, x_src), np.empty(nx), np.empty(h))
         return self._views
 
-    def jacobian(self, weights_payload: np.ndarray, u: float, shapes: Shapes) -> float:
-        """dy_hat(k+1)/du(k) from one identifier weights payload and u(k).
+    def jacobian(self, weights_payload: np.ndarray, u: Sequence[float],
+                 shapes: Shapes) -> list[float]:
+        """J(k) = dy_hat(k+1)/du(k) (n r floats, row-major) from a weights payload and u(k).
 
-        ``shapes`` are the payload's block shapes (W1, b1, W2, b2, x, u_slot), as
-        the weights message's layout carries them.
+        ``shapes`` are the payload's block shapes (W1, b1, W2, b2, x, u_slot), as the
+        weights message's layout carries them.
 
         Raises
         ------
@@ -186,106 +218,49 @@ class Sensitivity:
             if the shapes are inconsistent or u_slot is out of its domain
             (:func:`weights_shapes_error`, :func:`u_slot_error`).
         """
-        W1, b1, w2, x_src, meta, x, a1 = self._parse(weights_payload, shapes)
-        # The loop reuses one payload buffer whose u_slot entries never change, so they
-        # are read (and checked) once with the views.
-        slot, u_offset, u_scale, y_scale = meta
-        if self._compiled:
+        (h, nx, slots, u_offset, u_scale, y_scale, y_slots, views, x,
+         work) = self._parse(weights_payload, shapes)
+        n, r = self.n, self.r
+        u_n = [(u[j] - u_offset[j]) / u_scale[j] for j in range(r)]
+        if kernel.compiled is not None:
             # The same sums in one compiled call (see the kernel note of core/mlp.py).
-            h, n = len(a1), len(x)
-            jac, pred = kernel.compiled.payload_jacobian(weights_payload, h, n, slot,
-                                                         (u - u_offset) / u_scale, x)
-            if not self.gate_open:
-                self._score(float(x_src[0]), pred)
-                if not self.gate_open:
-                    return 0.0
-            return y_scale / u_scale * jac
-        x[:] = x_src
-        x[slot] = (u - u_offset) / u_scale
-        # identifier_jacobian, in place (this runs every sample).
-        np.dot(W1, x, out=a1)
-        a1 += b1
-        np.tanh(a1, out=a1)
+            jac, pred = kernel.compiled.payload_sensitivity(weights_payload, h, nx, n, slots,
+                                                            u_n, x)
+        else:
+            jac, pred = payload_jacobian(views, slots, u_n, x, work)
         if not self.gate_open:
-            # y_hat(k+1), normalised: w2 . tanh(W1 x + b1) + b2 (a1 holds tanh here).
-            self._score(float(x_src[0]), float(np.dot(w2, a1)) + float(self._b2[0]))
+            x_src = views[4]
+            self._score([float(x_src[s]) for s in y_slots], list(pred))
             if not self.gate_open:
-                return 0.0
-        np.multiply(a1, a1, out=a1)
-        np.subtract(1.0, a1, out=a1)
-        a1 *= w2
-        return y_scale / u_scale * float(np.dot(a1, W1[:, slot]))
+                return [0.0] * (n * r)
+        return [y_scale[i] / u_scale[j] * jac[i * r + j] for i in range(n) for j in range(r)]
 
-    def _score(self, yn: float, pred_next: float) -> None:
-        """Update the gate from y(k) and its prediction made at k-1; keep ``pred_next``.
+    def _score(self, yn: list[float], pred_next: list[float]) -> None:
+        """Update the gate from y(k) and its prediction made at k-1-d; keep ``pred_next``.
 
-        ``yn`` is y(k) normalised (the regressor's first entry), ``pred_next`` this
-        sample's prediction of y(k+1).
+        ``yn`` is y(k) normalised (from the regressor), ``pred_next`` this sample's
+        prediction of y(k+1+d), both one per output.
         """
         pred, y_prev = self._past.popleft()
-        if self._count > 0:
-            err, dy = yn - pred, yn - y_prev
-            if math.isfinite(err):
-                self._update_gate(err * err, dy * dy)
-        self._advance_gate(pred_next, yn)
-
-    def _update_gate(self, err2: float, dy2: float) -> None:
-        """The running means of the squared one-step error and the squared change."""
-        f = self._forget
-        self._err2 += f * (err2 - self._err2)
-        self._dy2 += f * (dy2 - self._dy2)
-
-    def _advance_gate(self, pred_next: Any, yn: Any) -> None:
-        """Keep this sample's prediction; open the gate once the error is small or at timeout."""
+        if self._count > 0 and pred is not None:
+            n = len(yn)
+            err = yn[0] - pred[0]
+            dy = yn[0] - y_prev[0]
+            finite = math.isfinite(err)
+            err2, dy2 = err * err, dy * dy
+            for i in range(1, n):
+                err, dy = yn[i] - pred[i], yn[i] - y_prev[i]
+                finite = finite and math.isfinite(err)
+                err2 += err * err
+                dy2 += dy * dy
+            if finite:
+                err2, dy2 = err2 / n, dy2 / n
+                f = self._forget
+                self._err2 += f * (err2 - self._err2)
+                self._dy2 += f * (dy2 - self._dy2)
         self._count += 1
         self._past.append((pred_next, yn))
         if ((self._count > self._min_count
              and self._err2 <= self.gate_ratio * self.gate_ratio * self._dy2)
                 or 0 < self.gate_timeout <= self._count):
             self.gate_open = True
-
-
-class VectorSensitivity(Sensitivity):
-    """``Sensitivity`` for an identifier of n outputs and r inputs: J(k) is n x r.
-
-    The payload's blocks are W1 (h, nx), b1 (h,), W2 (n, h), b2 (n,), x (nx,) and the
-    meta block (r u slots, r u offsets, r u scales, n y scales); y_i(k) sits at entry
-    i ny of x (ny = the first slot / n). The gate compares the RMS over the outputs of
-    the normalised one-step error with that of the outputs' own change.
-    """
-
-    def __init__(self, params: SensitivityParams) -> None:
-        super().__init__(params)
-        self._past = deque([(np.array([np.nan]), np.array([np.nan]))])   # no prediction yet
-
-    def jacobian(self, weights_payload: np.ndarray, u: np.ndarray,   # type: ignore[override]
-                 shapes: Shapes) -> np.ndarray:
-        """dy_hat(k+1)/du(k), n x r, from one weights payload and u(k) (r,)."""
-        (h, nx), _, (n, _), _, _, (nm,) = shapes
-        r = (nm - n) // 3
-        i = h * nx
-        W1 = weights_payload[:i].reshape(h, nx)
-        b1 = weights_payload[i:i + h]
-        W2 = weights_payload[i + h:i + h + n * h].reshape(n, h)
-        b2 = weights_payload[i + h + n * h:i + h + n * h + n]
-        j = i + h + n * h + n
-        x = weights_payload[j:j + nx].copy()
-        meta = weights_payload[j + nx:]
-        slots = meta[:r].astype(int)
-        u_offset, u_scale, y_scale = meta[r:2 * r], meta[2 * r:3 * r], meta[3 * r:]
-        x[slots] = (np.asarray(u, dtype=float) - u_offset) / u_scale
-        if not self.gate_open:
-            yn = x[(slots[0] // n) * np.arange(n)]
-            self._score_vector(yn, W2 @ np.tanh(W1 @ x + b1) + b2)
-            if not self.gate_open:
-                return np.zeros((n, r))
-        return identifier_jacobian_matrix(W1, b1, W2, x, slots, u_scale, y_scale)
-
-    def _score_vector(self, yn: np.ndarray, pred_next: np.ndarray) -> None:
-        """``_score`` with the mean over the outputs of the squared errors and changes."""
-        pred, y_prev = self._past.popleft()
-        if self._count > 0 and pred.shape == yn.shape:
-            err2, dy2 = float(np.mean((yn - pred) ** 2)), float(np.mean((yn - y_prev) ** 2))
-            if math.isfinite(err2):
-                self._update_gate(err2, dy2)
-        self._advance_gate(pred_next, yn)

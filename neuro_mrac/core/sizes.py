@@ -5,10 +5,9 @@ A plant declares its sizes (``n_outputs``, ``n_inputs`` class attributes, or a
 ``decoupled``'s N does); a plant without them is a 1 x 1 plant. Every parameter
 marked ``per_entry`` in ``core.schema`` is a number (the same for every output or
 input) or a list of one number per entry; ``check_sizes`` checks every such list,
-eq 4's A and B (n x n) and the reference's levels against (n, r), and refuses the
-options that have no vector form yet, each with one line naming the key. For
-n = r = 1 a one-entry list becomes its number, so the SISO blocks see exactly the
-floats they always did.
+eq 4's A and B (n x n) and the reference's levels against (n, r), each mistake one
+line naming the key. For n = r = 1 a one-entry list becomes its number. The blocks
+read a per-entry parameter with ``per_entry``: one float per output or input.
 """
 
 from __future__ import annotations
@@ -21,13 +20,7 @@ import numpy as np
 from neuro_mrac.core.plants import load_plant_class
 from neuro_mrac.core.schema import SCHEMA, ConfigError
 
-__all__ = ["REFUSED_VECTOR", "check_sizes", "entries", "plant_sizes"]
-
-# (section, key) -> why it is refused for n, r > 1 at a value other than its default.
-REFUSED_VECTOR: dict[tuple[str, str], str] = {
-    ("controller", "input_delay"): "dead time has no vector form yet (one d for every "
-                                   "input-output pair)",
-}
+__all__ = ["check_sizes", "entries", "per_entry", "plant_sizes"]
 
 
 def entries(value: float | tuple[float, ...] | list[float], count: int) -> np.ndarray:
@@ -44,6 +37,22 @@ def entries(value: float | tuple[float, ...] | list[float], count: int) -> np.nd
     if out.shape != (count,):
         raise ConfigError(f"{len(out)} entries given where {count} are needed")
     return out
+
+
+def per_entry(value: float | tuple[float, ...] | list[float], count: int
+              ) -> tuple[float, ...]:
+    """A per-entry parameter as a tuple of ``count`` floats (``entries`` without numpy).
+
+    Examples
+    --------
+    >>> per_entry(2, 3), per_entry((1.0, 2.0), 2)
+    ((2.0, 2.0, 2.0), (1.0, 2.0))
+    """
+    if isinstance(value, int | float):
+        return (float(value),) * count
+    if len(value) != count:
+        raise ConfigError(f"{len(value)} entries given where {count} are needed")
+    return tuple(float(v) for v in value)
 
 
 def plant_sizes(params: Mapping[str, Any]) -> tuple[int, int]:
@@ -101,7 +110,7 @@ def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, i
     ------
     ConfigError
         A list of the wrong length, an A or B that is not n x n, levels that are not
-        n-vectors, or an option refused for n, r > 1: one line naming the key.
+        n-vectors: one line naming the key.
     """
     plant = sections["plant_sim"]
     # hardware: the plant_sim section is the rig's model (what rig-sim serves), whose
@@ -132,9 +141,4 @@ def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, i
         raise ConfigError(f"{where}: reference_model: model 'state_space' is single-output "
                           f"(ss_C is 1 x n); n = {n}: use difference, static_sin or identity, "
                           "applied to every output")
-    if n > 1 or r > 1:
-        for (node, key), why in REFUSED_VECTOR.items():
-            if sections[node][key] != SCHEMA[node][key].default:
-                raise ConfigError(f"{where}: {node}: '{key}' = {sections[node][key]!r} is "
-                                  f"refused for n = {n}, r = {r}: {why}")
     return n, r

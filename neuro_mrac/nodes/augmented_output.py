@@ -33,8 +33,8 @@ class AugmentedOutputNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Publish ym(k+1) and its terms A e(k), B e(k-1) as sample k."""
-        _, yd, yd_next = self.values(topics.REFERENCE, inputs[topics.REFERENCE.name])
-        y, _ = self.values(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
+        _, yd, yd_next = self.fields(topics.REFERENCE, inputs[topics.REFERENCE.name])
+        y, _ = self.fields(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
         ym_next = self.aug.update(y, yd, yd_next)
         self.publish(topics.AUGMENTED_OUTPUT.name, k, (ym_next, *self.aug.terms))
 

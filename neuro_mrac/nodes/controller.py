@@ -1,7 +1,8 @@
 """controller: the NNC block; publishes u(k) from y(k), r(k), ym(k) and J(k-1).
 
 Its ``updates_per_sample`` learning steps per plant sample run inside the core's
-``Controller.step``; eq 15's margin goes out in ``controller/status``.
+``Controller.step``; eq 15's margin goes out in ``controller/status``. The plant's
+``u_applied`` goes in too: no step learns from a command the plant did not apply.
 
 The Jacobian J(k-1) = dy_hat(k)/du(k-1) arrives from the sensitivity node, off
 the critical path; ``pipelined`` uses J(k-2) so sample k never waits for it.
@@ -16,35 +17,29 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import Any
 
 import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.controller import Controller
-from neuro_mrac.core.vector_controller import VectorController
 from neuro_mrac.nodes.loop_node import LoopNode
-from neuro_mrac.nodes.parameters import per_input
 from neuro_mrac.nodes.process import run_node
 
 __all__ = ["ControllerNode", "main"]
 
+Floats = list[float]
+
 
 class ControllerNode(LoopNode):
-    """Adapter over ``core.controller.Controller`` (n = r = 1) or ``VectorController``."""
+    """Adapter over ``core.controller.Controller``."""
 
     NAME = "controller"
 
     def setup(self) -> None:
         """Build the controller block and its links."""
         p = self.params
-        self.ctrl = (Controller.from_params(p, p["seed"]) if self.siso else
-                     VectorController.from_params(p, p["seed"], self.n_outputs, self.n_inputs))
-        # per input (a number: the same for every input); floats for the SISO block
-        self.u_min, self.u_max, self.safe_command = (
-            per_input(p[key], self.n_inputs, self.siso)
-            for key in ("u_min", "u_max", "safe_command"))
+        self.ctrl = Controller.from_params(p, p["seed"], self.n_outputs, self.n_inputs)
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_input(topics.REFERENCE)
         self.add_input(topics.AUGMENTED_OUTPUT, lag=1)           # ym(k), sent at k-1
@@ -62,18 +57,19 @@ class ControllerNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Learn from eps(k), publish u(k) and the controller status."""
-        y, u_applied = self.values(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
+        y, u_applied = self.fields(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
         if self._resynced:
             self._resynced = False
             self.ctrl.resync(k, u_applied, k + self.jacobian_lag)
-        r, yd, _ = self.values(topics.REFERENCE, inputs[topics.REFERENCE.name])
+        r, yd, _ = self.fields(topics.REFERENCE, inputs[topics.REFERENCE.name])
         aug = inputs[topics.AUGMENTED_OUTPUT.name]   # ym(k) and its terms A e(k-1), B e(k-2)
         ym, terms = None, None
         if aug is not None:
-            ym, *terms = self.values(topics.AUGMENTED_OUTPUT, aug)
+            ym, a_e, b_e = self.fields(topics.AUGMENTED_OUTPUT, aug)
+            terms = (a_e, b_e)
         sens = inputs[topics.SENSITIVITY.name]
-        jac = None if sens is None else self.values(topics.SENSITIVITY, sens)[0]
-        u = self.step(k, y, r, yd, ym, jac, None if terms is None else tuple(terms), u_applied)
+        jac = None if sens is None else self.fields(topics.SENSITIVITY, sens)[0]
+        u = self.command(k, y, r, yd, ym, jac, terms, u_applied)
         self.log_choices(k, self.ctrl.choices)
         self.publish(topics.PLANT_COMMAND.name, k, (u,))
         self.publish(topics.CONTROLLER_STATUS.name, k, self.ctrl.status)
@@ -81,17 +77,15 @@ class ControllerNode(LoopNode):
             self._reported_failure = True
             self.log.error(f"sample {k}: {self.ctrl.failure}; holding safe_command")
 
-    def step(self, k: int, y: Any, r: Any, yd: Any, ym: Any, jac: Any, terms: Any,
-             u_applied: Any) -> float | np.ndarray:
+    def command(self, k: int, y: Floats, r: Floats, yd: Floats, ym: Floats | None,
+                jac: Floats | None, terms: tuple[Floats, Floats] | None,
+                u_applied: Floats) -> Floats:
         """u(k) from the block, input by input finite (else safe_command) and within limits."""
-        if self.siso:
-            u = self.ctrl.step(k, y, r, yd, ym, jac, terms, u_applied)
-            if not math.isfinite(u):   # the actuator only ever sees a finite, bounded command
-                u = self.safe_command
-            return saturate(u, self.u_min, self.u_max)
-        u = self.ctrl.step(k, y, r, yd, ym, jac, terms)
-        u = np.where(np.isfinite(u), u, self.safe_command)
-        return np.minimum(self.u_max, np.maximum(self.u_min, u))
+        c = self.ctrl
+        u = c.step(k, y, r, yd, ym, jac, terms, u_applied)
+        # the actuator only ever sees a finite, bounded command
+        return [saturate(v if math.isfinite(v) else safe, lo, hi)
+                for v, safe, lo, hi in zip(u, c.safe_command, c.u_min, c.u_max, strict=True)]
 
     def stats(self) -> dict:
         """Counters plus the controller's own failure, if any."""

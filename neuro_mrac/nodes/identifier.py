@@ -1,9 +1,4 @@
-"""identifier: the NNI block; learns from each y(k) and publishes W(k) with x(k).
-
-n = r = 1: ``core.identifier.Identifier`` (the numbers of the SISO loop); otherwise
-``core.vector_identifier.VectorIdentifier`` (one network of n outputs), as
-``core.loop.run_loop`` chooses.
-"""
+"""identifier: the NNI block; learns from each y(k) and publishes W(k) with x(k)."""
 
 from __future__ import annotations
 
@@ -13,7 +8,6 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.identifier import Identifier
-from neuro_mrac.core.vector_identifier import VectorIdentifier
 from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.process import run_node
 from neuro_mrac.wire import Codec
@@ -22,15 +16,14 @@ __all__ = ["IdentifierNode", "main"]
 
 
 class IdentifierNode(LoopNode):
-    """Adapter over ``core.identifier.Identifier`` (or its vector form)."""
+    """Adapter over ``core.identifier.Identifier``."""
 
     NAME = "identifier"
 
     def setup(self) -> None:
         """Build the identifier block and its links."""
         p = self.params
-        self.ident = (Identifier.from_params(p, p["seed"]) if self.siso else
-                      VectorIdentifier.from_params(p, p["seed"], self.n_outputs, self.n_inputs))
+        self.ident = Identifier.from_params(p, p["seed"], self.n_outputs, self.n_inputs)
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_output(topics.IDENTIFIER_WEIGHTS,
                         Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))
@@ -44,7 +37,7 @@ class IdentifierNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Score and learn from y(k); publish W(k) (first: the sensitivity waits) and y_hat(k)."""
-        y, u_applied = self.values(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
+        y, u_applied = self.fields(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
         y_hat = self.ident.observe(y, u_applied)
         self.log_choices(k, self.ident.choices)
         if self.ident.failure and not self._reported_failure:

@@ -8,8 +8,8 @@ needs. The base class
 * declares the node's parameters from SCHEMA (:mod:`neuro_mrac.nodes.parameters`);
 * subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`, each
   field at its size for the plant's n outputs and r inputs (the plumbing parameters
-  ``n_outputs``, ``n_inputs``; :meth:`LoopNode.values` hands the fields to the core
-  blocks as floats for n = r = 1, arrays otherwise); a message that fails validation
+  ``n_outputs``, ``n_inputs``; :meth:`LoopNode.fields` hands the fields to the core
+  blocks as lists of floats); a message that fails validation
   is dropped, counted per (topic, cause) and logged once per cause;
 * aligns inputs per sample (:class:`~neuro_mrac.nodes.aligner.Aligner`): in
   ``lockstep`` a sample runs only when all its inputs arrived, a wait longer than
@@ -221,12 +221,20 @@ class LoopNode:
             self.log.info(f"sample {k}: chose {option} {why}")
         self._logged_choices = len(choices)
 
-    def values(self, topic: Topic, payload: np.ndarray) -> tuple[Any, ...]:
-        """``topic``'s fields in ``payload`` as the core blocks take them.
+    def fields(self, topic: Topic, payload: np.ndarray) -> tuple[list[float], ...]:
+        """``topic``'s fields in ``payload`` as the core blocks take them: lists of floats.
 
-        n = r = 1: floats, the numbers ``core.loop.run_loop`` hands the SISO blocks;
-        otherwise each field an array of its shape (a copy: a view into the received
-        bytes may be misaligned, and numpy then sums dot products in another order).
+        Each field a list of its entries (a matrix row-major), the floats
+        ``core.loop.run_loop`` hands the blocks.
+        """
+        return tuple(v.ravel().tolist() for v in self._codecs[topic.name].split(payload).values())
+
+    def values(self, topic: Topic, payload: np.ndarray) -> tuple[Any, ...]:
+        """``topic``'s fields in ``payload`` as the plant contract's signals (``plant.Signal``).
+
+        n = r = 1: floats (the float plant protocol); otherwise each field an array of
+        its shape (a copy: a view into the received bytes may be misaligned, and numpy
+        then sums dot products in another order).
         """
         parts = self._codecs[topic.name].split(payload)
         if self.siso:

@@ -2,9 +2,10 @@
 
 The contract (start, lockstep and realtime sampling, limits, invalid commands,
 watchdog, status, safe stop) is :class:`neuro_mrac.nodes.plant.PlantNode`; this
-node only steps a ``core.plants`` model once per sample: a 1 x 1 plant with floats
-(as ``core.loop.run_loop``), a vector-form plant with arrays of its n outputs and
-r inputs (it declares them; they must be the sizes the node was started with).
+node only steps a ``core.plants`` model once per sample, as ``core.loop.run_loop``
+does (``core.vector_plants.EntryPlant``: a plant of the float form with floats, one
+of the vector form with arrays of its n outputs and r inputs, which must be the
+sizes the node was started with).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from neuro_mrac.core import seeds
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.sizes import plant_sizes
-from neuro_mrac.core.vector_plants import as_scalar
+from neuro_mrac.core.vector_plants import as_entries
 from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
@@ -41,21 +42,20 @@ class PlantSimNode(PlantNode):
             raise UsageError(f"plant_sim: model {p['model']!r} has n = {declared[0]} outputs "
                              f"and r = {declared[1]} inputs; the node was started with "
                              f"n_outputs = {self.n_outputs}, n_inputs = {self.n_inputs}")
-        self.plant = make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE))
-        if self.siso:
-            self.plant = as_scalar(self.plant)
+        self.plant = as_entries(make_plant(p, seeds.generator(p["seed"], seeds.DISTURBANCE)),
+                                self.n_outputs)
+
+    def _signal(self, y: list[float]) -> Signal:
+        """Y as the plant contract carries it: a float for one output, else an array."""
+        return y[0] if self.siso else np.asarray(y)
 
     def plant_reset(self) -> Signal:
         """y(0) of the model."""
-        if self.siso:
-            return float(self.plant.reset())
-        return np.asarray(self.plant.reset(), dtype=float).reshape(self.n_outputs)
+        return self._signal(self.plant.reset())
 
     def plant_step(self, u: Signal) -> Signal:
         """One model step."""
-        if self.siso:
-            return float(self.plant.step(u))
-        return np.asarray(self.plant.step(u), dtype=float).reshape(self.n_outputs)
+        return self._signal(self.plant.step([u] if isinstance(u, float) else u))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -116,12 +116,6 @@ def main(args: argparse.Namespace) -> int:
     # parameter of the same name stays as its section says.
     config = load_config(args.config, {k: v for k, v in overrides.items()
                                        if k not in PLUMBING_PARAMS})
-    if (config.n_outputs > 1 or config.n_inputs > 1) and config.experiment["mode"] != "lockstep":
-        # the vector blocks have no resync (a realtime gap's restart) yet
-        raise UsageError(f"{args.config}: n = {config.n_outputs}, r = {config.n_inputs} runs "
-                         "as a node graph in lockstep mode only (the vector blocks do not "
-                         f"resynchronise after a realtime gap); mode is "
-                         f"{config.experiment['mode']}")
     check_speedup(overrides.get("speedup", 1.0), config, args.config)
     if config.experiment["plant"] == "hardware" and config.experiment["mode"] != "realtime":
         raise UsageError(f"{args.config}: plant: hardware runs in realtime mode only "
