@@ -6,8 +6,9 @@ Two sweeps, each measured side by side in one run:
 - **n = r** = 1, 2, 4 on the synthetic ``decoupled`` plant (n first-order channels,
   each its own output and input; the default 5 and 8 hidden units).
 
-For each point: microseconds per sample of the in-process loop (``core/loop.py``, best
-of ``--repeat``, as ``neuro-mrac sim`` runs it), on the compiled kernel and on the numpy
+For each point: process CPU microseconds per sample of the in-process loop
+(``core/loop.py``, best of ``--repeat``, as ``neuro-mrac sim`` runs it; the loop's
+set-up included), on the compiled kernel and on the numpy
 reference (a child process with ``NEURO_MRAC_KERNEL=numpy``), and, unless
 ``--no-graph``, the CPU the
 node graph spends per sample in lockstep (every process's user + system time between
@@ -27,6 +28,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -62,10 +64,18 @@ def decoupled_config(n: int, folder: Path) -> Path:
 
 
 def in_process_us(path: Path, overrides: dict[str, Any], repeat: int) -> float:
-    """Best-of-``repeat`` microseconds per sample of the in-process loop."""
+    """Best-of-``repeat`` process CPU microseconds per sample of the in-process loop.
+
+    CPU time, not the wall clock: on a host other jobs share, the wall clock of a run
+    measures the others as much as the run.
+    """
     cfg = load_config(path, overrides)
-    return 1e6 * min(run_loop(cfg, record_weights=False).wall_s
-                     for _ in range(repeat)) / cfg.samples
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.process_time()
+        run_loop(cfg, record_weights=False)
+        best = min(best, time.process_time() - t)
+    return 1e6 * best / cfg.samples
 
 
 def graph_cost(path: Path, params: dict[str, Any], duration: float,

@@ -84,15 +84,16 @@ def test_conversions_are_checked():
     """wrong argument types are TypeErrors, an out-of-range u_slot a ValueError naming it."""
     payload, x = np.zeros(6 * 7 + 1 + 5), np.zeros(5)
     jac = kernel.compiled.payload_sensitivity
+    one = ([0.0], [1.0], [1.0])      # u offset, u scale, y scale
     for bad in (("6", 5, 1, [0], [0.1]), (6, 5.5, 1, [0], [0.1]), (6, 5, 1, [None], [0.1]),
                 (6, 5, 1, [0], ["u"]), (6, 5, 1, [2**80], [0.1]), (6, 5, 1, 0, [0.1])):
         with pytest.raises((TypeError, OverflowError)):
-            jac(payload, *bad, x)
+            jac(payload, *bad, *one, x)
     for slot in (-1, 5):
         with pytest.raises(ValueError, match="u_slot index"):
-            jac(payload, 6, 5, 1, [slot], [0.1], x)
-    with pytest.raises(ValueError, match="u_n has 2 values, expected 1"):
-        jac(payload, 6, 5, 1, [0], [0.1, 0.2], x)
+            jac(payload, 6, 5, 1, [slot], [0.1], *one, x)
+    with pytest.raises(ValueError, match="u has 2 values, expected 1"):
+        jac(payload, 6, 5, 1, [0], [0.1, 0.2], *one, x)
     net = MLP(4, 5, 1, np.random.default_rng(0))._k
     with pytest.raises(TypeError):
         net.backward("s2")
@@ -254,21 +255,24 @@ def test_payload_sensitivity_matches_the_reference_and_finite_differences(n, h, 
     (``sensitivity.payload_jacobian``) to 1e-12, and the Jacobian central differences."""
     payload, (W1, b1, W2, b2, x) = payload_of(h, n, m, seed=m)
     cols = [1, 3, 4][:min(3, m + 1)]
-    u_n = [0.3, -0.7, 1.1][:len(cols)]
+    r = len(cols)
+    u = [0.3, -0.7, 1.1][:r]
+    u_offset, u_scale, y_scale = [0.5] * r, [2.0] * r, [1.5] * m
     xu = np.empty(n)
-    jac, pred = kernel.compiled.payload_sensitivity(payload, h, n, m, cols, u_n, xu)
+    jac, pred = kernel.compiled.payload_sensitivity(payload, h, n, m, cols, u, u_offset,
+                                                    u_scale, y_scale, xu)
     expect_x = x.copy()
-    expect_x[cols] = u_n
+    expect_x[cols] = (np.array(u) - 0.5) / 2.0
     np.testing.assert_array_equal(xu, expect_x)
-    ref_jac, ref_pred = payload_jacobian((W1, b1, W2, b2, x), cols, u_n, np.empty(n),
-                                         np.empty(h))
+    ref_jac, ref_pred = payload_jacobian((W1, b1, W2, b2, x), cols, u, u_offset, u_scale,
+                                         y_scale, np.empty(n), np.empty(h))
     np.testing.assert_allclose(jac, ref_jac, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pred, ref_pred, rtol=0, atol=1e-12)
 
     def out(v):
         return W2 @ np.tanh(W1 @ v + b1) + b2
-    fd = finite_difference(out, expect_x, cols)
-    np.testing.assert_allclose(np.reshape(jac, (m, len(cols))), fd, rtol=1e-6, atol=1e-8)
+    fd = finite_difference(out, expect_x, cols) * 1.5 / 2.0      # dy/du = y_scale/u_scale d out
+    np.testing.assert_allclose(np.reshape(jac, (m, r)), fd, rtol=1e-6, atol=1e-8)
 
 
 @pytest.mark.parametrize("n,h,m", MULTI_SIZES)
@@ -395,20 +399,23 @@ def test_payload_sensitivity_conversions_are_checked():
     """wrong types are TypeErrors; sizes and input indices out of range are ValueErrors."""
     h, n, m = 6, 5, 2
     payload, _ = payload_of(h, n, m, seed=0)
-    cols, u_n, x = [0, 4], [0.0, 0.0], np.empty(n)
+    cols, u, x = [0, 4], [0.0, 0.0], np.empty(n)
+    scales = ([0.0] * 2, [1.0] * 2, [1.0] * m)
     f = kernel.compiled.payload_sensitivity
     for bad in (("6", n, m), (h, 5.5, m), (h, n, None)):
         with pytest.raises(TypeError):
-            f(payload, *bad, cols, u_n, x)
-    with pytest.raises(TypeError, match="7 arguments"):
-        f(payload, h, n, m, cols, u_n)
+            f(payload, *bad, cols, u, *scales, x)
+    with pytest.raises(TypeError, match="10 arguments"):
+        f(payload, h, n, m, cols, u, x)
     with pytest.raises(ValueError, match="u_slot index 5"):
-        f(payload, h, n, m, [0, 5], u_n, x)
+        f(payload, h, n, m, [0, 5], u, *scales, x)
     with pytest.raises(ValueError, match="at least 55"):      # 6*5 + 6 + 2*6 + 2 + 5
-        f(payload[:54], h, n, m, cols, u_n, x)
+        f(payload[:54], h, n, m, cols, u, *scales, x)
     with pytest.raises(ValueError, match="x must be 5"):
-        f(payload, h, n, m, cols, u_n, np.empty(4))
-    with pytest.raises(ValueError, match="u_n has 3 values, expected 2"):
-        f(payload, h, n, m, cols, [0.0] * 3, x)
+        f(payload, h, n, m, cols, u, *scales, np.empty(4))
+    with pytest.raises(ValueError, match="u has 3 values, expected 2"):
+        f(payload, h, n, m, cols, [0.0] * 3, *scales, x)
+    with pytest.raises(ValueError, match="y_scale has 1 values, expected 2"):
+        f(payload, h, n, m, cols, u, scales[0], scales[1], [1.0], x)
     with pytest.raises(ValueError, match="must be >= 1"):
-        f(payload, h, n, 0, cols, u_n, x)
+        f(payload, h, n, 0, cols, u, *scales, x)

@@ -88,9 +88,10 @@ def test_compiled_payload_jacobian_equals_the_reference(n, r):
     views = (payload[:i].reshape(h, nx), payload[i:i + h],
              payload[i + h:i + h + n * h].reshape(n, h), payload[i + h + n * h:i + h + n * h + n],
              payload[i + h + n * h + n:i + h + n * h + n + nx])
-    u_n = np.linspace(-0.5, 0.7, r).tolist()
-    ref = payload_jacobian(views, ident.u_slots, u_n, np.empty(nx), np.empty(h))
-    fast = kernel.compiled.payload_sensitivity(payload, h, nx, n, ident.u_slots, u_n,
+    u = np.linspace(-0.5, 0.7, r).tolist()
+    scales = (ident.u_offset, ident.u_scale, ident.y_scale)
+    ref = payload_jacobian(views, ident.u_slots, u, *scales, np.empty(nx), np.empty(h))
+    fast = kernel.compiled.payload_sensitivity(payload, h, nx, n, ident.u_slots, u, *scales,
                                                np.empty(nx))
     np.testing.assert_allclose(fast[0], ref[0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast[1], ref[1], rtol=0, atol=1e-12)
@@ -429,3 +430,53 @@ def test_the_loop_runs_plants_of_other_shapes(n, r):
     assert traj.signals["sensitivity"].shape == (traj.samples, n * r)
     if n == r:
         assert tracks(traj.summary()), traj.summary()
+
+
+# ------------------------------------------------------------ the compiled cores
+
+class _NoKernel:
+    """Stands for the kernel module where the blocks choose their cores: none compiled."""
+
+    compiled = None
+
+
+def reference_run(raw: dict, monkeypatch) -> object:
+    """The loop with the controller's, the identifier's and eq 4's per-sample cores the
+    Python references (the networks' own steps, and the sensitivity, still compiled: their
+    numpy references sum in numpy's order)."""
+    from neuro_mrac.core import augmented, controller, identifier
+    with monkeypatch.context() as m:
+        for module in (augmented, controller, identifier):
+            m.setattr(module, "kernel", _NoKernel)
+        return run_loop(from_dict(yaml.safe_load(yaml.safe_dump(raw)), Path("ref.yaml")))
+
+
+OPTIONS = [
+    {},
+    {"controller": {"step_rule": "gradient", "rate_normalisation": False, "rate_a0": 0.02}},
+    {"controller": {"step_rule": "gradient"}},
+    {"controller": {"stability_check": True, "jacobian_floor_window": 2.0,
+                    "updates_per_sample": 3, "excitation": "prbs", "jacobian_min": 0.05}},
+    {"identifier": {"networks": "shared", "predict_increment": True, "increment_scale": 0.2}},
+    {"identifier": {"rate_normalisation": False, "learning_rate": 0.05}},
+    {"/**": {"input_delay": 2, "pipelined": True}},
+]
+
+
+@pytest.mark.parametrize("n, r", SHAPES, ids=IDS)
+@pytest.mark.parametrize("options", OPTIONS, ids=range(len(OPTIONS)))
+def test_compiled_cores_equal_their_reference_over_a_whole_run(n, r, options, monkeypatch):
+    """the kernel's ControllerCore, IdentifierCore and eq 4 give a run equal to the last bit
+    to the Python references', every signal and the weights, for every shape and the
+    options (step rules, windows, delays, networks)."""
+    if kernel.compiled is None:
+        pytest.skip(f"no compiled kernel: {kernel.REASON}")
+    raw = decoupled_config(n, duration=30.0)
+    raw["plant_sim"]["ros__parameters"] = {"model": f"shape_plants:Linear{n}x{r}"}
+    for section, values in options.items():
+        raw.setdefault(section, {"ros__parameters": {}})["ros__parameters"].update(values)
+    fast = run_loop(from_dict(yaml.safe_load(yaml.safe_dump(raw)), Path("fast.yaml")))
+    ref = reference_run(raw, monkeypatch)
+    assert fast.field("controller/status", "switched_in")[-1] == 1.0
+    for topic, rows in fast.signals.items():
+        assert np.array_equal(rows, ref.signals[topic], equal_nan=True), topic

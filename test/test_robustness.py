@@ -162,10 +162,10 @@ def test_jacobian_floor_keeps_the_learned_sign():
     c = controller(jacobian_floor=0.1)
     for k in range(260):
         c.step(k, [0.0], [0.0], [0.0], [0.0], [0.8])
-    [floor] = c.jacobian.floor
-    assert c.jacobian.sane([-0.5]) == [pytest.approx(floor)]
-    assert c.jacobian.sane([0.6]) == [0.6]
-    assert floor > 0.0 and c.jacobian.sane([0.0]) == [floor]
+    [floor] = c.core.floor
+    assert c.core.sane([-0.5]) == [pytest.approx(floor)]
+    assert c.core.sane([0.6]) == [0.6]
+    assert floor > 0.0 and c.core.sane([0.0]) == [floor]
 
 
 def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
@@ -179,7 +179,7 @@ def test_jacobian_floor_window_follows_the_slow_mean_not_the_gate_zeros():
         return c
 
     def sane(c, v):
-        return c.jacobian.sane([v])[0]
+        return c.core.sane([v])[0]
     js = [0.0] * 260 + [0.8] * 30                  # gate closed for 260 samples, then J = 0.8
     plain, slow = fed(js), fed(js, jacobian_floor_window=1.0)
     assert plain.switch_k == slow.switch_k == 260   # consistent at the first non-zero J
@@ -223,7 +223,7 @@ def test_stability_check_reduces_the_rate_when_delta_v_fails():
     growing = [0.1 * 1.05 ** k for k in range(30)]
     on, c = rates(growing, True)
     off, _ = rates(growing, False)
-    assert on[-1] < 0.2 * off[-1] and c.stability_failures > 20
+    assert on[-1] < 0.2 * off[-1] and c.core.stability_failures > 20
     assert math.isclose(off[-1], 0.3)
     shrinking = growing + [growing[-1] * 0.9 ** k for k in range(1, 300)]
     on, _ = rates(shrinking, True)

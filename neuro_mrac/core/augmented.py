@@ -7,10 +7,12 @@ from typing import Any
 
 import numpy as np
 
+from neuro_mrac.core import kernel
 from neuro_mrac.core.params import AugmentedParams
 from neuro_mrac.core.schema import ConfigError
 
-__all__ = ["AugmentedOutput", "augmented_output", "eq15_margin", "is_stable", "square_matrix"]
+__all__ = ["AugmentedOutput", "augmented_output", "augmented_step", "eq15_margin", "is_stable",
+           "square_matrix"]
 
 
 def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
@@ -31,6 +33,21 @@ def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
     array([0.94])
     """
     return yd_next - A @ e - B @ e_prev
+
+
+def augmented_step(A: Sequence[float], B: Sequence[float], y: Sequence[float],
+                   yd: Sequence[float], yd_next: Sequence[float], e_prev: Sequence[float]
+                   ) -> tuple[list[float], list[float], list[float], list[float]]:
+    """Eq 4 over lists: ``(ym(k+1), A e(k), B e(k-1), e(k))``, A and B n x n row-major.
+
+    The reference of the compiled kernel's ``augmented_step`` (every sum from its first
+    term: for one output exactly ``yd(k+1) - a e(k) - b e(k-1)``).
+    """
+    n = len(y)
+    e = [yd[i] - y[i] for i in range(n)]
+    a_e = [_dot(A[i * n:(i + 1) * n], e) for i in range(n)]
+    b_e = [_dot(B[i * n:(i + 1) * n], e_prev) for i in range(n)]
+    return [yd_next[i] - a_e[i] - b_e[i] for i in range(n)], a_e, b_e, e
 
 
 def _dot(a: Sequence[float], b: Sequence[float]) -> float:
@@ -119,7 +136,9 @@ class AugmentedOutput:
             raise ConfigError("augmented_output: z^2 - A z - B has a root outside the unit "
                               "disc, so the error dynamics of eq 12 would be unstable")
         self.n = len(self.A)
-        self._a, self._b = self.A.tolist(), self.B.tolist()    # rows, as floats
+        self._a, self._b = self.A.ravel().tolist(), self.B.ravel().tolist()   # row-major
+        self._step = (kernel.compiled.augmented_step if kernel.compiled is not None
+                      else augmented_step)
         self.e_prev = [0.0] * self.n
         # A e(k) and B e(k-1) of the last update: the terms eq 15 is written in.
         self.terms: tuple[list[float], list[float]] = ([0.0] * self.n, [0.0] * self.n)
@@ -132,13 +151,9 @@ class AugmentedOutput:
     def update(self, y: Sequence[float], yd: Sequence[float],
                yd_next: Sequence[float]) -> list[float]:
         """ym(k+1) (n floats) from y(k), yd(k), yd(k+1) (and the stored e(k-1)): eq 4."""
-        n = self.n
-        e = [yd[i] - y[i] for i in range(n)]
         if self._fresh:
             self._fresh = False
-            self.e_prev = e
-        a_e = [_dot(row, e) for row in self._a]
-        b_e = [_dot(row, self.e_prev) for row in self._b]
+            self.e_prev = [yd[i] - y[i] for i in range(self.n)]
+        ym, a_e, b_e, self.e_prev = self._step(self._a, self._b, y, yd, yd_next, self.e_prev)
         self.terms = (a_e, b_e)
-        self.e_prev = e
-        return [yd_next[i] - a_e[i] - b_e[i] for i in range(n)]
+        return ym

@@ -16,9 +16,11 @@ at x_c(k-1) (each after a forward pass at the weights the previous step left), t
 command u(k), the one the plant applies over [k, k+1). Its u taps hold the commands the
 plant applied.
 
-The warm-up (Remark 1: excitation, switch-in, re-excitation, the first feedback paths)
-is ``core.warmup``; the bookkeeping of J (running means, switch-in sign and floor, dead
-time) ``core.jacobian``; the learning step itself, every rule of it, is ``learn`` here.
+This class decides what each sample does, in the paper's order; the warm-up (Remark 1:
+excitation, switch-in, re-excitation, the first feedback paths) is ``core.warmup``; the
+per-sample arithmetic (errors, eq 15, the learning step with every rule of it, x_c(k),
+the command) is ``core.controller_core`` (compiled where the kernel was built), with
+its bookkeeping of J (running means, switch-in sign and floor) from ``core.jacobian``.
 
 Robustness options (``core.schema.SCHEMA``; all off in ``config/paper/``), each using
 only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
@@ -52,19 +54,16 @@ only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core import seeds
-from neuro_mrac.core.actuator import saturate
+from neuro_mrac.core import kernel, seeds
 from neuro_mrac.core.arx import Probe
-from neuro_mrac.core.augmented import eq15_margin
+from neuro_mrac.core.controller_core import ControllerCore, finite
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY
-from neuro_mrac.core.jacobian import JacobianSanity
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.normalisation import (
     actuator_normalisation,
@@ -73,8 +72,6 @@ from neuro_mrac.core.normalisation import (
     uses_actuator_range,
 )
 from neuro_mrac.core.params import ControllerParams
-from neuro_mrac.core.pseudo_inverse import floored_solve
-from neuro_mrac.core.sensitivity import controller_error_gradient
 from neuro_mrac.core.sizes import per_entry
 from neuro_mrac.core.warmup import FEEDBACK_INIT_SCALE, UNSTABLE_RADIUS, WarmUp, feedback_choice
 
@@ -102,28 +99,18 @@ class Controller:
         p = self.params = params
         self.n, self.r = n, r
         self.ny, self.nu, self.nr = p.y_taps, p.u_taps, p.r_taps
-        self._u_at, self._r_at = n * self.ny, n * self.ny + r * self.nu   # blocks of x_c
+        self._r_at = n * self.ny + r * self.nu   # x_c's y and u taps come before it
         self.y_offset, self.y_scale = output_normalisation(p, n)
         self.u_min, self.u_max = per_entry(p.u_min, r), per_entry(p.u_max, r)
         self.u_offset, self.u_scale = actuator_normalisation(p, r)
         self.r_offset, self.r_scale = reference_normalisation(p, n)
         self.safe_command = list(per_entry(p.safe_command, r))
-        self.rate_a0, self.rate_a1 = p.rate_a0, p.rate_a1
-        self.momentum = p.momentum
-        self.normalised = p.rate_normalisation
-        self.rate_delta, self.rate_max = p.rate_delta, p.rate_max
         self.weight_limit = p.weight_limit
         self.stability = p.stability_check
-        self.shrink, self.recover = p.stability_shrink, p.stability_recover
-        self.min_factor = p.stability_min_factor
         self.anti_windup = p.anti_windup
-        self.updates = p.updates_per_sample
-        self.gauss_newton = p.step_rule == "gauss_newton"
-        self.j_min = p.jacobian_min
         self.net = MLP(p.inputs(n, r), p.hidden, r,
                        seeds.generator(seed, seeds.CONTROLLER_WEIGHTS), p.init_scale)
         self.net.W2 *= p.init_output_scale
-        self.jacobian = JacobianSanity(p, n, r)
         # Remark 1 about the middle of an input's range when Remark 2 takes u from it (a
         # pump that only fills, u in [0, 10], is excited about 5 V, not clipped at 0).
         amplitude = list(per_entry(p.excitation_amplitude, r))
@@ -140,25 +127,25 @@ class Controller:
         self._probe = Probe()
         self.choices: dict[str, str] = {}
         # Dead time d: eps(k) was caused by u(k-1-d), so the step is taken at x_c(k-1-d)
-        # with that command's clip state, when the plant applied it (kept for d+1 samples).
+        # with that command's clip state and J(k-1-d), when the plant applied it (kept for
+        # d+1 samples).
         self.delay = p.input_delay
         self._ring = np.zeros((self.delay + 1, self.net.n_in))
         self._past: deque[tuple[int, list[float], list[float]]] = deque(maxlen=self.delay + 1)
+        self._j_past: deque[Floats] = deque(maxlen=self.delay + 1)
         self._applied: deque[bool] = deque(maxlen=self.delay + 1)
         # x_c(k), built in the network's input buffer (no copy) unless a delayed regressor
         # must be replayed through the network.
         self.x = self.net.x if not self.delay else np.zeros(self.net.n_in)
+        scales = (self.y_offset, self.y_scale, self.u_offset, self.u_scale, self.r_offset,
+                  self.r_scale, self.u_min, self.u_max)
+        # The per-sample arithmetic: compiled where the kernel was built (its twin, from the
+        # reference's constants), else the reference itself.
+        core = ControllerCore(p, n, r, self.net, self.x, scales)
+        self.core = (kernel.compiled.ControllerCore(core)
+                     if kernel.compiled is not None and self.net.compiled else core)
         self.k = 0
         self.u_prev = [0.0] * r
-        self._u_cause = self.u_prev      # the command eps(k) is paired with: u(k-1-d)
-        self._clipped = [0.0] * r        # +1 / -1: NNC's output at k-1 above u_max / below u_min
-        self.learning_rate = 0.0
-        self.lyapunov_dv = 0.0
-        self._v_prev = 0.0
-        self.stability_factor = 1.0
-        self.stability_failures = 0
-        self.eq15_margin = 0.0
-        self._e_prev: list[float] | None = None      # e(k-1), for eq 15
         self.switch_k: int | None = None       # the first sample NNC drives the plant
         self.safe = False
         self.failure: str | None = None
@@ -190,11 +177,11 @@ class Controller:
         self.k = k
         self.u_prev = list(u_applied)
         self._fresh = True
-        self._clipped = [0.0] * self.r
+        self.core.clipped = [0.0] * self.r
         self.learn_from = learn_from + self.delay
         self._past.clear()
+        self._j_past.clear()
         self._applied.clear()
-        self.jacobian.forget_past()
 
     @property
     def status(self) -> tuple[float, float, float, float, float]:
@@ -203,33 +190,14 @@ class Controller:
         (alpha_c(k), V(k) - V(k-1) of eq 13 with V = e^T e, 1.0 while in the safe
         output, eq 15's margin for e(k-1) -> e(k), 1.0 once NNC drives the plant).
         """
-        return (self.learning_rate, self.lyapunov_dv, 1.0 if self.safe else 0.0,
-                self.eq15_margin, 0.0 if self.switch_k is None else 1.0)
+        c = self.core
+        return (c.learning_rate, c.lyapunov_dv, 1.0 if self.safe else 0.0, c.eq15_margin,
+                0.0 if self.switch_k is None else 1.0)
 
-    # ------------------------------------------------------------ x_c(k)
-    def _regressor(self, y: Floats, r: Floats) -> None:
-        x, n, ny, nu, nr = self.x, self.n, self.ny, self.nu, self.nr
-        u_at, r_at, u_prev = self._u_at, self._r_at, self.u_prev
-        if self.k == 0 or self._fresh:
-            self._fresh = False
-            for i in range(n):
-                x[i * ny:(i + 1) * ny] = (y[i] - self.y_offset[i]) / self.y_scale[i]
-                x[r_at + i * nr:r_at + (i + 1) * nr] = (r[i] - self.r_offset[i]) / self.r_scale[i]
-            for j in range(self.r):
-                x[u_at + j * nu:u_at + (j + 1) * nu] = ((u_prev[j] - self.u_offset[j])
-                                                        / self.u_scale[j])
-            return
-        # One shift of every tap line; the head of each is then overwritten (each line's
-        # oldest tap moved into the next line's head).
-        x[1:] = x[:-1]
-        for i in range(n):
-            x[i * ny] = (y[i] - self.y_offset[i]) / self.y_scale[i]
-        if nu:
-            for j in range(self.r):
-                x[u_at + j * nu] = (u_prev[j] - self.u_offset[j]) / self.u_scale[j]
-        if nr:
-            for i in range(n):
-                x[r_at + i * nr] = (r[i] - self.r_offset[i]) / self.r_scale[i]
+    @property
+    def learning_rate(self) -> float:
+        """alpha_c of the last learning step (0: none taken)."""
+        return self.core.learning_rate
 
     # ------------------------------------------------------------ warm-up choices
     def _decide_feedback(self) -> None:
@@ -253,75 +221,9 @@ class Controller:
         """Back to the warm-up from sample k+1: an input's command sat at a limit too long."""
         why = self.warmup.restart(k)
         self.switch_k = None
-        self._clipped = [0.0] * self.r
+        self.core.clipped = [0.0] * self.r
         held = f"{u[0]:g}" if self.r == 1 else f"{[round(v, 6) for v in u]}"
         self.choices[f"reexcite{self.warmup.restarts}"] = f"at sample {k}: u {held} {why}"
-
-    # ------------------------------------------------------------ learning (eq 7, 8, 11)
-    def _check_stability(self, e: Floats) -> None:
-        """The rate heuristic (not eq 15): shrink the rate when |e| grew outside the dead zone."""
-        size2 = sum((e[i] / self.y_scale[i]) ** 2 for i in range(self.n))
-        if self.lyapunov_dv > 0.0 and size2 > self.params.stability_dead_zone ** 2:
-            self.stability_failures += 1
-            self.stability_factor = max(self.min_factor, self.stability_factor * self.shrink)
-        else:
-            self.stability_factor += self.recover * (1.0 - self.stability_factor)
-
-    def learn(self, e: Floats, eps: Floats, J: Floats) -> None:
-        """One learning step of NNC at x_c(k-1) for eps(k) and J(k-1) (eq 7, 8, 11).
-
-        The step rule is one of three: the eq 11 gradient ``-2 J^T eps`` with eq 8's
-        momentum step (``step_rule: gradient``, ``rate_normalisation: false``, as printed),
-        its NLMS-scaled form, or the Gauss-Newton target (``gauss_newton``, the default).
-        """
-        n, r = self.n, self.r
-        push = [False] * r
-        if self.anti_windup:
-            for j in range(r):
-                c = self._clipped[j]
-                if c:
-                    jt_eps = J[j] * eps[0]
-                    for i in range(1, n):
-                        jt_eps += J[i * r + j] * eps[i]
-                    # u(k-1) was saturated and the step would push NNC further past the
-                    # limit: the plant never saw that command, the eq 11 gradient is void.
-                    push[j] = c * jt_eps > 0.0
-            if all(push):
-                self.learning_rate = 0.0
-                return
-        worst = abs(e[0]) if n == 1 else max(abs(v) for v in e)
-        rate = self.rate_a0 * math.exp(min(self.rate_a1 * worst, 50.0))
-        if self.gauss_newton or self.normalised:
-            rate = min(rate, self.rate_max)
-        self.learning_rate = rate * self.stability_factor
-        if self.gauss_newton:
-            self._gauss_newton_step(eps, J, push)
-            return
-        eps_n = [eps[i] / self.y_scale[i] for i in range(n)]
-        if self.normalised:
-            gain = [0.0 if push[j] else J[i * r + j] * self.u_scale[j] / self.y_scale[i]
-                    for i in range(n) for j in range(r)]
-            self.net.nlms(eps_n, gain, self.learning_rate, self.rate_delta, self.momentum)
-            return
-        dF_du = controller_error_gradient(eps_n, J, r)
-        self.net.train_step([0.0 if push[j] else dF_du[j] * self.u_scale[j] for j in range(r)],
-                            self.learning_rate, self.momentum)
-
-    def _gauss_newton_step(self, eps: Floats, J: Floats, push: list[bool]) -> None:
-        """Move NNC's output at x_c(k-1) toward u(k-1) + alpha_c J^+ eps(k), clipped."""
-        lr = self.learning_rate
-        du = floored_solve(J, [lr * v for v in eps], self.n, self.r, self.j_min)
-        if du is None:
-            return
-        out = self.net.out                  # NNC(x_c(k-1)): the last forward pass
-        err = []
-        for j in range(self.r):
-            # u(k-1) is the command the plant saw (clipped); NNC's raw output may lie past it.
-            target = saturate(self._u_cause[j] + du[j], self.u_min[j], self.u_max[j])
-            err.append(0.0 if push[j] else
-                       (target - self.u_offset[j]) / self.u_scale[j] - float(out[j]))
-        # Unit NLMS step on F = |err|^2: the output moves by ~err |g|^2 / (delta + |g|^2).
-        self.net.nlms(err, None, 1.0, self.rate_delta, self.momentum)
 
     # ------------------------------------------------------------ divergence guard
     def _fail(self, reason: str) -> None:
@@ -329,7 +231,7 @@ class Controller:
         self.failure = self.failure or reason
 
     def _weights_ran_away(self) -> bool:
-        if self.weight_limit <= 0.0 or self.k % NORM_CHECK_EVERY:
+        if self.weight_limit <= 0.0:
             return False
         p = self.net.params
         norm2 = float(np.dot(p, p))
@@ -350,72 +252,48 @@ class Controller:
         """
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
-        n = self.n
-        e = [yd[i] - y[i] for i in range(n)]
-        v = e[0] * e[0]
-        for i in range(1, n):
-            v += e[i] * e[i]
-        if self._fresh:
-            self._v_prev = v    # Delta V of eq 13 spans no gap
-        self.lyapunov_dv, self._v_prev = v - self._v_prev, v
-        self.eq15_margin = 0.0
-        if ym is not None and ym_terms is not None and self._e_prev is not None:
-            self.eq15_margin = eq15_margin([ym[i] - y[i] for i in range(n)], self._e_prev,
-                                           *ym_terms)
-        self._e_prev = e
-        if not self.safe and not (math.isfinite(v) and all(math.isfinite(v) for v in r)):
+        core, fresh = self.core, self._fresh or k == 0
+        e, inputs_ok, j_ok = core.sense(y, r, yd, ym, jacobian, ym_terms, self._fresh,
+                                        not self.safe)
+        if not self.safe and not inputs_ok:
             self._fail(f"non-finite input at sample {k}")
-        if jacobian is not None and not self.safe:
-            if not all(math.isfinite(v) for v in jacobian):
-                self._fail(f"non-finite Jacobian at sample {k}")
-            else:
-                self.jacobian.track(jacobian)
-        if (self.detect_feedback and self.switch_k is None
-                and all(math.isfinite(v) for v in y) and self._probe.add(y, self.u_prev)):
+        if jacobian is not None and not self.safe and not j_ok:
+            self._fail(f"non-finite Jacobian at sample {k}")
+        if (self.detect_feedback and self.switch_k is None and finite(y)
+                and self._probe.add(y, self.u_prev)):
             self._decide_feedback()
-        if self.switch_k is None and self.warmup.due(k, self.jacobian.consistent):
+        if self.switch_k is None and self.warmup.due(k, core.consistent):
             self.switch_k = k
-            self.jacobian.switch_in()
+            core.switch_in()
         switched = self.switch_k is not None
-        self._u_cause = self.u_prev
+        u_cause = self.u_prev
         self._applied.append(u_applied is None or list(u_applied) == self.u_prev)
-        jacobian = self.jacobian.delayed(jacobian)
-        learning = (not self.safe and ym is not None and jacobian is not None
-                    and switched and k > self.switch_k + self.delay and k >= self.learn_from
-                    and self._applied[0])
-        x_learn = self.x
-        if learning and self.delay:
-            # Replay x_c(k-1-d) through NNC: the step below is taken at that input.
-            row, self._u_cause, self._clipped = self._past[0]
-            x_learn = self._ring[row]
-            self.net.forward(x_learn)
-        if learning:
-            if self.stability:
-                self._check_stability(e)
-            eps = [ym[i] - y[i] for i in range(n)]
-            if all(math.isfinite(v) for v in eps):
-                J = self.jacobian.sane(jacobian)
-                for i in range(self.updates):
-                    if i:
-                        self.net.forward(x_learn)   # x_c(k-1-d) at the weights just updated
-                    self.learn(e, eps, J)
-        self._regressor(y, r)
-        out = self.net.forward(self.x).tolist()
-        out = [self.u_offset[j] + self.u_scale[j] * out[j] for j in range(self.r)]
+        if self.delay:
+            if jacobian is not None:
+                self._j_past.append(jacobian)
+            jacobian = self._j_past[0] if len(self._j_past) > self.delay else None
+        if (not self.safe and ym is not None and jacobian is not None and switched
+                and k > self.switch_k + self.delay and k >= self.learn_from and self._applied[0]):
+            x_learn = self.x
+            if self.delay:
+                # Replay x_c(k-1-d) through NNC: the step is taken at that input.
+                row, u_cause, core.clipped = self._past[0]
+                x_learn = self._ring[row]
+                self.net.forward(x_learn)
+            core.learn(y, ym, e, jacobian, u_cause, x_learn, self.stability)
+        self._fresh = False
+        out = core.act(y, r, self.u_prev, fresh)
         if self.safe:
             u = self.safe_command
         elif not switched:
             u = self.warmup.excite(k)
-        elif not all(math.isfinite(v) for v in out) or self._weights_ran_away():
+        elif not finite(out) or (k % NORM_CHECK_EVERY == 0 and self._weights_ran_away()):
             # Non-finite weights show here first: any NaN weight reaches the output.
             self._fail(f"controller weights diverged at sample {k}")
             u = self.safe_command
         else:
             u = out
-        if self.anti_windup and not self.safe and switched:
-            self._clipped = [1.0 if o > hi else (-1.0 if o < lo else 0.0)
-                             for o, lo, hi in zip(out, self.u_min, self.u_max, strict=True)]
-        u = [saturate(u[j], self.u_min[j], self.u_max[j]) for j in range(self.r)]
+        u = core.finish(u, out, self.anti_windup and not self.safe and switched)
         if (switched and not self.safe
                 and self.warmup.held_at_limit(u, self.u_min, self.u_max)):
             self._reexcite(k, u)
@@ -423,6 +301,6 @@ class Controller:
         if self.delay:
             row = k % len(self._ring)
             self._ring[row] = self.x
-            self._past.append((row, u, self._clipped))
+            self._past.append((row, u, core.clipped))
         self.k += 1
         return u

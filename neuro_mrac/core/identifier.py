@@ -43,8 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from neuro_mrac.core import seeds
+from neuro_mrac.core import kernel, seeds
 from neuro_mrac.core.arx import Probe
+from neuro_mrac.core.identifier_core import NON_FINITE, RAN_AWAY, IdentifierCore
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.normalisation import actuator_normalisation, output_normalisation
 from neuro_mrac.core.params import IdentifierParams
@@ -118,8 +119,8 @@ class Identifier:
         self._ring_count = 0
         self.k = 0
         self._fresh = False      # the next observe starts the regressor afresh (a resync)
-        self.last_error = [math.nan] * n
         self._layout()
+        self._new_core()
 
     @property
     def shared(self) -> bool:
@@ -132,6 +133,22 @@ class Identifier:
         if not self.shared:
             raise AttributeError("networks: per_output has one network per output (nets)")
         return self.nets[0]
+
+    def _new_core(self) -> None:
+        """The per-sample arithmetic for the networks and choices as they are.
+
+        Compiled where the kernel was built (from the reference's constants), else the
+        reference itself.
+        """
+        core = IdentifierCore(self)
+        self.core = (kernel.compiled.IdentifierCore(core)
+                     if kernel.compiled is not None and all(net.compiled for net in self.nets)
+                     else core)
+
+    @property
+    def last_error(self) -> list[float]:
+        """y(k) - y_hat(k) of the last sample scored (NaN when none was)."""
+        return self.core.last_error
 
     def _new_nets(self) -> None:
         """NNI as drawn from the seed: one network of n outputs, or n of one."""
@@ -192,11 +209,7 @@ class Identifier:
         the skip units, so its output is ``(y_hat(k+1) - y_offset) / y_scale`` as
         without it (eq 11 through it is exact). The buffer is reused every sample.
         """
-        payload = self._payload
-        for net, block in zip(self.nets, self._blocks, strict=True):
-            net.write_block(payload, *block)
-        payload[self._x_at:self._x_at + self.nx] = self.x
-        return payload
+        return self.core.write_payload()
 
     # ------------------------------------------------------------ choices
     def _decide_increment(self) -> None:
@@ -233,38 +246,16 @@ class Identifier:
             self.increment = on
             self._new_nets()
             self._set_skip()
+            self._new_core()
 
     # ------------------------------------------------------------ prediction
     def predict(self, x: np.ndarray) -> list[float]:
         """y_hat (n floats) for a normalised regressor ``x`` (de-normalised)."""
-        if x is not self._input:
-            self._input[:] = x
-        out: list[float] = []
-        for net in self.nets:
-            if net.n_out == 1:
-                out.append(net.forward1())
-            else:
-                out.extend(net.forward().tolist())
-        y_hat = []
-        for i in range(self.n):
-            if self.increment[i]:
-                # Skip connection: y_i(k) (de-normalised) plus the scaled increment.
-                y_hat.append(self.y_offset[i] + self.y_scale[i] * float(x[self.y_slots[i]])
-                             + self.out_scale[i] * out[i])
-            else:
-                y_hat.append(self.y_offset[i] + self.y_scale[i] * out[i])
-        return y_hat
+        return self.core.predict(x)
 
     def _learn(self, err: list[float]) -> None:
         """One eq 8 step of every network on its normalised errors, at the last forward pass."""
-        lr, mom, i = self.learning_rate, self.momentum, 0
-        for net in self.nets:
-            mine = err[i:i + net.n_out]
-            i += net.n_out
-            if self.normalised:
-                net.nlms(mine, None, lr, self.rate_delta, mom)
-            else:
-                net.train_step([-2.0 * e for e in mine], lr, mom)
+        self.core.learn(err)
 
     # ------------------------------------------------------------ divergence guard
     def _fail(self, reason: str) -> None:
@@ -274,22 +265,6 @@ class Identifier:
             net.velocity[:] = 0.0
         self.learning = False
         self.failure = self.failure or reason
-
-    def _guard(self, y_hat: list[float]) -> bool:
-        """Divergence guard: whether the weights are healthy (snapshotting them if so)."""
-        if not all(math.isfinite(v) for v in y_hat):
-            self._fail(f"identifier prediction became non-finite at sample {self.k}")
-            return False
-        if self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0:
-            norm2 = sum(float(np.dot(net.params, net.params)) for net in self.nets)
-            if not norm2 <= self.weight_limit * self.weight_limit:   # also catches NaN
-                self._fail(f"identifier weights ran away at sample {self.k} "
-                           f"(|w|^2 = {norm2:.3g})")
-                return False
-        if self.k % SNAPSHOT_EVERY == 0:
-            for net, healthy in zip(self.nets, self._healthy, strict=True):
-                healthy[:] = net.params
-        return True
 
     # ------------------------------------------------------------ one sample
     def resync(self) -> None:
@@ -308,10 +283,10 @@ class Identifier:
         Returns None at k = 0 (and after a resync), when no prediction exists yet (NaN
         while fewer than d+1 regressors were completed).
         """
-        n, r, ny = self.n, self.r, self.ny
+        n, ny = self.n, self.ny
         if self.detect and self._probe.add(y, u_applied):
             self._decide_increment()
-        x = self.x
+        x, core = self.x, self.core
         y_hat = None
         if self.k == 0 or self._fresh:
             # the past is taken to have rested at y(k) (and the command the plant held)
@@ -319,14 +294,14 @@ class Identifier:
                 x[i * ny:(i + 1) * ny] = (y[i] - self.y_offset[i]) / self.y_scale[i]
             if self._fresh:
                 self._fresh = False
-                for j in range(r):
+                for j in range(self.r):
                     slot = self.u_slots[j]
                     x[slot + 1:slot + self.nu] = ((u_applied[j] - self.u_offset[j])
                                                   / self.u_scale[j])
-                self.last_error = [math.nan] * n
+            for slot in self.u_slots:
+                x[slot] = 0.0
         else:
-            for j in range(r):    # completes x(k-1)
-                x[self.u_slots[j]] = (u_applied[j] - self.u_offset[j]) / self.u_scale[j]
+            core.complete(u_applied)         # completes x(k-1)
             scored = x
             if self.delay:
                 ring = self._ring
@@ -334,18 +309,16 @@ class Identifier:
                 self._ring_count += 1
                 scored = (ring[self._ring_count % len(ring)]
                           if self._ring_count > self.delay else None)
-            y_hat = self.predict(scored) if scored is not None else [math.nan] * n
-            err = [(y[i] - y_hat[i]) / self.out_scale[i] for i in range(n)]
-            self.last_error = [y[i] - y_hat[i] for i in range(n)]
-            if (scored is not None and self.learning and self._guard(y_hat)
-                    and all(math.isfinite(e) for e in err)):
-                self._learn(err)
-            # Shift: x(k) = [y(k), y(k-1).., u(k)=?, u(k-1)..], one shift of every tap line
-            # (each line's oldest tap moves into the next line's head, overwritten below)
-            x[1:] = x[:-1]
-            for i in range(n):
-                x[self.y_slots[i]] = (y[i] - self.y_offset[i]) / self.y_scale[i]
-        for j in range(r):
-            x[self.u_slots[j]] = 0.0
+            check = self.weight_limit > 0.0 and self.k % NORM_CHECK_EVERY == 0
+            y_hat, verdict, norm2 = core.score(
+                y, scored, self.learning,
+                self.weight_limit * self.weight_limit if check else -1.0,
+                self.k % SNAPSHOT_EVERY == 0)
+            if verdict == NON_FINITE:
+                self._fail(f"identifier prediction became non-finite at sample {self.k}")
+            elif verdict == RAN_AWAY:
+                self._fail(f"identifier weights ran away at sample {self.k} "
+                           f"(|w|^2 = {norm2:.3g})")
+            core.advance(y)
         self.k += 1
         return y_hat

@@ -10,14 +10,13 @@ gives; it is only as good as the identifier. Entry by entry, this block keeps
   at least the floor's magnitude; an entry with no floor as given); with
   ``jacobian_floor_window`` the floor and the sign follow slow running means of |J|
   and J instead (a plain mean from the first non-zero J until the window is full);
-- under dead time d, the J of the command the error belongs to: eps(k) is caused by
-  u(k-1-d), so it pairs with J(k-1-d).
+(under dead time d the controller pairs eps(k) with J(k-1-d), the Jacobian of the command
+it belongs to).
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 
 from neuro_mrac.core.params import ControllerParams
@@ -31,7 +30,11 @@ def norm(values: Sequence[float]) -> float:
     top = max(abs(v) for v in values)
     if not top > 0.0:
         return top
-    return top * math.sqrt(sum((v / top) ** 2 for v in values))
+    s = 0.0
+    for v in values:
+        q = v / top
+        s += q * q
+    return top * math.sqrt(s)
 
 
 class JacobianSanity:
@@ -59,8 +62,6 @@ class JacobianSanity:
         self._slow_count = 0
         self.sign = [1.0] * count
         self.floor = [0.0] * count
-        self.delay = p.input_delay
-        self._past: deque[Sequence[float]] = deque(maxlen=self.delay + 1)
 
     def track(self, J: Sequence[float]) -> None:
         """Fold J(k-1) into the running means."""
@@ -105,18 +106,3 @@ class JacobianSanity:
                 sign = self.sign[i]
                 out.append(sign * max(sign * v, self.floor[i]))
         return out
-
-    def delayed(self, J: Sequence[float] | None) -> Sequence[float] | None:
-        """The Jacobian eps(k) pairs with: J(k-1), or J(k-1-d) under dead time d.
-
-        None until d+1 of them came.
-        """
-        if not self.delay:
-            return J
-        if J is not None:
-            self._past.append(J)
-        return self._past[0] if len(self._past) > self.delay else None
-
-    def forget_past(self) -> None:
-        """A gap: no Jacobian from before it is paired with an error after it."""
-        self._past.clear()

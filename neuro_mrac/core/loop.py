@@ -20,7 +20,6 @@ bag compares column by column: each field at its size (``topics.columns``).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -211,7 +210,10 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         if k == samples - 1:
             break
         y = plant.step(u)
-        if not all(math.isfinite(v) and abs(v) <= RUNAWAY_LIMIT for v in y):
+        ran_away = False
+        for v in y:
+            ran_away = ran_away or not abs(v) <= RUNAWAY_LIMIT    # NaN included
+        if ran_away:
             shown = y[0] if n == 1 else y
             failure = failure or f"plant output ran away at sample {k + 1} (y = {shown!r})"
             out_y.append((*y, *u))

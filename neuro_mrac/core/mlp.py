@@ -112,6 +112,11 @@ class MLP:
         self._k = net if m == 1 else None
         self._km = net if m > 1 else None
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the per-sample steps run in the compiled kernel."""
+        return self._net is not None
+
     def _layers(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, n, m = self.hidden, self.n_in, self.n_out
         return (flat[:h * (n + 1)].reshape(h, n + 1), flat[h * (n + 1):].reshape(m, h + 1))
@@ -230,9 +235,13 @@ class MLP:
         if self._net is not None:
             self._net.nlms(errors, gain, step, delta, momentum)
             return
-        m, rows = self.n_out, self._rows
-        for j in range(m):
-            self._output_gradient(j, rows[j])
+        m = self.n_out
+        if m == 1:
+            rows = (self.backward(1.0),)    # d out / d w of the one output, in grad
+        else:
+            rows = self._rows
+            for j in range(m):
+                self._output_gradient(j, rows[j])
         gram = [[float(np.dot(rows[j], rows[el])) for el in range(m)] for j in range(m)]
         t = -(1.0 - momentum) * step
         ne = len(errors)

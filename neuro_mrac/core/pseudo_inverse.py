@@ -58,7 +58,7 @@ def jacobi_solve(J: Sequence[float], w: Sequence[float], n: int, r: int,
     B = [[float(J[k * r + j] if not wide else J[j * r + k]) for k in range(p)]
          for j in range(q)]
     R = [[1.0 if a == b else 0.0 for b in range(q)] for a in range(q)]   # R[row][col]
-    for _ in range(SWEEPS):
+    for _ in range(SWEEPS if q > 1 else 0):     # one column is orthogonal as it is
         rotated = False
         for a in range(q):
             for b in range(a + 1, q):

@@ -93,7 +93,8 @@ class ReferenceModel:
         # per output: yd(k), yd(k-1), ...; r(k), r(k-1), ...
         self.yd_hist = [[y0] * depth for y0 in per_entry(params.yd0, n)]
         self.r_hist = [[0.0] * rdepth for _ in range(n)]
-        self.yd = (self._output_at(0) if self.kind != "difference"
+        self._r = self._input(0.0)       # r(k) of the next sample
+        self.yd = (self._output(self._r) if self.kind != "difference"
                    else [hist[0] for hist in self.yd_hist])
 
     def _input(self, t: float) -> list[float]:
@@ -103,11 +104,12 @@ class ReferenceModel:
                                     % len(self.levels)])
         return [reference_input(self.params, t)] * self.n
 
-    def _output_at(self, k: int) -> list[float]:
+    def _output(self, r: list[float]) -> list[float]:
+        """The yd of a static model (static_sin, identity) for the reference r; state_space's."""
         if self.kind == "static_sin":
-            return [self.params.gain * math.sin(v) for v in self._input(k * self.ts)]
+            return [self.params.gain * math.sin(v) for v in r]
         if self.kind == "identity":
-            return self._input(k * self.ts)
+            return list(r)
         return [float(self.C @ self.x)]
 
     def _coefficients(self, k: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -124,7 +126,7 @@ class ReferenceModel:
         """
         if k != self.k:
             raise ValueError(f"reference sample {k} requested, expected {self.k}")
-        r = self._input(k * self.ts)
+        r = self._r
         yd = self.yd
         if self.kind == "difference":
             a, b = self._coefficients(k)
@@ -143,11 +145,12 @@ class ReferenceModel:
                 yd_hist.insert(0, acc + acc_r)
                 yd_hist.pop()
                 yd_next.append(acc + acc_r)
-        elif self.kind == "state_space":
+        self._r = self._input((k + 1) * self.ts)
+        if self.kind == "state_space":
             self.x = self.A @ self.x + self.B * r[0]
             yd_next = [float(self.C @ self.x)]
-        else:
-            yd_next = self._output_at(k + 1)
+        elif self.kind != "difference":
+            yd_next = self._output(self._r)
         self.yd = yd_next
         self.k += 1
         return r, yd, yd_next

@@ -43,19 +43,21 @@ def identifier_jacobian(W1: np.ndarray, b1: np.ndarray, W2: np.ndarray, x: np.nd
     return (np.asarray(y_scale)[:, None] / np.asarray(u_scale)[None, :]) * d
 
 
-def payload_jacobian(views: tuple[np.ndarray, ...], slots: Sequence[int],
-                     u_n: Sequence[float], x: np.ndarray, work: np.ndarray
+def payload_jacobian(views: tuple[np.ndarray, ...], slots: Sequence[int], u: Sequence[float],
+                     u_offset: Sequence[float], u_scale: Sequence[float],
+                     y_scale: Sequence[float], x: np.ndarray, work: np.ndarray
                      ) -> tuple[list[float], list[float]]:
-    """``(d out / d x[slots] row-major, out)`` of a weights payload's network at its regressor.
+    """``(dy_hat/du row-major, normalised prediction)`` of a weights payload's network.
 
-    ``views`` = (W1, b1, W2, b2, x(k)) of the payload; x(k) with its entries ``slots``
-    set to the normalised u(k) ``u_n`` is written into ``x``. The compiled kernel's
+    ``views`` = (W1, b1, W2, b2, x(k)) of the payload; x(k) with its entries ``slots`` set
+    to u(k) normalised (Remark 2) is written into ``x``; the Jacobian is de-normalised
+    (``y_scale_i / u_scale_j d out_i / d x_slot_j``). The compiled kernel's
     ``payload_sensitivity`` where it was built, else these numpy steps of the same sums.
     """
     W1, b1, W2, b2, x_src = views
     x[:] = x_src
     for c, slot in enumerate(slots):
-        x[slot] = u_n[c]
+        x[slot] = (u[c] - u_offset[c]) / u_scale[c]
     a1 = work
     np.dot(W1, x, out=a1)
     a1 += b1
@@ -66,7 +68,8 @@ def payload_jacobian(views: tuple[np.ndarray, ...], slots: Sequence[int],
     jac = []
     for k in range(len(b2)):
         row = a1 * W2[k]
-        jac.extend(float(np.dot(row, W1[:, slot])) for slot in slots)
+        for c, slot in enumerate(slots):
+            jac.append(y_scale[k] / u_scale[c] * float(np.dot(row, W1[:, slot])))
     return jac, pred
 
 
@@ -220,20 +223,18 @@ class Sensitivity:
         """
         (h, nx, slots, u_offset, u_scale, y_scale, y_slots, views, x,
          work) = self._parse(weights_payload, shapes)
-        n, r = self.n, self.r
-        u_n = [(u[j] - u_offset[j]) / u_scale[j] for j in range(r)]
         if kernel.compiled is not None:
             # The same sums in one compiled call (see the kernel note of core/mlp.py).
-            jac, pred = kernel.compiled.payload_sensitivity(weights_payload, h, nx, n, slots,
-                                                            u_n, x)
+            jac, pred = kernel.compiled.payload_sensitivity(
+                weights_payload, h, nx, self.n, slots, u, u_offset, u_scale, y_scale, x)
         else:
-            jac, pred = payload_jacobian(views, slots, u_n, x, work)
+            jac, pred = payload_jacobian(views, slots, u, u_offset, u_scale, y_scale, x, work)
         if not self.gate_open:
             x_src = views[4]
-            self._score([float(x_src[s]) for s in y_slots], list(pred))
+            self._score([float(x_src[s]) for s in y_slots], pred)
             if not self.gate_open:
-                return [0.0] * (n * r)
-        return [y_scale[i] / u_scale[j] * jac[i * r + j] for i in range(n) for j in range(r)]
+                return [0.0] * (self.n * self.r)
+        return jac
 
     def _score(self, yn: list[float], pred_next: list[float]) -> None:
         """Update the gate from y(k) and its prediction made at k-1-d; keep ``pred_next``.
