@@ -73,10 +73,12 @@ def test_example5_tracks_within_5_percent_of_the_volume_range(name):
     assert tracks(s)
 
 
-def test_example6_quadruple_tank_tracks_every_output():
+@pytest.mark.parametrize("name", ["example6", "example6_delay"])
+def test_example6_quadruple_tank_tracks_every_output(name):
     """Johansson's quadruple tank P- (2 x 2, facts only), seed 0, full duration: each output's
-    rmse_last_third within 5 % of its own yd range, no input chattering."""
-    s = summary(CONFIGS / "example6.yaml")
+    rmse_last_third within 5 % of its own yd range, no input chattering; with one sample of
+    dead time on the pumps (input_delay: 1) too."""
+    s = summary(CONFIGS / f"{name}.yaml")
     assert not s["diverged"], s["failure"]
     assert [o["rmse_last_third"] <= 0.05 * o["yd_peak_to_peak"] for o in s["outputs"]] \
         == [True, True], s

@@ -658,21 +658,6 @@ static PyObject *float_list(const double *v, Py_ssize_t count) {
     return l;
 }
 
-/* A new tuple of the count doubles at v, or NULL. */
-static PyObject *float_tuple(const double *v, Py_ssize_t count) {
-    PyObject *t = PyTuple_New(count);
-    if (!t) return NULL;
-    for (Py_ssize_t i = 0; i < count; i++) {
-        PyObject *f = PyFloat_FromDouble(v[i]);
-        if (!f) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, i, f);
-    }
-    return t;
-}
-
 /* payload_sensitivity(payload, h, nx, n, slots, u, u_offset, u_scale, y_scale, x)
  * -> (jac, pred): the identifier network of a weights payload (W1 (h x nx), b1, W2 (n x h),
  * b2, x (nx), then anything) at its regressor with entry slots[c] set to u_c normalised,
@@ -877,7 +862,7 @@ static PyObject *floored_solve(PyObject *Py_UNUSED(mod), PyObject *const *args,
     if (float_sequence(args[0], A, n * r, n * r, "floored_solve: J") < 0) return NULL;
     if (float_sequence(args[1], w, n, n, "floored_solve: w") < 0) return NULL;
     if (!solve_floored(A, w, n, r, floor, x)) Py_RETURN_NONE;
-    return float_tuple(x, r);
+    return float_list(x, r);
 }
 
 /* ================================================================ the blocks' steps
@@ -1923,7 +1908,8 @@ static PyMethodDef module_methods[] = {
     {"augmented_step", (PyCFunction)(void (*)(void))augmented_step, METH_FASTCALL,
      "augmented_step(A, B, y, yd, yd_next, e_prev) -> (ym, A e, B e_prev, e): eq 4."},
     {"floored_solve", (PyCFunction)(void (*)(void))floored_solve, METH_FASTCALL,
-     "floored_solve(J, w, n, r, floor) -> x or None: J^+ w, J's singular values floored."},
+     "floored_solve(J, w, n, r, floor) -> x (a list) or None: J^+ w, J's singular values "
+     "floored."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef moduledef = {

@@ -33,8 +33,7 @@ def floored_solve(J: Sequence[float], w: Sequence[float], n: int, r: int,
     None when every singular value is 0 and the floor is 0 (no step).
     """
     if kernel.compiled is not None:
-        x = kernel.compiled.floored_solve(J, w, n, r, floor)
-        return None if x is None else list(x)
+        return kernel.compiled.floored_solve(J, w, n, r, floor)
     return jacobi_solve(J, w, n, r, floor)
 
 
