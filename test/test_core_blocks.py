@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from neuro_mrac.core.augmented import AugmentedOutput, augmented_output, is_stable
+from neuro_mrac.core.augmented import AugmentedOutput, augmented_output
 from neuro_mrac.core.config import resolve
+from neuro_mrac.core.error_dynamics import is_stable
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.schema import ConfigError

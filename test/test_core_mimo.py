@@ -12,8 +12,9 @@ import yaml
 from neuro_mrac import topics
 from neuro_mrac.cli import main as cli_main
 from neuro_mrac.core.arx import arx_fit
-from neuro_mrac.core.augmented import AugmentedOutput, augmented_output, is_stable
+from neuro_mrac.core.augmented import AugmentedOutput, augmented_output
 from neuro_mrac.core.config import from_dict, load_config, resolve
+from neuro_mrac.core.error_dynamics import is_stable
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.params import PlantParams

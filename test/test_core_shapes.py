@@ -29,6 +29,8 @@ from neuro_mrac.sweep import tracks
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # shape_plants
 from shape_plants import GAINS  # noqa: E402
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 SHAPES = [(1, 1), (1, 2), (2, 1), (2, 2), (3, 3)]
 IDS = [f"{n}x{r}" for n, r in SHAPES]
 UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})

@@ -71,7 +71,8 @@ RULES: tuple[Rule, ...] = (
     Rule(r"--scheduler tcp://HOST", skip="needs a dask cluster at HOST"),
     Rule(r"neuro-mrac replay ", beside=".venv/lib/neuro_mrac/recorder --ros-args "
          "-p bag_path:=bags/replayed-<n>", note="a listener on every topic"),
-    Rule(r"bench/core_bench\.py", add="--duration 0.2 --repeat 1"),
+    Rule(r"bench/core_bench\.py", add="--help",
+         note="minutes: builds the baseline commit, alternates rounds of every example"),
     Rule(r"bench/bag_bench\.py", add="--seconds 0.5 --rates 1000"),
     Rule(r"bench/cost_curve\.py", add="--duration 0.05 --repeat 1 --no-graph",
          note="~4 min with the graph runs"),

@@ -8,11 +8,10 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import kernel
+from neuro_mrac.core.error_dynamics import error_matrices
 from neuro_mrac.core.params import AugmentedParams
-from neuro_mrac.core.schema import ConfigError
 
-__all__ = ["AugmentedOutput", "augmented_output", "augmented_step", "eq15_margin", "is_stable",
-           "square_matrix"]
+__all__ = ["AugmentedOutput", "augmented_output", "augmented_step", "eq15_margin"]
 
 
 def augmented_output(yd_next: np.ndarray, e: np.ndarray, e_prev: np.ndarray,
@@ -97,27 +96,6 @@ def eq15_margin(eps_next: Sequence[float], e: Sequence[float], A_e: Sequence[flo
     return lhs - rhs
 
 
-def square_matrix(where: str, values: tuple[float, ...] | list[float]) -> np.ndarray:
-    """A row-major flat list as an n x n matrix."""
-    n = int(round(len(values) ** 0.5))
-    if n * n != len(values) or n == 0:
-        raise ConfigError(f"augmented_output: '{where}' must hold n*n numbers, got "
-                          f"{len(values)}")
-    return np.asarray(values, dtype=float).reshape(n, n)
-
-
-def is_stable(A: np.ndarray, B: np.ndarray) -> bool:
-    """Whether ``e(k+1) = A e(k) + B e(k-1)`` is asymptotically stable (eq 12).
-
-    The eigenvalues of the 2n x 2n companion matrix ``[[A, B], [I, 0]]`` of the
-    state ``(e(k), e(k-1))`` must lie inside the unit disc; for n = 1 they are the
-    roots of ``z^2 - A z - B``.
-    """
-    n = len(A)
-    companion = np.block([[A, B], [np.eye(n), np.zeros((n, n))]])
-    return bool(np.max(np.abs(np.linalg.eigvals(companion))) < 1.0)
-
-
 class AugmentedOutput:
     """Computes ym(k+1) once per sample, keeping e(k-1) between calls (n outputs)."""
 
@@ -128,13 +106,7 @@ class AugmentedOutput:
 
     def __init__(self, params: AugmentedParams) -> None:
         self.params = params
-        self.A = square_matrix("A", params.A)
-        self.B = square_matrix("B", params.B)
-        if self.A.shape != self.B.shape:
-            raise ConfigError("augmented_output: 'A' and 'B' must have the same size")
-        if not is_stable(self.A, self.B):
-            raise ConfigError("augmented_output: z^2 - A z - B has a root outside the unit "
-                              "disc, so the error dynamics of eq 12 would be unstable")
+        self.A, self.B = error_matrices(params)
         self.n = len(self.A)
         self._a, self._b = self.A.ravel().tolist(), self.B.ravel().tolist()   # row-major
         self._step = (kernel.compiled.augmented_step if kernel.compiled is not None

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from neuro_mrac.core.augmented import AugmentedOutput
+from neuro_mrac.core.error_dynamics import error_matrices
+from neuro_mrac.core.params import AugmentedParams
 from neuro_mrac.core.plants import BUILT_IN, check_lti, make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.run_length import samples_in_run
@@ -194,7 +195,7 @@ def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -
             # A built-in plant checks its own parameters when it is built (cheap, no I/O).
             make_plant(sections["plant_sim"], np.random.default_rng(0))
         ReferenceModel.from_params(sections["reference_model"], n)
-        AugmentedOutput.from_params(sections["augmented_output"])
+        error_matrices(AugmentedParams.of(sections["augmented_output"]))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
