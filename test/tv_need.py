@@ -52,7 +52,7 @@ def exact_command(path: str | Path, seed: int
     plant.reset()
     u, y, yd = [], [], []
     for k in range(cfg.samples):
-        _, _, yd_next = ref.sample(k)
+        yd_next = ref.sample(k)[2][0]    # the one output's yd(k+1)
         y0, y1 = trial(plant, 0.0), trial(plant, 1.0)
         uk = min(max((yd_next - y0) / (y1 - y0), lo), hi)
         u.append(uk)
