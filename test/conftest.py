@@ -288,6 +288,21 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         terminalreporter.write_line("  " + note)
 
 
+def assert_timing_only(rc: int, s: dict[str, Any]) -> None:
+    """The run's verdict is ok, or not ok for timing reasons alone, each named.
+
+    Deadline misses and resynchronisations are what a busy moment of a loaded host costs;
+    the plant's watchdog engaging is among them when commands were late (no valid command
+    for watchdog_timeout is what a controller stalled by the host looks like to the plant,
+    and safe_command is the designed answer), provided the next command released it.
+    """
+    late = s["deadline_misses"] > 0 or bool(s["resyncs"])
+    assert rc == (0 if s["ok"] else 1) and all(
+        r.startswith("deadline misses: ") or " resynchronised " in r
+        or (late and r.startswith("watchdog engaged ") and "still engaged" not in r)
+        for r in s["reasons"]), (rc, s["reasons"])
+
+
 def run_orchestrator(args: list[str], domain: int, cwd: Path, timeout: float = 90.0
                      ) -> tuple[int, dict | None, str]:
     """Run ``neuro-mrac run`` to the end: (exit code, summary or None, stderr)."""

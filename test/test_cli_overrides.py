@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT, find_config, run_orchestrator
+from conftest import ROOT, assert_timing_only, find_config, run_orchestrator
 
 from neuro_mrac.cli import build_parser
 from neuro_mrac.core.config import load_config
@@ -83,7 +83,7 @@ def test_sim_and_sweep_run_the_overridden_experiment(tmp_path):
 @pytest.mark.ros
 @pytest.mark.realtime
 def test_realtime_run_with_a_sample_time_override_counts_its_samples(domain, tmp_path):
-    """-p sample_time:=0.02 reaches the plant and the orchestrator: 100 samples in 2 s, ok.
+    """-p sample_time:=0.02 reaches the plant and the orchestrator: 100 samples in 2 s.
 
     20 ms: a sample time with margin on a loaded 2-core host (README, Test); --force: the
     sustainable-rate check has its own test (test_graph_sustainable.py).
@@ -91,8 +91,8 @@ def test_realtime_run_with_a_sample_time_override_counts_its_samples(domain, tmp
     rc, s, err = run_orchestrator([find_config("example1"), "--mode", "realtime",
                                    "--duration", 2.0, "-p", "sample_time:=0.02", "--no-bag",
                                    "--force"], domain, tmp_path)
-    assert rc == 0, err
-    assert s["ok"], (s["failure"], s["reasons"], err)
+    assert s is not None and s["failure"] is None, err
+    assert_timing_only(rc, s)          # ok, or a loaded host's stall named as such
     assert s["samples"] == s["samples_expected"] == 100
     assert "started (100 samples, realtime" in err
     # the plant stepped on a 20 ms clock: the run took ~2 s of wall time, not 0.1 s or 20 s

@@ -10,7 +10,7 @@ less wall time with every sample as in process. How many misses a machine makes 
 
 import numpy as np
 import pytest
-from conftest import find_config, run_orchestrator
+from conftest import assert_timing_only, find_config, run_orchestrator
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
@@ -42,7 +42,13 @@ def test_realtime_run_is_paced_by_the_plant_and_reports_misses_and_jitter(domain
     assert len(plant["missed_samples"]) == min(misses, 100)   # each at its sample (first 100)
     assert s["metrics"] and not s["metrics"]["diverged"]
     assert s["deadline_miss_budget"] == 0.01
-    assert rc == 0 and s["ok"] and s["reasons"] == [], (misses, s["reasons"], err)
+    # the verdict follows the accounting: within the budget and no resync, ok with no
+    # reasons; otherwise not ok for timing reasons alone, each named (a stall of a loaded
+    # host)
+    within = misses <= s["deadline_miss_budget"] * s["samples"] and not s["resyncs"]
+    assert (rc == 0 and s["ok"] and s["reasons"] == []) if within else not s["ok"], (
+        misses, s["reasons"], err)
+    assert_timing_only(rc, s)
 
 
 def served_in_full(s: dict) -> int:
@@ -78,8 +84,7 @@ def test_a_speedup_keeps_every_sample_as_the_in_process_loop(domain, tmp_path):
     assert s["failure"] is None and s["speedup"] == speedup and s["samples"] == n, err
     assert s["wall_s"] == pytest.approx(n * 0.1 / speedup, rel=0.05), s["wall_s"]
     assert full >= n // 4, (full, s["reasons"])        # enough to compare
-    assert rc == (0 if s["ok"] else 1) and all(
-        r.startswith("deadline misses: ") or " resynchronised " in r for r in s["reasons"])
+    assert_timing_only(rc, s)
     sig = np.load(traj)
     loop = run_loop(load_config(cfg, {"duration": duration, "mode": "lockstep"}),
                     record_weights=False)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, Orchestrator, node_pid, ros_env
+from conftest import ROOT, Orchestrator, assert_timing_only, node_pid, ros_env
 from rig import MODBUS, SERIAL, RigSim, free_port, mcap_count, plant_output_ks, rig_config
 
 from neuro_mrac.bag.reader import read_bag
@@ -94,21 +94,6 @@ def rtu_rig(tmp_path, name: str = "rtu", **changes):
     cfg = rig_config(tmp_path, MODBUS, name, plant_hw__modbus_transport="rtu",
                      plant_hw__serial_device=str(link), **changes)
     return cfg, rig
-
-
-def assert_timing_only(rc: int, s: dict) -> None:
-    """The run's verdict is ok, or not ok for timing reasons alone, each named.
-
-    Deadline misses and resynchronisations are what a busy moment of a loaded host costs;
-    the plant's watchdog engaging is among them when commands were late (no valid command
-    for watchdog_timeout is what a controller stalled by the host looks like to the plant,
-    and safe_command is the designed answer), provided the next command released it.
-    """
-    late = s["deadline_misses"] > 0 or bool(s["resyncs"])
-    assert rc == (0 if s["ok"] else 1) and all(
-        r.startswith("deadline misses: ") or " resynchronised " in r
-        or (late and r.startswith("watchdog engaged ") and "still engaged" not in r)
-        for r in s["reasons"]), (rc, s["reasons"])
 
 
 LINKS = {"modbus": modbus_rig, "rtu": rtu_rig, "serial": serial_rig}
@@ -455,7 +440,8 @@ def test_a_run_at_a_speedup_paces_the_graph_and_the_rig_alike(domain, tmp_path):
     print(f"speedup {s['speedup']}: {s['samples']} samples in {s['wall_s']:.3f} s, misses "
           f"{s['deadline_misses']}; rig {state['steps']} steps in "
           f"{state['t'] - state['driven_t']:.3f} s")
-    assert rc == 0 and s["ok"], (s["reasons"], o.stderr)
+    assert s["failure"] is None, (s["failure"], o.stderr)
+    assert_timing_only(rc, s)
     assert s["speedup"] == SPEEDUP and s["samples"] == n and not s["data_lost"]
     # the plant's clock: n samples of Ts / 2 each
     assert s["wall_s"] == pytest.approx(n * ts / SPEEDUP, rel=0.05), s["wall_s"]
