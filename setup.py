@@ -93,7 +93,10 @@ setup(
     install_requires=['numpy>=1.24', 'PyYAML>=6', 'mcap>=1.2', 'mcap-ros2-support>=0.5',
                       'matplotlib>=3.7', 'setuptools'],
     extras_require={
-        'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3'],
+        # rclpy with Fast DDS, std_msgs (every topic), lifecycle_msgs (plant_hw is a managed
+        # node; rclpy pulls it in too), diagnostic_msgs (/diagnostics).
+        'ros': ['ros-rclpy==9.1.2', 'ros-std-msgs==5.5.1', 'ros-rmw-fastrtps-cpp==9.3.3',
+                'ros-lifecycle-msgs==2.3.0', 'ros-diagnostic-msgs==5.5.1'],
         # `neuro-mrac sweep --scheduler`: runs on an existing dask.distributed cluster.
         'cluster': ['dask>=2024.1', 'distributed>=2024.1'],
         # device drivers of plant_hw (Modbus, serial line)

@@ -20,6 +20,8 @@
     safe_command: 0.0
     y_min: 0.0            # cm: the 20 cm tanks
     y_max: 20.0
+    n_outputs: 2          # (h1, h2): every node, `ros2 run` too, sizes its topics by
+    n_inputs: 2           # these; the plant's own sizes must agree (checked at load)
 plant_sim:
   ros__parameters:
     model: quadruple_tank

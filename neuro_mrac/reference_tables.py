@@ -59,8 +59,12 @@ def render_tables() -> str:
     out += ["## Node parameters", "",
             "Declared by each node from `core.schema.SCHEMA` (dynamic typing: an integer "
             "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
-            "`/**`. Every node also has the plumbing parameter(s): "
-            + ", ".join(f"`{k}` (default {_fmt(v[0])}: {v[1]})"
+            "`/**`. A parameter marked **dynamic** may be set while the node runs (`ros2 "
+            "param set`): checked as a config value is, applied from the node's next "
+            "sample, recorded in the bag; every other one is read-only (fixed when the "
+            "node starts). Every node also has the plumbing parameter(s): "
+            + ", ".join(f"`{k}` (default {_fmt(v.default)}: {v.description}"
+                        + ("; dynamic" if v.dynamic else "") + ")"
                         for k, v in PLUMBING_PARAMS.items()) + ".", ""]
     for node in schema.NODE_NAMES:
         out += [f"### `{node}`", "", "| parameter | default | range / choices | meaning |",
@@ -70,8 +74,9 @@ def render_tables() -> str:
                 f"{_fmt(p.minimum)} .. {_fmt(p.maximum)}"
                 if p.minimum is not None or p.maximum is not None else "")
             shared = " (shared, `/**`)" if p.shared else ""
+            dynamic = " **dynamic**" if p.dynamic else ""
             out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | "
-                       f"{p.description.replace('|', '/')}{shared} |")
+                       f"{p.description.replace('|', '/')}{shared}{dynamic} |")
         out.append("")
     return "\n".join(out)
 

@@ -127,6 +127,19 @@ def columns(topic: Topic, n: int = 1, r: int = 1) -> tuple[str, ...]:
 GRAPH_READY = "graph/ready"     # each node announces itself once all its links match
 GRAPH_STATUS = "graph/status"   # plant progress, counters, run end
 GRAPH_START = "graph/start"     # the supervisor's go: the plant publishes y(0) when it arrives
+# graph/status also carries events, each an object with an "event" key (a parameter
+# change, a safe stop, a lifecycle transition); a report without one is the plant's
+# progress.
+STATUS_EVENT_KEY = "event"
+
+# Where ROS tools look, absolute as every ROS node publishes them (a namespace does not
+# move them): diagnostic_msgs/DiagnosticArray at ~1 Hz from every loop node (rqt_robot_monitor,
+# diagnostic_aggregator), rcl_interfaces/Log from rclpy's logger (rqt_console).
+DIAGNOSTICS = "/diagnostics"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+DIAGNOSTICS_QOS = {"reliability": "reliable", "durability": "volatile", "history": "keep_last",
+                   "depth": 10}
+ROSOUT = "/rosout"
 
 # A control loop drops nothing and queues little: reliable, keep-last, volatile.
 LOOP_QOS = {"reliability": "reliable", "durability": "volatile", "history": "keep_last",

@@ -50,17 +50,19 @@ def rig_config(tmp_path: Path, base: Path, name: str = "rig", **changes: Any) ->
 class RigSim:
     """``neuro-mrac rig-sim CONFIG --modbus 127.0.0.1:PORT`` (or ``--serial pty``, or
     ``--modbus-rtu pty`` with ``rtu``); ``pty_link`` names the driver's pty; ``speedup``
-    N steps the plant every sample_time / N."""
+    N steps the plant every sample_time / N; ``wrap`` comes before the command
+    (``ip netns exec NS``)."""
 
     def __init__(self, config: Path, tmp_path: Path, modbus_port: int | None = None,
                  faults: tuple[str, ...] = (), comm_watchdog: float = 0.5, rtu: bool = False,
-                 pty_link: Path | None = None, speedup: float = 1.0) -> None:
+                 pty_link: Path | None = None, speedup: float = 1.0,
+                 wrap: tuple[str, ...] = ()) -> None:
         self.state_path = tmp_path / f"rig-state-{time.monotonic_ns()}.json"
         where = (["--modbus", f"127.0.0.1:{modbus_port}"] if modbus_port is not None
                  else ["--modbus-rtu" if rtu else "--serial", "pty"])
         if pty_link is not None:
             where += ["--pty-link", str(pty_link)]
-        cmd = [sys.executable, "-m", "neuro_mrac.cli", "rig-sim", str(config), *where,
+        cmd = [*wrap, sys.executable, "-m", "neuro_mrac.cli", "rig-sim", str(config), *where,
                "--state", str(self.state_path), "--comm-watchdog", str(comm_watchdog),
                "--speedup", str(speedup)]
         for f in faults:

@@ -16,7 +16,8 @@ from conftest import ROOT
 PKG = ROOT / "neuro_mrac"
 NAME = "neuro_mrac"
 ROS = {"rclpy", "rcl_interfaces", "std_msgs", "builtin_interfaces", "rosidl_runtime_py",
-       "ament_index_python", "rosbag2_py", "launch", "launch_ros", "rosgraph_msgs"}
+       "ament_index_python", "rosbag2_py", "launch", "launch_ros", "rosgraph_msgs",
+       "lifecycle_msgs", "diagnostic_msgs"}
 MAX_LINES = 500
 
 # (importing module, imported private name) -> why it is allowed.

@@ -57,6 +57,8 @@ def plant_hw(domain, monkeypatch):
                          "-p", "safe_command:=[0.0, 2.0]", "-p", "max_missed_samples:=5"])
         node = PlantHwNode()
         made.append(node)
+        node.node.trigger_configure()     # a lifecycle node: configure opens the device
+        node.node.trigger_activate()
         return node
     yield build
     for node in made:

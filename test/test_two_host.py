@@ -1,12 +1,19 @@
-"""The plant on one "host", the rest of the graph on another: two network namespaces.
+"""Two "hosts": two network namespaces, and what the config's discovery lets across.
 
 The namespaces are joined by a veth pair with addresses used only inside them
-(10.231.0.1/30, 10.231.0.2/30). Fast DDS runs UDPv4 only (no shared memory:
-both namespaces share /dev/shm, and shared memory is not what would carry the
-traffic between two real hosts); the test checks no node maps a Fast DDS
-segment. The plant (``plant_sim``, started as a hardware driver would be) runs
-in nsA; ``neuro-mrac run`` with ``plant: external`` and ``discovery: subnet``
-in nsB. The run must complete and its bag hold every sample.
+(10.231.0.1/30, 10.231.0.2/30). Fast DDS runs UDPv4 only on the "other host" (no
+shared memory: both namespaces share /dev/shm, and shared memory is not what would
+carry the traffic between two real hosts).
+
+* The graph spans the hosts: the plant (``plant_sim``, started as a hardware driver
+  would be) runs in nsA; ``neuro-mrac run`` with ``plant: external`` and ``discovery:
+  subnet`` in nsB. The run must complete and its bag hold every sample, and no node
+  maps a Fast DDS segment.
+* A hardware run in nsB (plant_hw against the rig simulator there) and a process in
+  nsA publishing ``plant/command``: with the default ``discovery: localhost`` the
+  intruder never reaches the plant (it matches no subscriber, the run is not failed
+  by it); with ``discovery: subnet`` it does, and plant_hw puts the rig in its safe
+  state and fails the run, naming it.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import CONFIGS, ros_env
+from rig import MODBUS, RigSim, free_port, rig_config
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.orchestrator import shm_files_of
@@ -149,3 +157,70 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):
                 os.killpg(p.pid, signal.SIGKILL)
     _, perr = plant.communicate(timeout=10)
     assert "stopping: applied safe_command = 0" in perr, perr[-2000:]
+
+
+INTRUDER = """
+import signal, sys, time, rclpy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+from neuro_mrac import topics
+from neuro_mrac.nodes.qos import qos_profile
+from neuro_mrac.wire import topic_codec
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node("intruder")
+pub = node.create_publisher(Float64MultiArray, topics.PLANT_COMMAND.name,
+                            qos_profile(topics.LOOP_QOS))
+codec = topic_codec(topics.PLANT_COMMAND)
+k, matched, deadline = 0, 0, time.monotonic() + float(sys.argv[1])
+burst = time.monotonic() + 1.0   # then it stays, silent: a publisher all the same
+while time.monotonic() < deadline and not stop:
+    matched = max(matched, pub.get_subscription_count())
+    if time.monotonic() < burst:
+        pub.publish(codec.encode(k, (7.77,)))
+        k += 1
+    time.sleep(0.01)
+print("MATCHED", matched, flush=True)
+"""
+
+
+@pytest.mark.parametrize("discovery", ["localhost", "subnet"])
+def test_an_intruder_on_another_host_reaches_the_plant_only_with_subnet_discovery(
+        netns, safety_domain, tmp_path, discovery):
+    ns_a, ns_b = netns
+    port = free_port()
+    cfg = rig_config(tmp_path, MODBUS, f"hw_{discovery}", plant_hw__modbus_port=port,
+                     glob__duration=4.0, glob__sample_time=0.02,
+                     orchestrator__discovery=discovery, orchestrator__ready_timeout=30.0)
+    env = ros_env(safety_domain, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    rig = RigSim(cfg, tmp_path, modbus_port=port, wrap=("ip", "netns", "exec", ns_b))
+    intruder = subprocess.Popen(["ip", "netns", "exec", ns_a, sys.executable, "-c", INTRUDER,
+                                 "60"], env=dict(env, FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+    try:
+        # the run's discovery comes from the config, whatever its environment says
+        run = subprocess.run(["ip", "netns", "exec", ns_b, sys.executable, "-m",
+                              "neuro_mrac.cli", "run", str(cfg), "--domain-id",
+                              str(safety_domain), "--quiet", "--json", "-"], cwd=tmp_path,
+                             env=env, capture_output=True, text=True, timeout=180)
+    finally:
+        os.killpg(intruder.pid, signal.SIGINT)
+        iout, ierr = intruder.communicate(timeout=20)
+        state = rig.stop()
+    import json
+    s = json.loads(run.stdout[run.stdout.index("{"):])
+    commander = s["node_stats"]["plant_hw"]["commander"]
+    if discovery == "localhost":
+        # nothing of the other host reaches the graph: the run ends on its own terms
+        assert s["failure"] is None and s["samples"] == s["samples_expected"], run.stderr
+        assert commander == {"commander": "/controller", "intruders": [], "rejected": 0}
+        assert "MATCHED 0" in iout, iout + ierr[-2000:]
+    else:
+        assert run.returncode == 1, run.stderr
+        assert "second publisher on plant/command" in s["failure"] or (
+            "publishers on plant/command at the start" in s["failure"]), s["failure"]
+        assert "/intruder" in s["failure"] and commander["intruders"] == ["/intruder"], s
+    assert state["safe"]
+    assert not [h for h in state["history"] if abs(h["value"] - 7.77) < 1e-6]

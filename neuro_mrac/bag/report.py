@@ -5,11 +5,13 @@ y(k) from ``plant/output`` (field ``y``), yd(k) from ``reference`` (``yd``),
 u(k) from ``plant/command`` (``u``), and y_hat(k) from ``identifier/prediction``
 message k-1 (field ``y_hat_next``: the prediction of y(k) made at k-1). The
 metrics are :func:`neuro_mrac.core.metrics.summarize` of these arrays, so a
-report equals the summary of the run that recorded the bag. A plant of n outputs
-and r inputs gives y, yd, y_hat of (N, n) and u of (N, r) (the layout says so):
-the metrics are then ``summarize_vector``'s (per output in ``outputs``, per input
-in ``inputs``, and overall), with the actuator range of the stored controller
-parameters, and the plot has one panel per output and one per input.
+report equals the summary of the run that recorded the bag. A parameter set while
+the run went on (``ros2 param set``) is an event on ``graph/status``; the report lists
+each one (node, k, name, old and new value), so the figures are read knowing it.
+A plant of n outputs and r inputs gives y, yd, y_hat of (N, n) and u of (N, r) (the
+layout says so): the metrics are then ``summarize_vector``'s (per output in
+``outputs``, per input in ``inputs``, and overall), with the actuator range of the
+stored controller parameters, and the plot has one panel per output and one per input.
 """
 
 from __future__ import annotations
@@ -22,21 +24,23 @@ from typing import Any
 
 import numpy as np
 
-from neuro_mrac.bag.reader import Bag, TopicData, read_bag
+from neuro_mrac.bag.reader import Bag, TopicData, read_bag, resolve_topic
 from neuro_mrac.core.metrics import eq15_summary, summarize, summarize_vector
 from neuro_mrac.core.sizes import entries
 from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.topics import (
     CONTROLLER_STATUS,
+    GRAPH_STATUS,
     IDENTIFIER_PREDICTION,
     PLANT_COMMAND,
     PLANT_OUTPUT,
     REFERENCE,
+    STATUS_EVENT_KEY,
 )
 
 DEFAULT_SAMPLE_TIME = 1e-3
 _TOPICS = (PLANT_OUTPUT.name, REFERENCE.name, PLANT_COMMAND.name, IDENTIFIER_PREDICTION.name,
-           CONTROLLER_STATUS.name)
+           CONTROLLER_STATUS.name, GRAPH_STATUS)
 
 
 def _by_k(data: TopicData, field: str) -> tuple[np.ndarray, np.ndarray]:
@@ -101,6 +105,21 @@ def trajectories(
     }
 
 
+def parameter_changes(bag: Bag) -> list[dict[str, Any]]:
+    """The parameter sets recorded on ``graph/status`` (node, k, name, old, new), by k."""
+    name = resolve_topic(GRAPH_STATUS, bag.strings)
+    out = []
+    for _, text in bag.strings.get(name, []) if name else []:
+        try:
+            data = json.loads(text)
+        except ValueError:
+            continue
+        if isinstance(data, dict) and data.get(STATUS_EVENT_KEY) == "parameter":
+            out.append({key: data.get(key) for key in ("node", "k", "name", "old", "new")})
+    return sorted(out, key=lambda e: (e["k"] if isinstance(e["k"], int) else -1,
+                                      str(e["node"])))
+
+
 def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str, Any]:
     """Metrics of the run in ``bag`` (``summarize``) plus where they came from."""
     if not isinstance(bag, Bag):
@@ -137,6 +156,7 @@ def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str,
         "bag_complete": bag.complete,
         "seed": bag.provenance.get("seed"),
         "version": bag.provenance.get("version"),
+        "parameter_changes": parameter_changes(bag),
     })
     return out
 
@@ -259,6 +279,9 @@ def main(args: argparse.Namespace) -> int:
     for i, one in enumerate(res.get("outputs") or []):
         print(f"  output {i + 1}: rmse_last_third {_fmt(one['rmse_last_third'])}, "
               f"yd_peak_to_peak {_fmt(one['yd_peak_to_peak'])}, diverged {one['diverged']}")
+    for ev in res["parameter_changes"]:
+        print(f"  parameter set while running: {ev['node']} {ev['name']} = {ev['new']!r} "
+              f"(was {ev['old']!r}) from sample {ev['k']}")
     if args.json:
         try:
             # NaN is not JSON: an undefined metric is written as null.

@@ -284,7 +284,7 @@ def from_dict(raw: dict[str, Any], path: Path | None = None, text: str = "",
             if key in schema:
                 given[key] = value  # the command line wins over a node section too
         resolved[node] = resolve(node, given, where=f"{where_file}: {node}")
-    n, r = check_sizes(where_file, resolved)
+    n, r = check_sizes(where_file, resolved, (shared.get("n_outputs"), shared.get("n_inputs")))
     _check_experiment(where_file, resolved, n)
     return Config(path, resolved, text, n, r)
 

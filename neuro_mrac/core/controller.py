@@ -152,6 +152,18 @@ class Controller:
         self._fresh = False       # the next step starts the regressor afresh (a resync)
         self.learn_from = 0       # no learning step before this sample
 
+    def retune(self, changes: Mapping[str, Any]) -> None:
+        """New values of the dynamic parameters (``Param.dynamic``), from the next step on.
+
+        ``rate_a0``, ``rate_a1``, ``rate_max`` and ``momentum`` shape eq 8's step from the
+        next learning step (``ControllerCore.retune``, the compiled core's too);
+        ``safe_command`` is the output from then on if the controller fails. The same for
+        every n and r.
+        """
+        p = self.params = self.params.retuned(changes)
+        self.safe_command = list(per_entry(p.safe_command, self.r))
+        self.core.retune(p.rate_a0, p.rate_a1, p.rate_max, p.momentum)
+
     @property
     def warmup_samples(self) -> int:
         """Remark 1's warm-up in samples."""

@@ -267,6 +267,17 @@ class Identifier:
         self.failure = self.failure or reason
 
     # ------------------------------------------------------------ one sample
+    def retune(self, changes: Mapping[str, Any]) -> None:
+        """New values of the dynamic parameters (``Param.dynamic``), from the next step on.
+
+        ``learning_rate`` and ``momentum``: eq 8's rate and momentum, for every network
+        (``IdentifierCore.retune``, the compiled core's too; a core built later takes them
+        from here).
+        """
+        p = self.params = self.params.retuned(changes)
+        self.learning_rate, self.momentum = p.learning_rate, p.momentum
+        self.core.retune(p.learning_rate, p.momentum)
+
     def resync(self) -> None:
         """Samples were skipped: the next ``observe`` neither scores nor learns.
 

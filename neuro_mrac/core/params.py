@@ -11,10 +11,10 @@ field is its SCHEMA entry (also in the README's parameter tables).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, TypeVar
 
-from neuro_mrac.core.schema import ConfigError
+from neuro_mrac.core.schema import SCHEMA, ConfigError
 
 __all__ = [
     "AugmentedParams", "ControllerParams", "Entries", "IdentifierParams", "PlantParams",
@@ -52,6 +52,23 @@ class SectionParams:
             raise ConfigError(f"{cls.SECTION}: unknown parameter '{unknown[0]}'")
         return cls(**{n: tuple(params[n]) if isinstance(params[n], list) else params[n]
                       for n in names})
+
+    def retuned(self: S, changes: Mapping[str, Any]) -> S:
+        """A copy with new values of the section's dynamic parameters (``Param.dynamic``).
+
+        What a running block takes from ``ros2 param set``; the values were checked
+        against SCHEMA by the caller.
+
+        Raises
+        ------
+        ConfigError
+            A parameter that is not dynamic (fixed when the block is built).
+        """
+        fixed = sorted(k for k in changes if not SCHEMA[self.SECTION][k].dynamic)
+        if fixed:
+            raise ConfigError(f"{self.SECTION}: '{fixed[0]}' is fixed when the block is built")
+        return replace(self, **{k: tuple(v) if isinstance(v, list) else v
+                                for k, v in changes.items()})
 
 
 @dataclass(frozen=True)

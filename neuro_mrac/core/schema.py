@@ -37,6 +37,10 @@ class Param:
     # "n" (one per plant output) or "r" (one per input): a number means the same for every
     # entry, a list gives one per entry (checked against the plant's sizes at load).
     per_entry: str | None = None
+    # May change while the node runs (``ros2 param set``): the block takes the new value
+    # from its next sample. Everything else (sizes, taps, Ts, the plant, the topology) is
+    # fixed when the node starts, and its ROS parameter is read-only.
+    dynamic: bool = False
 
     @property
     def kind(self) -> type:
@@ -44,8 +48,9 @@ class Param:
 
 
 def _p(default: Any, description: str, lo: float | None = None, hi: float | None = None,
-       choices: tuple[str, ...] | None = None, per_entry: str | None = None) -> Param:
-    return Param(default, description, lo, hi, choices, per_entry=per_entry)
+       choices: tuple[str, ...] | None = None, per_entry: str | None = None,
+       dynamic: bool = False) -> Param:
+    return Param(default, description, lo, hi, choices, per_entry=per_entry, dynamic=dynamic)
 
 
 # Values every node may read; one copy in `/**`.
@@ -64,7 +69,7 @@ SHARED: dict[str, Param] = {
     "u_max": Param(1e3, "actuator upper limit (per input)", -1e9, 1e9, shared=True,
                    per_entry="r"),
     "safe_command": Param(0.0, "command applied when the controller or the link fails "
-                          "(per input)", -1e9, 1e9, shared=True, per_entry="r"),
+                          "(per input)", -1e9, 1e9, shared=True, per_entry="r", dynamic=True),
     "y_min": Param(0.0, "expected lower end of the plant output (Remark 2 normalisation "
                    "of y and r when y_max > y_min; equal: not given; per output)", -1e9, 1e9,
                    shared=True, per_entry="n"),
@@ -72,6 +77,13 @@ SHARED: dict[str, Param] = {
                    -1e9, 1e9, shared=True, per_entry="n"),
     "input_delay": Param(0, "known dead time in whole samples d: u(k) first reaches "
                          "y(k+1+d)", 0, 1000, shared=True),
+    # Every node sizes its topic fields by these (topics.py); a simulated plant's own sizes
+    # must agree (core.sizes), and a config of a plant of several outputs or inputs states
+    # them here so that `ros2 run ... --params-file` alone starts every node at its size.
+    "n_outputs": Param(1, "n, the plant's outputs: y, r, yd, ym, y_hat have n entries",
+                       1, 64, shared=True),
+    "n_inputs": Param(1, "r, the plant's inputs: u has r entries, dyhat_du is n x r", 1, 64,
+                      shared=True),
 }
 
 # What a config under config/ (other than config/paper/) may state: facts about the plant
@@ -79,7 +91,8 @@ SHARED: dict[str, Param] = {
 # chosen from measurements by the blocks themselves). None: every key of the section.
 CONFIG_FACTS: dict[str, frozenset[str] | None] = {
     "/**": frozenset(("sample_time", "duration", "seed", "mode", "u_min", "u_max",
-                      "safe_command", "y_min", "y_max", "input_delay")),
+                      "safe_command", "y_min", "y_max", "input_delay", "n_outputs",
+                      "n_inputs")),
     "plant_sim": None,
     "plant_hw": None,          # the device: driver, link, register map, safe state
     "reference_model": None,
@@ -146,7 +159,7 @@ _PLANT_CONTRACT = {
     "watchdog_timeout": _p(0.5, "seconds without a valid command before the plant "
                            "applies safe_command until commands return (realtime: "
                            "steps with it; lockstep: holds it as the applied command "
-                           "and reports it; 0 disables)", 0.0, 1e3),
+                           "and reports it; 0 disables)", 0.0, 1e3, dynamic=True),
 }
 
 SCHEMA: dict[str, dict[str, Param]] = {
@@ -263,8 +276,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "y_taps": _p(3, "past outputs in the regressor: y(k) .. y(k-y_taps+1)", 1, 100),
         "u_taps": _p(2, "past commands in the regressor: u(k) .. u(k-u_taps+1)", 1, 100),
         "learning_rate": _p(0.1, "alpha_i of eq 8, paper 0.002 (with rate_normalisation: "
-                            "the NLMS step size, stable in (0, 2))", 0.0, 100.0),
-        "momentum": _p(0.01, "gamma_i of eq 8", 0.0, 0.999),
+                            "the NLMS step size, stable in (0, 2))", 0.0, 100.0, dynamic=True),
+        "momentum": _p(0.01, "gamma_i of eq 8", 0.0, 0.999, dynamic=True),
         **_NETWORK_NORMALISATION,
         **_ROBUST_COMMON,
         "init_output_scale": _p(1.0, "initial output-layer weights multiplied by this",
@@ -303,9 +316,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "u_taps": _p(2, "past commands in the regressor: u(k-1) ..", 0, 100),
         "r_taps": _p(2, "reference inputs in the regressor: r(k) ..", 0, 100),
         "rate_a0": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|), paper 3e-4 (with "
-                      "rate_normalisation: the NLMS step size)", 0.0, 100.0),
-        "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0),
-        "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999),
+                      "rate_normalisation: the NLMS step size)", 0.0, 100.0, dynamic=True),
+        "rate_a1": _p(0.3, "alpha_c = rate_a0 exp(rate_a1 |e(k)|)", 0.0, 100.0, dynamic=True),
+        "momentum": _p(0.01, "gamma_c of eq 8", 0.0, 0.999, dynamic=True),
         "warmup": _p(0.2, "seconds of random excitation before NNC is switched in (Remark 1)"
                      ", at least WARMUP_MIN_SAMPLES samples", 0.0, 1e6),
         "excitation": _p("uniform", "warm-up excitation: uniform (new value every hold) or "
@@ -327,7 +340,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 0.0, 100.0),
         "rate_delta": _p(1e-3, "rate_normalisation: regulariser delta of the NLMS step",
                          1e-12, 1e9),
-        "rate_max": _p(1.0, "rate_normalisation: cap on rate_a0 exp(rate_a1 |e|)", 0.0, 100.0),
+        "rate_max": _p(1.0, "rate_normalisation: cap on rate_a0 exp(rate_a1 |e|)", 0.0, 100.0,
+                       dynamic=True),
         "excitation_range_fraction": _p(0.5, "warm-up amplitude = this fraction of the "
                                         "actuator half-range (u_max - u_min)/2, clipped to "
                                         "the range (0: use excitation_amplitude)", 0.0, 1.0),
@@ -399,7 +413,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                             0.1, 1e4),
         "stall_timeout": _p(5.0, "seconds a lockstep run may make no progress", 0.1, 1e4),
         "deadline_miss_budget": _p(0.01, "realtime: a run with more deadline misses than "
-                                   "this fraction of its samples is not ok", 0.0, 1.0),
+                                   "this fraction of its samples is not ok", 0.0, 1.0,
+                                   dynamic=True),
+        "rosout": _p(True, "the nodes' log lines also go to /rosout (rate-limited); false "
+                     "starts every node with --disable-rosout-logs"),
         "discovery": _p("localhost", "DDS discovery of every node it starts: localhost (this "
                          "host only, so nothing elsewhere on the network can command "
                          "the plant) or subnet (e.g. a plant on another host)",

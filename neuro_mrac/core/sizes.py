@@ -20,7 +20,7 @@ import numpy as np
 from neuro_mrac.core.plants import load_plant_class
 from neuro_mrac.core.schema import SCHEMA, ConfigError
 
-__all__ = ["check_sizes", "entries", "per_entry", "plant_sizes"]
+__all__ = ["check_section", "check_sizes", "entries", "per_entry", "plant_sizes"]
 
 
 def entries(value: float | tuple[float, ...] | list[float], count: int) -> np.ndarray:
@@ -103,42 +103,64 @@ def _check_ranges(where: str, node: str, p: dict[str, Any], n: int, r: int) -> N
                               "outside [u_min, u_max]")
 
 
-def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, int]:
-    """``(n, r)`` of a resolved experiment, every size checked (sections normalised in place).
+def check_section(where: str, node: str, p: dict[str, Any], n: int, r: int) -> None:
+    """One resolved section against (n, r), normalised in place (what a node checks at start).
 
     Raises
     ------
     ConfigError
-        A list of the wrong length, an A or B that is not n x n, levels that are not
-        n-vectors: one line naming the key.
+        A list of the wrong length, limits out of order, an A or B that is not n x n,
+        levels that are not n-vectors.
+    """
+    _sized(where, node, p, n, r)
+    _check_ranges(where, node, p, n, r)
+    if node == "augmented_output":
+        for key in ("A", "B"):
+            side = int(round(len(p[key]) ** 0.5))
+            # Not a square at all: AugmentedOutput says so ("must hold n*n numbers").
+            if side * side == len(p[key]) and side != n:
+                raise ConfigError(f"{where}: augmented_output: '{key}' is {side} x {side}; "
+                                  f"eq 4 needs it n x n = {n} x {n} ({n * n} number"
+                                  f"{'s' if n != 1 else ''}, row-major) for a plant of n = "
+                                  f"{n} output{'s' if n != 1 else ''}")
+    if node == "reference_model" and n > 1:
+        if p["signal"] == "steps" and len(p["levels"]) % n:
+            raise ConfigError(f"{where}: reference_model: 'levels' has {len(p['levels'])} "
+                              f"entries, not a whole number of {n}-vectors (one level per "
+                              "output after another)")
+        if p["model"] == "state_space":
+            raise ConfigError(f"{where}: reference_model: model 'state_space' is "
+                              f"single-output (ss_C is 1 x n); n = {n}: use difference, "
+                              "static_sin or identity, applied to every output")
+
+
+def check_sizes(where: str, sections: dict[str, dict[str, Any]],
+                stated: tuple[int | None, int | None] = (None, None)) -> tuple[int, int]:
+    """``(n, r)`` of a resolved experiment, every size checked (sections normalised in place).
+
+    ``stated``: ``n_outputs`` and ``n_inputs`` as the config's ``/**`` gives them (None:
+    not given). A modelled plant's own sizes (a simulated one, or the rig model of a
+    hardware run) must equal them; an external plant has the sizes stated, 1 x 1 when
+    none are.
+
+    Raises
+    ------
+    ConfigError
+        Stated sizes the simulated plant does not have, or a section that does not fit
+        them (``check_section``): one line naming the key.
     """
     plant = sections["plant_sim"]
     # hardware: the plant_sim section is the rig's model (what rig-sim serves), whose
-    # sizes plant_hw's register map must match; an external plant: 1 x 1
+    # sizes plant_hw's register map must match; an external plant: the sizes stated
     modelled = sections["orchestrator"]["plant"] in ("sim", "hardware")
     try:
-        n, r = plant_sizes(plant) if modelled else (1, 1)
+        n, r = plant_sizes(plant) if modelled else (stated[0] or 1, stated[1] or 1)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    for key, have, want in (("n_outputs", n, stated[0]), ("n_inputs", r, stated[1])):
+        if want is not None and want != have:
+            raise ConfigError(f"{where}: /**: '{key}' = {want}, but the plant "
+                              f"{plant['model']!r} has {have}")
     for node, p in sections.items():
-        _sized(where, node, p, n, r)
-        _check_ranges(where, node, p, n, r)
-    aug = sections["augmented_output"]
-    for key in ("A", "B"):
-        side = int(round(len(aug[key]) ** 0.5))
-        # Not a square at all: AugmentedOutput says so ("must hold n*n numbers").
-        if side * side == len(aug[key]) and side != n:
-            raise ConfigError(f"{where}: augmented_output: '{key}' is {side} x {side}; eq 4 "
-                              f"needs it n x n = {n} x {n} ({n * n} number"
-                              f"{'s' if n != 1 else ''}, row-major) for a plant of n = {n} "
-                              f"output{'s' if n != 1 else ''}")
-    ref = sections["reference_model"]
-    if n > 1 and ref["signal"] == "steps" and len(ref["levels"]) % n:
-        raise ConfigError(f"{where}: reference_model: 'levels' has {len(ref['levels'])} "
-                          f"entries, not a whole number of {n}-vectors (one level per output "
-                          "after another)")
-    if n > 1 and ref["model"] == "state_space":
-        raise ConfigError(f"{where}: reference_model: model 'state_space' is single-output "
-                          f"(ss_C is 1 x n); n = {n}: use difference, static_sin or identity, "
-                          "applied to every output")
+        check_section(where, node, p, n, r)
     return n, r

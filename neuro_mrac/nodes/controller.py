@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +36,6 @@ class ControllerNode(LoopNode):
     """Adapter over ``core.controller.Controller``."""
 
     NAME = "controller"
-
     def setup(self) -> None:
         """Build the controller block and its links."""
         p = self.params
@@ -49,6 +49,13 @@ class ControllerNode(LoopNode):
         self.add_output(topics.CONTROLLER_STATUS)
         self._reported_failure = False
         self._resynced = False
+
+    def on_retune(self, changes: dict[str, Any]) -> None:
+        """Rates, momentum and safe_command to the block, from this sample on."""
+        super().on_retune(changes)
+        block = {k: v for k, v in changes.items() if k in self.params}
+        if block:
+            self.ctrl.retune(block)
 
     def on_resync(self, k: int, gap: int) -> None:
         """The next sample continues after a gap: see the module docstring."""

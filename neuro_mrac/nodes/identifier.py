@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,6 @@ class IdentifierNode(LoopNode):
     """Adapter over ``core.identifier.Identifier``."""
 
     NAME = "identifier"
-
     def setup(self) -> None:
         """Build the identifier block and its links."""
         p = self.params
@@ -29,6 +29,13 @@ class IdentifierNode(LoopNode):
                         Codec.of(topics.IDENTIFIER_WEIGHTS.fields, self.ident.weights_shapes))
         self.add_output(topics.IDENTIFIER_PREDICTION)
         self._reported_failure = False
+
+    def on_retune(self, changes: dict[str, Any]) -> None:
+        """The learning rate and momentum to the block, from this sample on."""
+        super().on_retune(changes)
+        block = {k: v for k, v in changes.items() if k in self.params}
+        if block:
+            self.ident.retune(block)
 
     def on_resync(self, k: int, gap: int) -> None:
         """Realtime gap: the next sample neither scores nor learns (``Identifier.resync``)."""

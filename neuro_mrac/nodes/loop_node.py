@@ -5,7 +5,10 @@ inputs (topic, lag) and outputs, and implements :meth:`LoopNode.on_sample`,
 called once per sample ``k`` with the payloads of every input that sample
 needs. The base class
 
-* declares the node's parameters from SCHEMA (:mod:`neuro_mrac.nodes.parameters`);
+* declares the node's parameters from SCHEMA (:mod:`neuro_mrac.nodes.parameters`),
+  checks them against its sizes, refuses ``ros2 param set`` of a read-only one and
+  applies a dynamic one from its next sample (:meth:`LoopNode.on_retune`), recording
+  the change on ``graph/status``;
 * subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`, each
   field at its size for the plant's n outputs and r inputs (the plumbing parameters
   ``n_outputs``, ``n_inputs``; :meth:`LoopNode.fields` hands the fields to the core
@@ -18,12 +21,12 @@ needs. The base class
   newest sample it can and resynchronises after a gap (skipped samples counted as
   ``resynced``; :meth:`LoopNode.on_resync` lets a node drop the state that spans
   the gap);
-* reports readiness on ``graph/ready`` (JSON, transient_local) once every
-  subscription matched a publisher and every publisher matched the subscribers
-  the topic contract names, with the match counts so a supervisor can confirm
-  each link from both ends;
+* reports readiness on ``graph/ready`` (:mod:`neuro_mrac.nodes.readiness`);
 * spins the lean wait-set loop of :mod:`neuro_mrac.nodes.spinner`, waking only
   for the inputs the next sample waits for;
+* logs through rclpy's logger to stderr and /rosout, rate-limited
+  (:mod:`neuro_mrac.nodes.rosout`), and reports on /diagnostics about once a second
+  (:mod:`neuro_mrac.nodes.diagnostics`);
 * on exit prints one line ``NEURO_MRAC_STATS {json}`` with its counters
   (:mod:`neuro_mrac.nodes.process` runs it).
 """
@@ -32,7 +35,6 @@ from __future__ import annotations
 
 import gc
 import json
-import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -40,17 +42,23 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac import topics
+from neuro_mrac.nodes import diagnostics
 from neuro_mrac.nodes.aligner import RESYNC_BACKLOG_S, Aligner, Input, LostError, StaleError
 from neuro_mrac.nodes.codec import AnyCodec, LayoutCodec
-from neuro_mrac.nodes.discovery import expected_subscribers
 from neuro_mrac.nodes.parameters import (
+    Tunables,
+    check_node_section,
     declare_parameters,
+    event,
     given_value,
+    node_class,
     node_sizes,
     node_speedup,
 )
 from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_profile
+from neuro_mrac.nodes.readiness import Readiness
+from neuro_mrac.nodes.rosout import RateLimitedLogger
 from neuro_mrac.nodes.spinner import (
     MAX_WAIT_S,
     READY_POLL_S,
@@ -65,9 +73,6 @@ from neuro_mrac.wire import DropCounter, WireError, topic_codec
 
 __all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode"]
 
-# Once ready and running, links are re-checked this seldom: a report costs graph
-# queries and a JSON dump, ~5 % of a loop node's CPU at 10 Hz.
-READY_POLL_RUNNING_S = 2.0
 ACK_WAIT_S = 0.5   # at exit, how long to wait for the readers to acknowledge everything
 
 
@@ -80,7 +85,7 @@ CONTROL_CHECKS: dict[str, Callable[[dict[str, Any]], str | None]] = {
     topics.GRAPH_START: _start_error}
 
 
-class LoopNode:
+class LoopNode(Readiness):
     """Base of the loop nodes: wiring, alignment, handshake, spin and stats.
 
     Subclasses set ``NAME`` (their SCHEMA section), call :meth:`add_input` /
@@ -88,10 +93,11 @@ class LoopNode:
     """
 
     NAME = ""
+    DIAGNOSTIC_TASK = "loop"   # the status name on /diagnostics is "<node>: <task>"
+    REPORT = staticmethod(diagnostics.loop_report)   # what it says on /diagnostics
 
     def __init__(self) -> None:
         import rclpy
-        from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray, String
 
         self._rclpy = rclpy
@@ -114,6 +120,9 @@ class LoopNode:
         self._subs: dict[str, Any] = {}
         self._pubs: dict[str, tuple[Any, AnyCodec | None]] = {}
         self._control_subs: list[tuple[Any, Callable[[Any], None], str]] = []
+        # per input: a check of each message's sender (its MessageInfo); False drops it
+        self.sender_checks: dict[str, Callable[[dict[str, Any]], bool]] = {}
+        self.parameter_events: list[dict[str, Any]] = []
         self.schedule = Schedule()
         self._stop = False
         # > 0: at most one wake-up per this many seconds; inputs queue meanwhile (for a
@@ -123,9 +132,9 @@ class LoopNode:
         self._stall_logged_k = -1
         self._logged_choices = 0
         self._batched = False   # realtime in the wait-set loop: resolve once per wake-up
-        self.node = Node(self.NAME, enable_rosout=False)
+        self.node = node_class(self.node_base())(self.NAME, enable_rosout=True)
         with destroyed_on_error(self.node):
-            self.log = self.node.get_logger()
+            self.log = RateLimitedLogger(self.node.get_logger())
             self.params = declare_parameters(self.node, self.NAME)
             self.stall_timeout = float(self.node.get_parameter("stall_timeout").value)
             # n outputs and r inputs: every topic's fields at their sizes (wire.topic_codec)
@@ -134,8 +143,15 @@ class LoopNode:
             self.mode = str(self.params.get("mode", "lockstep"))
             # realtime against a simulated plant N times faster than its sample time
             self.speedup = node_speedup(self.node, self.NAME, self.mode)
+            # the sizes the node was started with fit its parameters, and its mode (one line)
+            check_node_section(self.NAME, self.params, self.n_outputs, self.n_inputs)
+            self.tunables = Tunables(self.node, self.NAME, self.params, self.n_outputs,
+                                     self.n_inputs)
             self.aligner: Aligner | None = None
             self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY,
+                                                         self.ready_qos)
+            # progress (the plant), parameter changes and other events (every node)
+            self.status_pub = self.node.create_publisher(String, topics.GRAPH_STATUS,
                                                          self.ready_qos)
             self.setup()
             if self.inputs:
@@ -144,6 +160,15 @@ class LoopNode:
                                        sample_time=self.wall_period())
             self._ready_poll = self.every(READY_POLL_S, self._poll_ready)
             self.every(0.5, self._check_stall)
+            self._diag_changes = diagnostics.Changes()
+            self.diagnostics_pub = diagnostics.DiagnosticsPublisher(
+                self.node, self.DIAGNOSTIC_TASK, self.diagnostic_status)
+            self.every(diagnostics.PERIOD_S, self.diagnostics_pub.publish)
+
+    def node_base(self) -> type:
+        """The rclpy node class this node is (plant_hw: a lifecycle node)."""
+        from rclpy.node import Node
+        return Node
 
     def sample_time(self) -> float:
         """Ts: this node's parameter, else the shared value handed to every node; 0: unknown."""
@@ -177,8 +202,8 @@ class LoopNode:
         self.received[name] = 0
         self._codecs[name] = codec
         self._subs[name] = self.node.create_subscription(
-            self._msg_type, name, lambda raw, n=name: self._on_raw(n, raw), self.loop_qos,
-            raw=True)
+            self._msg_type, name, lambda raw, info, n=name: self._on_checked(n, raw, info),
+            self.loop_qos, raw=True)
 
     def add_output(self, topic: Topic, codec: AnyCodec | None = None) -> None:
         """Advertise ``topic`` (raw publishing through ``codec``)."""
@@ -254,6 +279,12 @@ class LoopNode:
         publisher.publish(msg)
 
     # ------------------------------------------------------------ receiving
+    def _on_checked(self, name: str, raw: bytes, info: dict[str, Any]) -> None:
+        """A message taken by the stock executor: its sender checked, then ``_on_raw``."""
+        check = self.sender_checks.get(name)
+        if check is None or check(info):
+            self._on_raw(name, raw)
+
     def _on_raw(self, name: str, raw: bytes) -> None:
         self.received[name] += 1
         try:
@@ -291,6 +322,8 @@ class LoopNode:
         for kk, values, gap in ready:
             if gap:
                 self.on_resync(kk, gap)
+            if self.tunables.pending:
+                self.retune(kk)
             self.on_sample(kk, values)
             if self._stop:
                 return
@@ -303,6 +336,31 @@ class LoopNode:
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Act on sample ``k`` (subclasses)."""
         raise NotImplementedError
+
+    # ------------------------------------------------------------ parameters, diagnostics
+    def retune(self, k: int) -> None:
+        """Apply the parameter sets accepted since the last sample, from sample ``k`` on.
+
+        Each is logged and recorded on ``graph/status`` as an event (k, name, old, new):
+        the bag keeps it, and ``neuro-mrac report`` lists it.
+        """
+        changes = self.tunables.take()
+        self.on_retune({name: new for name, _, new in changes})
+        for name, old, new in changes:
+            self.log.info(f"sample {k}: {name} = {new!r} (was {old!r}), set while running")
+            ev = event(self.NAME, k, name, old, new)
+            self.parameter_events.append(ev)
+            self.publish_json(self.status_pub, ev)
+
+    def on_retune(self, changes: dict[str, Any]) -> None:
+        """Take new values of dynamic parameters (subclasses hand theirs to the block)."""
+        self.params.update({k: v for k, v in changes.items() if k in self.params})
+        if "stall_timeout" in changes:
+            self.stall_timeout = float(changes["stall_timeout"])
+
+    def diagnostic_status(self) -> diagnostics.Report:
+        """The node's /diagnostics status (``REPORT``: the plants report more)."""
+        return type(self).REPORT(self, self._diag_changes)
 
     def on_resync(self, k: int, gap: int) -> None:
         """Realtime: samples ``k - gap .. k - 1`` were skipped; ``k`` is served next.
@@ -324,38 +382,6 @@ class LoopNode:
             self._stall_logged_k = al.next_k
             self.log.error(f"stalled: sample {al.next_k} has waited {waited:.1f} s for "
                            f"{', '.join(al.missing())}")
-
-    # ------------------------------------------------------------ readiness
-    def expected_matches(self) -> dict[str, int]:
-        """Minimum subscriber count per output before this node is ready."""
-        return {name: expected_subscribers(topics.TOPICS_BY_NAME[name])
-                for name in self._pubs if name in topics.TOPICS_BY_NAME}
-
-    def match_counts(self) -> tuple[dict[str, int], dict[str, int]]:
-        """(publisher name -> matched subscribers, subscription name -> matched publishers)."""
-        pubs = {name: pub.get_subscription_count() for name, (pub, _) in self._pubs.items()}
-        subs = {name: sub.get_publisher_count() for name, sub in self._subs.items()}
-        return pubs, subs
-
-    def is_ready(self, pubs: dict[str, int], subs: dict[str, int]) -> bool:
-        """All links matched from this end."""
-        want = self.expected_matches()
-        return (all(n >= 1 for n in subs.values())
-                and all(pubs[name] >= n for name, n in want.items()))
-
-    def _poll_ready(self) -> None:
-        pubs, subs = self.match_counts()
-        ready = self.is_ready(pubs, subs)
-        if ready and any(self.received.values()):
-            self._ready_poll.period = READY_POLL_RUNNING_S
-        report = {"node": self.NAME, "ready": ready, "pid": os.getpid(),
-                  "pubs": pubs, "subs": subs}
-        text = json.dumps(report, sort_keys=True)
-        if text != self._ready_sent:
-            self._ready_sent = text
-            msg = self._string()
-            msg.data = text
-            self._ready_pub.publish(msg)
 
     # ------------------------------------------------------------ lifecycle
     def fail(self, reason: str) -> None:
@@ -389,7 +415,8 @@ class LoopNode:
         out: dict[str, Any] = {
             "node": self.NAME, "received": dict(self.received),
             "published": dict(self.published), "dropped": self.drops.counts,
-            "failure": self.failure,
+            "failure": self.failure, "parameters": self.parameter_events,
+            "log_lines_held_back": self.log.suppressed,
         }
         if self.aligner is not None:
             out["next_sample"] = self.aligner.next_k
@@ -452,6 +479,7 @@ class LoopNode:
         clocks = {i.name for i in self.inputs if i.clock}
         data = [(s.handle, name) for name, s in
                 sorted(self._subs.items(), key=lambda item: item[0] in clocks)]
+        checks = [(h, name, self.sender_checks.get(name)) for h, name in data]
         aligned = {i.name for i in self.inputs}
         always = {name for name in self._subs if name not in aligned}
         if self.mode == "realtime":
@@ -476,13 +504,14 @@ class LoopNode:
         def on_wake(ready: Sequence[int]) -> None:
             if not ready:
                 return
-            for h, name in data:
+            for h, name, check in checks:
                 # every input, not only the ready ones: early arrivals are taken now
                 while not self._stop:
                     got = h.take_message(msg_type, True)
                     if got is None:
                         break
-                    self._on_raw(name, got[0])
+                    if check is None or check(got[1]):
+                        self._on_raw(name, got[0])
             self.resolve_pending()
             for h, cb, name in control:
                 if h.pointer in ready:

@@ -39,12 +39,13 @@ from neuro_mrac.core.actuator import saturate
 from neuro_mrac.core.loop import RUNAWAY_LIMIT
 from neuro_mrac.core.run_length import samples_in_run
 from neuro_mrac.nodes.aligner import MAX_GAPS_KEPT
+from neuro_mrac.nodes.diagnostics import latency_percentiles, plant_report
 from neuro_mrac.nodes.discovery import discovered_subscribers
 from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.parameters import per_input
 from neuro_mrac.nodes.spinner import Periodic
 
-__all__ = ["PlantNode", "Signal", "as_report", "jitter_summary"]
+__all__ = ["PlantNode", "Signal", "as_report"]
 
 # A plant signal: a float for a 1 x 1 plant, else an array of its n or r entries.
 Signal = float | np.ndarray
@@ -52,15 +53,6 @@ Signal = float | np.ndarray
 STATUS_PERIOD_S = 0.2
 WATCHDOG_POLL_S = 0.005   # how often a silent command link is checked (bounds the latency)
 SAFE_STOP_ACK_S = 0.5     # at shutdown, wait this long for the safe-stop report to be acked
-
-
-def jitter_summary(jitter_s: list[float]) -> dict[str, float]:
-    """p50/p99/max of the sampling lateness, in milliseconds."""
-    if not jitter_s:
-        return {"p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-    a = np.asarray(jitter_s) * 1e3
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max())}
 
 
 def as_report(value: Signal) -> float | list[float]:
@@ -111,6 +103,9 @@ class PlantNode(LoopNode):
     def apply_safe(self) -> None:
         """safe_command became the applied command (hardware writes the safe state)."""
 
+    commanding = True        # False: commands are not taken (plant_hw not active)
+    REPORT = staticmethod(plant_report)
+
     def setup(self) -> None:
         """Build the plant block and its links."""
         p = self.params
@@ -126,8 +121,6 @@ class PlantNode(LoopNode):
         self.watchdog = float(p["watchdog_timeout"]) / self.speedup
         self.add_input(topics.PLANT_COMMAND, aligned=False)
         self.add_output(topics.PLANT_OUTPUT)
-        self.status_pub = self.node.create_publisher(self._string, topics.GRAPH_STATUS,
-                                                     self.ready_qos)
         self.add_control(topics.GRAPH_START, self._on_start)
         self.started = False
         self.done = False
@@ -154,8 +147,9 @@ class PlantNode(LoopNode):
         self.resyncs = 0
         self.window = 1000   # lockstep: a command further ahead is a stray, not a loss
         self.safe_stop: dict[str, Any] | None = None
-        if self.watchdog > 0:
-            self.every(min(WATCHDOG_POLL_S, self.watchdog / 4), self._check_watchdog)
+        self._watchdog_entry: Periodic | None = None
+        self._watch(self.watchdog)
+        self.every(0.1, self._retune_idle)
         self.every(STATUS_PERIOD_S, self._status)
         self.last_progress_t = time.monotonic()
         self._stall_logged = -1
@@ -277,6 +271,8 @@ class PlantNode(LoopNode):
             self.drop(name, "stale" if k < self.k else "future",
                       f"command for sample {k}, plant waits for {self.k}")
             return
+        if self.tunables.pending:
+            self.retune(k)
         u = self._command_value(self._command(payload))
         self.u_held = u
         self._command_arrived()
@@ -306,6 +302,8 @@ class PlantNode(LoopNode):
 
     def _tick(self) -> None:
         """Realtime: take every sample that is due (catching up after an overrun)."""
+        if self.tunables.pending:
+            self.retune(self.k)
         now = time.monotonic()
         due = int((now - self.t_start) / self.period)    # the newest sample due by now
         # Far behind (this process stalled): step the overdue samples without publishing
@@ -315,7 +313,9 @@ class PlantNode(LoopNode):
         while not self.done and self.t_start + (self.k + 1) * self.period <= now:
             k = self.k
             u = self.pending.pop(k, None)
-            if u is None:
+            if u is None and not self.commanding:    # deactivated: no miss, safe
+                u = self.safe_command
+            elif u is None:
                 self.misses += 1
                 if len(self.miss_samples) < 100:
                     self.miss_samples.append(k)
@@ -336,10 +336,38 @@ class PlantNode(LoopNode):
                 self.gaps.append({"from": gap_from, "to": self.k, "skipped": gap,
                                   "t": time.monotonic()})
 
+    # ------------------------------------------------------------ parameters
+    def on_retune(self, changes: dict[str, Any]) -> None:
+        """watchdog_timeout and safe_command, in force from the next sample on."""
+        super().on_retune(changes)
+        if "safe_command" in changes:
+            self.safe_command = per_input(changes["safe_command"], self.n_inputs, self.siso)
+            if self.watchdog_engaged or self.done:   # what the actuators hold now
+                self.u_held = self.safe_command
+                self.apply_safe()
+        if "watchdog_timeout" in changes:
+            self.watchdog = float(changes["watchdog_timeout"])
+            self._watch(self.watchdog)
+
+    def _watch(self, timeout: float) -> None:
+        """Check the command link every min(WATCHDOG_POLL_S, timeout / 4) s (0: not at all)."""
+        if self._watchdog_entry is not None:
+            self.schedule.cancel(self._watchdog_entry)
+            self._watchdog_entry = None
+        if timeout > 0:
+            self._watchdog_entry = self.every(min(WATCHDOG_POLL_S, timeout / 4),
+                                              self._check_watchdog)
+
+    def _retune_idle(self) -> None:
+        """Outside a run (not started, or over) a set applies at once, not at a sample."""
+        if self.tunables.pending and (not self.started or self.done):
+            self.retune(self.k)
+
     # ------------------------------------------------------------ watchdog / safe stop
     def _check_watchdog(self) -> None:
         """Engage when no valid command came for watchdog_timeout s during the run."""
-        if self.watchdog <= 0 or self.watchdog_engaged or not self.started or self.done:
+        if self.watchdog <= 0 or self.watchdog_engaged or not self.started or self.done \
+                or not self.commanding:
             return
         silent = time.monotonic() - self.last_command_t
         if silent <= self.watchdog:
@@ -417,7 +445,7 @@ class PlantNode(LoopNode):
                   "safe": self.watchdog_engaged or self.done}
         if self.done:
             report.update(produced=samples, failure=self.failure,
-                          jitter=jitter_summary(self.jitter), clipped_commands=self.clipped)
+                          jitter=latency_percentiles(self.jitter), clipped_commands=self.clipped)
         self.publish_json(self.status_pub, report)
 
     def stats(self) -> dict[str, Any]:
@@ -427,7 +455,7 @@ class PlantNode(LoopNode):
             wall = max((self.t_end if self.done else time.monotonic()) - self.t_start, 1e-9)
             out.update(wall_s=wall, samples_per_s=(self.k + 1) / wall)
         out.update(deadline_misses=self.misses, missed_samples=self.miss_samples,
-                   jitter=jitter_summary(self.jitter),
+                   jitter=latency_percentiles(self.jitter),
                    samples=self.k + 1 if self.started else 0, done=self.done,
                    clipped_commands=self.clipped,
                    watchdog={"timeout_s": self.watchdog, "engagements": self.watchdog_engagements,

@@ -1,5 +1,11 @@
 """plant_hw: a real plant behind the plant contract, through a device driver.
 
+A managed (lifecycle) node, as ros2_control's hardware interfaces are
+(:mod:`neuro_mrac.nodes.managed`): ``configure`` opens the device, ``activate`` lets
+commands through, ``deactivate`` writes the safe state, ``cleanup`` closes it; the
+orchestrator drives the transitions, so does ``ros2 lifecycle set``. It takes commands
+from one publisher only (:mod:`neuro_mrac.nodes.commander`).
+
 The contract (start, realtime sampling on the node's own clock at Ts, limits,
 invalid commands, watchdog, status, safe stop) is :class:`PlantNode`, shared with
 ``plant_sim``; this node supplies the device: at each sample it reads y through the
@@ -18,7 +24,8 @@ hardware does not wait for the controller.
 
 Speed-up (``speedup`` N > 1, a slow rig rehearsed faster than real time): only against a
 device that says it simulates the plant at N (the driver's ``simulator_speedup()``;
-rig-sim's Modbus identification), else refused in one line (exit 2) before any sample.
+rig-sim's Modbus identification, asked at start-up), else refused in one line (exit 2)
+before any transition or sample.
 
 Sizes: ``driver.read()`` returns y of shape (n,) and ``driver.write(u)`` takes u of
 shape (r,) (``hardware.driver``), n and r the node's ``n_outputs``/``n_inputs``; a
@@ -27,6 +34,7 @@ reading of another size is a device fault naming both sizes.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Any
@@ -35,21 +43,25 @@ import numpy as np
 
 from neuro_mrac.errors import UsageError
 from neuro_mrac.hardware.driver import check_simulated, load_driver
+from neuro_mrac.nodes.commander import OneCommanderPlant
+from neuro_mrac.nodes.diagnostics import device_report, latency_percentiles
+from neuro_mrac.nodes.managed import ManagedPlant
 from neuro_mrac.nodes.plant import PlantNode, Signal
 from neuro_mrac.nodes.process import run_node
 
-__all__ = ["PlantHwNode", "latency_summary", "main", "one_line"]
+__all__ = ["PlantHwNode", "hardware_id", "main", "one_line"]
 
 LATENCY_KEEP = 200_000   # per-sample latencies kept for the percentiles (~10 min at 3 ms)
 
 
-def latency_summary(seconds: list[float]) -> dict[str, float | int]:
-    """count, p50/p99/max of device transaction times, in milliseconds."""
-    if not seconds:
-        return {"count": 0, "p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-    a = np.asarray(seconds) * 1e3
-    return {"count": len(a), "p50_ms": float(np.percentile(a, 50)),
-            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+def hardware_id(p: dict[str, Any]) -> str:
+    """The device as /diagnostics names it: driver and address."""
+    driver = str(p["driver"])
+    if driver == "modbus" and p["modbus_transport"] == "tcp":
+        return f"modbus tcp {p['modbus_host']}:{p['modbus_port']}"
+    if driver in ("modbus", "serial"):
+        return f"{driver} {p['serial_device']}"
+    return driver
 
 
 def one_line(exc: BaseException) -> str:
@@ -58,18 +70,25 @@ def one_line(exc: BaseException) -> str:
     return text if isinstance(exc, Exception) and str(exc) else f"{type(exc).__name__}: {text}"
 
 
-class PlantHwNode(PlantNode):
-    """Samples a device on the node's own clock; writes commands and the safe state."""
+class PlantHwNode(ManagedPlant, OneCommanderPlant, PlantNode):
+    """Samples a device on the node's own clock; writes commands and the safe state.
+
+    A lifecycle node (``nodes.managed``): the device opens on ``configure`` and takes
+    commands once ``active``.
+    """
 
     NAME = "plant_hw"
+    DIAGNOSTIC_TASK = "device"
+    REPORT = staticmethod(device_report)
 
     def open_plant(self) -> None:
-        """Load and open the driver (a bad driver or an unreachable device: one line, exit 2)."""
+        """Load the driver (a bad driver: one line, exit 2); ``configure`` opens the device."""
         p = self.params
         if self.mode != "realtime":
             raise UsageError("plant_hw: runs in realtime mode only (hardware does not wait "
                              "for a command); set mode: realtime")
         self.driver_name = str(p["driver"])
+        self.hardware_id = hardware_id(p)
         self.driver = load_driver(self.driver_name)
         self.y_last: Signal = 0.0 if self.siso else np.zeros(self.n_outputs)
         self.io = {"read": [], "write": [], "write_safe": []}
@@ -82,18 +101,37 @@ class PlantHwNode(PlantNode):
         self.backoff = float(p["reconnect_backoff"])
         self.reconnects = 0
         self._safe_error_logged = False
-        try:
-            self.driver.open(dict(p))
-        except UsageError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - any driver error, reported in one line
-            raise UsageError(f"driver {self.driver_name}: open failed: {one_line(exc)}"
-                             ) from None
-        self.opened = True
         if self.speedup != 1.0:
-            self.opened = False      # refused: nothing to write safe (the driver is closed)
-            check_simulated(self.driver, self.driver_name, self.speedup)
-            self.opened = True
+            self._check_speedup()
+        self.setup_lifecycle()
+
+    def _check_speedup(self) -> None:
+        """A speed-up only against a device that says it simulates at it: asked at start-up.
+
+        The device is opened to ask it and closed again (``configure`` opens it for the
+        run), so a refusal is one line and exit 2 before any transition or sample.
+        """
+        try:
+            self.open_device()
+        except RuntimeError as exc:
+            raise UsageError(str(exc)) from None
+        check_simulated(self.driver, self.driver_name, self.speedup)   # closes it if refused
+        self.close_device()
+
+    def open_device(self) -> None:
+        """``configure``: open the device (a failure raises with one line naming it)."""
+        try:
+            self.driver.open(dict(self.params))
+        except Exception as exc:  # noqa: BLE001 - any driver error, reported in one line
+            raise RuntimeError(f"driver {self.driver_name}: open failed: {one_line(exc)}"
+                               ) from None
+
+    def close_device(self) -> None:
+        """``cleanup``, ``shutdown``, the end: close the device (a failure is logged)."""
+        try:
+            self.driver.close()
+        except Exception as exc:  # noqa: BLE001
+            self.log.warning(f"driver {self.driver_name}: close failed: {one_line(exc)}")
 
     # ------------------------------------------------------------ device calls
     def _timed(self, op: str, fn: Any, *args: Any) -> Any:
@@ -137,7 +175,7 @@ class PlantHwNode(PlantNode):
             self.fault_samples = 0
             self.retries_left = int(self.params["reconnect_retries"])
             self.backoff = float(self.params["reconnect_backoff"])
-            if not self.watchdog_engaged:
+            if not self.watchdog_engaged and self.commanding:
                 self._write(self.u_held)
         self.fault_samples = 0
         self.y_last = y
@@ -219,26 +257,32 @@ class PlantHwNode(PlantNode):
         try:
             super().spin_ended()
         finally:
-            try:
-                self.driver.close()
-            except Exception as exc:  # noqa: BLE001
-                self.log.warning(f"driver {self.driver_name}: close failed: {one_line(exc)}")
+            self._close()
 
     def stats(self) -> dict[str, Any]:
         """The plant's stats plus device latency, faults and the driver's own counters."""
         out = super().stats()
-        io: dict[str, Any] = {op: latency_summary(v) for op, v in self.io.items()}
+        io: dict[str, Any] = {op: dict(count=len(v), **latency_percentiles(v))
+                              for op, v in self.io.items()}
         io.update(driver=self.driver_name, faults=len(self.io_faults),
                   first_faults=self.io_faults[:20], reconnects=self.reconnects)
         own = getattr(self.driver, "stats", None)
         if callable(own):
             io.update(own())
         out["io"] = io
+        out["lifecycle"] = self.lifecycle_stats()
         return out
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run neuro_mrac plant_hw``."""
+    """Entry point of ``ros2 run neuro_mrac plant_hw``.
+
+    Discovery stays on this host unless the environment says otherwise: anything that
+    reaches the plant's domain could otherwise publish on plant/command from the
+    subnet. The orchestrator sets ``ROS_AUTOMATIC_DISCOVERY_RANGE`` from the config's
+    ``discovery`` (``subnet`` where the graph spans hosts); by hand, set it so.
+    """
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     sys.exit(run_node(PlantHwNode, PlantHwNode.NAME, args))
 
 

@@ -135,16 +135,21 @@ class GraphPlan:
         (``-p NODE:NAME:=VALUE``), as separate processes are handed theirs.
         """
         if exe == registry.CONTAINER:
-            cmd = [str(executable(prefix, exe)), *self.composed, "--ros-args"]
+            cmd = [str(executable(prefix, exe)), *self.composed, "--ros-args",
+                   *self._rosout()]
             if any(n != registry.RECORDER for n in self.composed):
                 cmd += ["--params-file", str(Path(self.config.path).resolve())]
             for n in self.composed:
                 cmd += self._params(n, f"{n}:")
             return cmd
-        cmd = [str(executable(prefix, exe)), "--ros-args"]
+        cmd = [str(executable(prefix, exe)), "--ros-args", *self._rosout()]
         if exe != registry.RECORDER:
             cmd += ["--params-file", str(Path(self.config.path).resolve())]
         return cmd + self._params(exe)
+
+    def _rosout(self) -> list[str]:
+        """``--disable-rosout-logs`` when the config turns /rosout off (stderr only)."""
+        return [] if self.exp["rosout"] else ["--disable-rosout-logs"]
 
     def _params(self, exe: str, target: str = "") -> list[str]:
         """The ``-p`` arguments of one node (each prefixed with ``target``)."""

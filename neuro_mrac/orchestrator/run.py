@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from neuro_mrac import topics
+from neuro_mrac import registry, topics
 from neuro_mrac.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
 from neuro_mrac.orchestrator.capture import CAPTURE_TOPICS, LiveCapture
 from neuro_mrac.orchestrator.children import (
@@ -90,7 +90,7 @@ class GraphRun:
         self._stalls = StallWatch()
         self.capture = (LiveCapture(self.plan.samples, self.plan.sizes)
                         if self.plan.live_capture else None)
-        self.supervisor = Supervisor(self.capture)
+        self.supervisor = Supervisor(self.capture, self.plan.exp)
         self.domain = -1
         self.t_start: float | None = None
         self.t_done: float | None = None
@@ -132,8 +132,10 @@ class GraphRun:
             self.start(prefix, env, logs)
             self.supervisor.open(self.domain)
             self.wait_ready()
+            self.bring_up()
             self.go()
             self.supervise()
+            self.bring_down()
             self.drain_capture()
         except RunFailedError as exc:
             self.failure = str(exc)
@@ -155,7 +157,8 @@ class GraphRun:
             summary = self.report(RunRecord(
                 plan, self.domain, self.children, self.supervisor.status, self.failure,
                 str(interrupted) if interrupted is not None else None, how, stop_s,
-                time.monotonic() - t_begin, logs, self.cpu, self.capture, self.restarts))
+                time.monotonic() - t_begin, logs, self.cpu, self.capture, self.restarts,
+                self.supervisor.events, self.supervisor.params))
         finally:
             for sig, handler in old_handlers.items():
                 signal.signal(sig, handler)
@@ -281,6 +284,41 @@ class GraphRun:
                                      f"({now - last_change:.1f} s without progress): "
                                      + "; ".join(missing))
             self.supervisor.spin_for(0.05)
+
+    # ------------------------------------------------------------ lifecycle
+    def bring_up(self) -> None:
+        """plant_hw is a managed node: configure (it opens the device), then activate.
+
+        Each transition is bounded by ``ready_timeout``; a refusal fails the run with the
+        node's own reason (its graph/ready report carries a failed configure's error).
+        """
+        if not self.plan.hardware_plant:
+            return
+        name = registry.HARDWARE_PLANT
+        timeout = float(self.plan.exp["ready_timeout"])
+        client = self.supervisor.lifecycle(name)
+        if not client.available(timeout):
+            raise RunFailedError(f"{name}: no lifecycle services within {timeout:g} s")
+        for transition in ("configure", "activate"):
+            self.check_children()
+            ok = client.change(transition, timeout)
+            if ok:
+                continue
+            why = None
+            for _ in range(20):    # the report with the reason may trail the answer
+                self.supervisor.spin_for(0.05)
+                why = (self.supervisor.reports.get(name) or {}).get("error")
+                if why:
+                    break
+            raise RunFailedError(f"{name}: {transition} "
+                                 + ("failed" if ok is False else
+                                    f"not answered within {timeout:g} s")
+                                 + (f": {why}" if why else ""))
+
+    def bring_down(self) -> None:
+        """The run is done: deactivate plant_hw (the safe state, again), best effort."""
+        if self.plan.hardware_plant:
+            self.supervisor.lifecycle(registry.HARDWARE_PLANT).change("deactivate", 2.0)
 
     def go(self) -> None:
         """Tell the plant to publish y(0)."""

@@ -8,6 +8,7 @@ the top level so both commands print one summary shape.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -30,8 +31,8 @@ from neuro_mrac.orchestrator.children import Child
 from neuro_mrac.orchestrator.plan import PLANT, GraphPlan
 from neuro_mrac.simulate import format_summary
 
-__all__ = ["NODE_FAILURE_KEYS", "RunRecord", "clean_json", "format_run_summary", "reasons",
-           "signal_gaps", "summarize", "watchdog_summary"]
+__all__ = ["NODE_FAILURE_KEYS", "RunRecord", "clean_json", "format_run_summary",
+           "parameter_changes", "reasons", "signal_gaps", "summarize", "watchdog_summary"]
 
 # Learner failures a node reports in its stats (the divergence guards of core/).
 NODE_FAILURE_KEYS = (("controller", "controller_failure"), ("identifier", "identifier_failure"))
@@ -54,6 +55,8 @@ class RunRecord:
     cpu: dict[str, float | None] | None  # CPU seconds each process used in the run
     capture: LiveCapture | None
     restarts: list[dict[str, Any]] = field(default_factory=list)   # in their start-up
+    events: list[dict[str, Any]] = field(default_factory=list)   # graph/status events seen
+    params: dict[str, Any] | None = None   # the orchestrator section as it ended (ros2 param)
 
 
 def summarize(rec: RunRecord) -> dict[str, Any]:
@@ -154,7 +157,8 @@ def summarize(rec: RunRecord) -> dict[str, Any]:
                       if s_ and (s_.get("resynced") or {}).get("count")}
     plant_stats = stats.get(PLANT) or stats.get(registry.HARDWARE_PLANT) or {}
     out["watchdog"] = watchdog_summary(plant_stats.get("watchdog"))
-    out["deadline_miss_budget"] = float(exp["deadline_miss_budget"])
+    out["deadline_miss_budget"] = float((rec.params or exp)["deadline_miss_budget"])
+    out["parameter_changes"] = parameter_changes(rec.events, stats)
     out["reasons"] = reasons(rec, out, node_failure, lost, metrics)
     out["ok"] = not out["reasons"]
     return out
@@ -190,6 +194,11 @@ def reasons(rec: RunRecord, out: dict[str, Any], node_failure: str | None, lost:
         largest = max((g["skipped"] for g in r.get("gaps", [])), default=0)
         why.append(f"{node} resynchronised {r['count']} time(s), skipping {r['skipped']} "
                    f"samples (largest gap {largest})")
+    lc = (out["node_stats"].get(registry.HARDWARE_PLANT) or {}).get("lifecycle") or {}
+    if lc.get("deactivations"):
+        why.append(f"{registry.HARDWARE_PLANT} deactivated {lc['deactivations']} time(s) "
+                   f"during the run: safe_command held, commands ignored for "
+                   f"{lc['inactive_s']:.2f} s")
     wd = out["watchdog"]
     # Lockstep: the plant steps only on a command, so a pause of the loop longer than
     # the watchdog (a loaded machine) changes no sample; it is reported, not a failure.
@@ -203,6 +212,20 @@ def reasons(rec: RunRecord, out: dict[str, Any], node_failure: str | None, lost:
     elif metrics is not None and metrics.get("diverged") and not node_failure:
         why.append("diverged: the plant output ran away")
     return why
+
+
+def parameter_changes(events: list[dict[str, Any]], stats: dict[str, Any]
+                      ) -> list[dict[str, Any]]:
+    """Every parameter set while the run went on, by sample, once each.
+
+    From each node's own record (its stats) and the events the orchestrator saw.
+    """
+    seen = [e for e in events if e.get("event") == "parameter"]
+    for s in stats.values():
+        seen += (s or {}).get("parameters") or []
+    out = {json.dumps(e, sort_keys=True): e for e in seen}
+    return sorted(out.values(), key=lambda e: (e.get("k", 0), e.get("node", ""),
+                                               e.get("name", "")))
 
 
 def signal_gaps(signals: dict[str, np.ndarray], n: int, keep: int = 10
@@ -271,6 +294,10 @@ def format_run_summary(summary: dict[str, Any]) -> str:
     if summary.get("restarts"):
         head["restarted"] = "; ".join(f"{r['node']} after {r['after_s']} s ({r['reason']})"
                                       for r in summary["restarts"])
+    if summary.get("parameter_changes"):
+        head["parameters_set"] = "; ".join(
+            f"{e['node']} {e['name']} {e['old']!r} -> {e['new']!r} at k {e['k']}"
+            for e in summary["parameter_changes"])
     if summary.get("resyncs"):
         head["resyncs"] = ", ".join(f"{n} {r['count']} ({r['skipped']} samples skipped)"
                                     for n, r in summary["resyncs"].items())

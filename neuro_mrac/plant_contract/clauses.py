@@ -89,12 +89,31 @@ class Clauses:
                            if got and rep else f"no ready report within {self.ready_timeout:g} s"
                            if not got else f"report lacks the plant links: {rep}"):
             return False
+        if "lifecycle" in rep and not self.bring_up(rep):
+            return False
         pr.spin(QUIET_S)
         self.clause("quiet_before_start", not pr.outputs and not pr.invalid,
                     "no output before graph/start" if not pr.outputs else
                     f"{len(pr.outputs)} outputs before graph/start")
         pr.outputs.clear()
         return True
+
+    def bring_up(self, rep: dict[str, Any]) -> bool:
+        """A managed plant (its report says ``lifecycle``): configure, then activate."""
+        client = self.probe.lifecycle(str(rep.get("node")))
+        t0 = time.monotonic()
+        done = client.available(self.ready_timeout)
+        for transition in ("configure", "activate"):
+            if done:
+                done = bool(client.change(transition, self.ready_timeout))
+        state = client.state(self.ready_timeout)
+        why = next((d.get("error") for _, d in reversed(self.probe.ready) if d.get("error")),
+                   None)
+        return self.clause("lifecycle", done and state == "active",
+                           f"configured and activated (lifecycle_msgs ChangeState) in "
+                           f"{time.monotonic() - t0:.2f} s, state {state}" if done else
+                           f"configure/activate failed, state {state}"
+                           + (f": {why}" if why else ""))
 
     def start_clause(self, t_start: float) -> bool:
         """y(0) arrives soon after graph/start, in the contract's layout."""
@@ -314,7 +333,7 @@ class Clauses:
     def status_clause(self, t_start: float) -> None:
         """Every graph/status report since the start carries the contract's fields."""
         pr = self.probe
-        reps = [d for d in pr.statuses_since(t_start) if d.get("event") != "safe_stop"]
+        reps = [d for d in pr.statuses_since(t_start) if topics.STATUS_EVENT_KEY not in d]
         keys = ("node", "k", "samples", "done", "u_applied", "watchdog", "safe")
         ok = bool(reps) and all(all(key in d for key in keys) for d in reps) and \
             all(isinstance(d["k"], int) and isinstance(d["done"], bool) for d in reps)

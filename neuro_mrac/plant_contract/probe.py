@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from neuro_mrac import registry, topics
+from neuro_mrac.nodes.lifecycle import LifecycleClient
 from neuro_mrac.nodes.middleware import use_middleware_profile
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.plant_contract.spec import Signal
@@ -142,6 +143,10 @@ class Probe:
             data = json.loads(msg.data)
             if isinstance(data, dict):
                 sink.append((time.monotonic(), data))
+
+    def lifecycle(self, target: str) -> LifecycleClient:
+        """A client of a managed plant's lifecycle services, waiting on this executor."""
+        return LifecycleClient(self.node, self.executor, target)
 
     def spin(self, seconds: float) -> None:
         """Process messages for ``seconds``."""

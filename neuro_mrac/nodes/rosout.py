@@ -1,0 +1,85 @@
+"""A node's log lines, rate-limited: to stderr and, unless switched off, to /rosout.
+
+The loop nodes log their choices, drops (once per topic and cause), stalls, watchdog
+engagements and failures through rclpy's logger, created with ``enable_rosout``: each
+line reaches stderr and ``/rosout`` (rqt_console, ``ros2 topic echo /rosout``, a bag
+of /rosout). ``--ros-args --disable-rosout-logs`` (the orchestrator's ``rosout:
+false``) switches /rosout off, as for any ROS node.
+
+A line published on /rosout costs a publish per reader, so a node that would log in a
+burst must not pay for it per sample: :class:`RateLimitedLogger` lets at most
+``RATE`` lines a second through after a burst of ``BURST`` (a token bucket), counts the
+rest, and says how many it held back in one line once the bucket allows again.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+__all__ = ["BURST", "RATE", "RateLimitedLogger"]
+
+BURST = 50        # lines that may come at once (a node logs fewer than 10 in a normal run)
+RATE = 10.0       # lines per second after that
+
+
+class RateLimitedLogger:
+    """``info``, ``warning``, ``error``, ``debug`` of an rclpy logger, at most RATE/s.
+
+    Lines beyond the budget are counted per severity (``suppressed``), and one line
+    saying how many precedes the next line let through.
+    """
+
+    def __init__(self, logger: Any, burst: int = BURST, rate: float = RATE) -> None:
+        self.logger = logger
+        self.burst, self.rate = float(burst), float(rate)
+        self.tokens = self.burst
+        self.t = time.monotonic()
+        self.suppressed: dict[str, int] = {}
+        self._held = 0        # suppressed since the last line that was let through
+
+    def _allow(self) -> bool:
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        if self._held:
+            held, self._held = self._held, 0
+            self.logger.warning(f"{held} log line(s) held back by the rate limit "
+                                f"({self.rate:g}/s after a burst of {self.burst:g})")
+        return True
+
+    def _held_back(self, severity: str) -> None:
+        self.suppressed[severity] = self.suppressed.get(severity, 0) + 1
+        self._held += 1
+
+    # rclpy's logger ties a call site to one severity: each has its own call here.
+    def debug(self, text: str) -> None:
+        """A debug line (rclpy's level decides whether it shows)."""
+        if self._allow():
+            self.logger.debug(text)
+        else:
+            self._held_back("debug")
+
+    def info(self, text: str) -> None:
+        """An info line."""
+        if self._allow():
+            self.logger.info(text)
+        else:
+            self._held_back("info")
+
+    def warning(self, text: str) -> None:
+        """A warning line."""
+        if self._allow():
+            self.logger.warning(text)
+        else:
+            self._held_back("warning")
+
+    def error(self, text: str) -> None:
+        """An error line."""
+        if self._allow():
+            self.logger.error(text)
+        else:
+            self._held_back("error")
