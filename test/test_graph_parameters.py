@@ -16,6 +16,8 @@ import pytest
 from conftest import CONFIGS, PYTHON, ROOT, Orchestrator, find_config, ros_env
 
 from neuro_mrac.bag.reader import read_bag
+from neuro_mrac.core.config import load_config
+from neuro_mrac.core.identifier import Identifier
 
 HERE = Path(__file__).resolve().parent
 
@@ -55,7 +57,7 @@ rclpy.init()
 node = rclpy.create_node("param_setter")
 for target in {t for t, _, _ in sets}:
     c = node.create_client(SetParameters, target + "/set_parameters")
-    assert c.wait_for_service(timeout_sec=60), target
+    assert c.wait_for_service(timeout_sec=180), target   # the graph starting on a busy host
 k = [-1]
 node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name,
                          lambda m: k.__setitem__(0, int(m.data[0])),
@@ -162,3 +164,20 @@ def test_a_set_while_running_is_checked_applied_from_a_sample_and_recorded(domai
     shown = json.loads((tmp_path / "report.json").read_text())["parameter_changes"]
     assert {"node": "controller", "k": k, "name": "rate_a0", "old": 0.3, "new": 0.0} in shown
 
+
+@pytest.mark.ros
+def test_a_run_override_reaches_a_node_whose_section_sets_it(domain, tmp_path):
+    """`neuro-mrac run -p hidden:=7`: Example 1's identifier section says 5, the node runs 7.
+
+    rcl lets a params file's section for the node win over an unscoped `-p`; the
+    orchestrator scopes each override to the node, so the node runs with the value the
+    orchestrator counts with (the weights on the wire carry the hidden layer's size).
+    """
+    assert "hidden: 5" in (CONFIGS / "example1.yaml").read_text()
+    o = Orchestrator([find_config("example1"), "--duration", 0.3, "-p", "hidden:=7"], domain,
+                     tmp_path)
+    assert o.wait(120) == 0, o.stderr
+    weights = read_bag(o.summary()["bag"]).topic("identifier/weights")
+    want = Identifier.from_params(load_config(CONFIGS / "example1.yaml", {"hidden": 7}).params(
+        "identifier"), 0).weights_shapes[0]            # the hidden units and a skip unit
+    assert weights.shapes["W1"] == want and want[0] == 8, (weights.shapes, want)

@@ -42,3 +42,13 @@ def test_what_cannot_be_told_from_the_command_line_is_left_to_the_node(tmp_path)
                                             str(tmp_path / "missing.yaml")])
     refuse_unknown_arguments("recorder", ["x", "--ros-args", "-p", "bag_path:=b"])
     refuse_unknown_arguments("identifier", ["x", "-p", "no_such_knob:=1"])   # not ROS args
+
+
+def test_a_scoped_p_counts_for_its_node_only():
+    """-p NODE:NAME:=VALUE (what the orchestrator hands each node): checked by that node,
+    no concern of another."""
+    args = ["x", "--ros-args", "-p", "controller:hidden:=7", "-p", "plant_sim:model:=p1"]
+    refuse_unknown_arguments("controller", args)
+    with pytest.raises(UsageError, match=r"controller: unknown parameter 'hiden'.*hidden"):
+        refuse_unknown_arguments("controller", ["x", "--ros-args", "-p", "controller:hiden:=7"])
+    refuse_unknown_arguments("identifier", ["x", "--ros-args", "-p", "controller:rate_a0:=1"])

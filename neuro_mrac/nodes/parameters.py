@@ -203,8 +203,9 @@ def _file_sections(path: str, sections: set[str]) -> set[str] | None:
 def refuse_unknown_arguments(name: str, args: list[str]) -> None:
     """Refuse, before the node joins the ROS graph, a parameter node ``name`` does not know.
 
-    Reads what is certain to reach the node from its command line: ``-p``/``--param``,
-    and the ``/**`` and own sections of ``--params-file`` files (a remapped name or
+    Reads what is certain to reach the node from its command line: ``-p``/``--param``
+    (unscoped, or ``-p NODE:NAME:=VALUE`` scoped to this node; one scoped to another node
+    is not this node's), and the ``/**`` and own sections of ``--params-file`` files (a remapped name or
     namespace names its section by the remapped name). What this cannot tell (wildcard
     sections, files it cannot read) is left to :func:`declare_parameters`, which checks
     the overrides rcl resolved once the node exists. Refusing here means no DDS
@@ -221,11 +222,16 @@ def refuse_unknown_arguments(name: str, args: list[str]) -> None:
         return    # a node of its own parameters (the recorder): declare_parameters is not used
     tokens = _ros_arguments(args)
     given: set[str] = set()
+    scoped: list[tuple[str, str]] = []
     files: list[str] = []
     node, namespace = name, ""
     for flag, value in zip(tokens, tokens[1:], strict=False):
         if flag in ("-p", "--param") and ":=" in value:
-            given.add(value.split(":=", 1)[0])
+            scope, _, key = value.split(":=", 1)[0].rpartition(":")
+            if scope:
+                scoped.append((scope, key))
+            else:
+                given.add(key)
         elif flag == "--params-file":
             files.append(value)
         elif flag in ("-r", "--remap") and ":=" in value:
@@ -236,6 +242,7 @@ def refuse_unknown_arguments(name: str, args: list[str]) -> None:
                 namespace = dst.rstrip("/")
     fqn = f"{namespace}/{node}" if namespace.startswith("/") else f"/{node}"
     sections = {"/**", fqn, "/**/" + node} | ({node} if not namespace else set())
+    given |= {key for scope, key in scoped if scope in sections}
     for path in files:
         given |= _file_sections(path, sections) or set()
     unknown = sorted(given - known_parameters(name))

@@ -145,7 +145,7 @@ class GraphPlan:
         cmd = [str(executable(prefix, exe)), "--ros-args", *self._rosout()]
         if exe != registry.RECORDER:
             cmd += ["--params-file", str(Path(self.config.path).resolve())]
-        return cmd + self._params(exe)
+        return cmd + self._params(exe, f"{exe}:")
 
     def _rosout(self) -> list[str]:
         """``--disable-rosout-logs`` when the config turns /rosout off (stderr only)."""
@@ -162,7 +162,9 @@ class GraphPlan:
                 cmd += ["-p", f"{target}{name}:={_yaml_str(value)}"]
             return cmd + ["-p", f"{target}seed:={int(self.exp['seed'])}"]
         # Each override as the loaded config resolved it for this node, so the node runs
-        # with exactly the values the orchestrator counts with.
+        # with exactly the values the orchestrator counts with. Scoped to the node
+        # (`-p NODE:NAME:=VALUE`): rcl lets a params file's own section for the node win
+        # over an unscoped -p, which would leave a key the config sets there unchanged.
         section = self.config.params(exe)
         for key, value in self.overrides.items():
             if key in PLUMBING_PARAMS:
