@@ -14,6 +14,7 @@ rest, and says how many it held back in one line once the bucket allows again.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -21,6 +22,23 @@ __all__ = ["BURST", "RATE", "RateLimitedLogger"]
 
 BURST = 50        # lines that may come at once (a node logs fewer than 10 in a normal run)
 RATE = 10.0       # lines per second after that
+
+
+def _skip_this_module_as_caller() -> None:
+    """Let rclpy's logger look past this module for the file, line and function of a line.
+
+    rclpy walks up the stack past its own files (``_internal_callers``, which its comment
+    leaves open to third parties) to find the caller it records on /rosout and ties to
+    one severity; without this every line would name this module.
+    """
+    try:
+        from rclpy.impl import rcutils_logger
+    except ImportError:
+        return
+    callers = getattr(rcutils_logger, "_internal_callers", None)
+    here = os.path.realpath(__file__)
+    if isinstance(callers, list) and here not in callers:
+        callers.append(here)
 
 
 class RateLimitedLogger:
@@ -32,13 +50,18 @@ class RateLimitedLogger:
 
     def __init__(self, logger: Any, burst: int = BURST, rate: float = RATE) -> None:
         self.logger = logger
+        _skip_this_module_as_caller()
         self.burst, self.rate = float(burst), float(rate)
         self.tokens = self.burst
         self.t = time.monotonic()
         self.suppressed: dict[str, int] = {}
         self._held = 0        # suppressed since the last line that was let through
 
-    def _allow(self) -> bool:
+    def _allow(self, emit: Any) -> bool:
+        """Whether a line may go now; the count held back before it goes first, by ``emit``.
+
+        The count takes the line's own severity: rclpy ties a caller's line to one.
+        """
         now = time.monotonic()
         self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
         self.t = now
@@ -47,39 +70,40 @@ class RateLimitedLogger:
         self.tokens -= 1.0
         if self._held:
             held, self._held = self._held, 0
-            self.logger.warning(f"{held} log line(s) held back by the rate limit "
-                                f"({self.rate:g}/s after a burst of {self.burst:g})")
+            emit(f"{held} log line(s) held back by the rate limit ({self.rate:g}/s after a "
+                 f"burst of {self.burst:g})")
         return True
 
     def _held_back(self, severity: str) -> None:
         self.suppressed[severity] = self.suppressed.get(severity, 0) + 1
         self._held += 1
 
-    # rclpy's logger ties a call site to one severity: each has its own call here.
+    # rclpy's logger ties a call site to one severity (this module is skipped when it
+    # looks for the call site, so that is the node's line).
     def debug(self, text: str) -> None:
         """A debug line (rclpy's level decides whether it shows)."""
-        if self._allow():
+        if self._allow(self.logger.debug):
             self.logger.debug(text)
         else:
             self._held_back("debug")
 
     def info(self, text: str) -> None:
         """An info line."""
-        if self._allow():
+        if self._allow(self.logger.info):
             self.logger.info(text)
         else:
             self._held_back("info")
 
     def warning(self, text: str) -> None:
         """A warning line."""
-        if self._allow():
+        if self._allow(self.logger.warning):
             self.logger.warning(text)
         else:
             self._held_back("warning")
 
     def error(self, text: str) -> None:
         """An error line."""
-        if self._allow():
+        if self._allow(self.logger.error):
             self.logger.error(text)
         else:
             self._held_back("error")
