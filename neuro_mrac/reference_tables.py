@@ -53,9 +53,19 @@ def render_tables() -> str:
             "`{node, ready, pid, pubs: {topic: matched subscribers}, subs: {topic: matched "
             "publishers}}`, re-sent when a count changes |",
             f"| `{topics.GRAPH_START}` | orchestrator | plant_sim | `{{start: true, samples}}` |",
-            f"| `{topics.GRAPH_STATUS}` | plant_sim | orchestrator, recorder | 5 Hz `{{k, "
-            "samples, done, mode, deadline_misses, wall_s, samples_per_s}`; the last has "
-            "`done: true`, `produced`, `jitter`, `failure` |", ""]
+            f"| `{topics.GRAPH_STATUS}` | plant_sim (progress); every node, the orchestrator "
+            "(events) | orchestrator, recorder | 5 Hz `{k, samples, done, mode, "
+            "deadline_misses, wall_s, samples_per_s}`; the last has `done: true`, "
+            "`produced`, `jitter`, `failure`; an event has `event`: `parameter` (`k, name, "
+            "old, new`: a dynamic parameter set, applied from sample k), `lifecycle` "
+            "(`transition, ok, state, k`: plant_hw), `safe_stop` |", "",
+            "Where ROS tools look (absolute names, as every ROS node publishes them):", "",
+            "| topic | type | publisher | content |", "|---|---|---|---|",
+            f"| `{topics.DIAGNOSTICS}` | `{topics.DIAGNOSTICS_TYPE}` | every loop node | "
+            "~1 Hz, one status `<node>: loop` (plant_hw: `plant_hw: device`, its device as "
+            "`hardware_id`): level OK / WARN / ERROR, a one-line message, key-values |",
+            f"| `{topics.ROSOUT}` | `rcl_interfaces/msg/Log` | every node | its log lines, "
+            "rate-limited (off with `--disable-rosout-logs`) |", ""]
     out += ["## Node parameters", "",
             "Declared by each node from `core.schema.SCHEMA` (dynamic typing: an integer "
             "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
