@@ -23,9 +23,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from baseline import build, current
-
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))   # run with -P or PYTHONSAFEPATH: not on the path
+
+from baseline import build, current  # noqa: E402
 
 
 def run_once(b, config: str, duration: float, out: Path) -> dict:

@@ -49,19 +49,20 @@ while rclpy.ok():
 """
 
 
-def run(lines: int, limit: bool, args: list[str], env: dict[str, str]) -> tuple[float, int]:
+def run(lines: int, limit: bool, args: list[str], env: dict[str, str], wait: float = 0.0
+        ) -> tuple[float, int]:
     # A file, not -c: rclpy looks up the source line of each call site, and for "<string>"
     # it would search sys.path every time, which a node (a module on disk) never pays.
     with tempfile.NamedTemporaryFile("w", suffix=".py", prefix="log_cost_") as script:
         script.write(CASE)
         script.flush()
-        return _run(script.name, lines, limit, args, env)
+        return _run(script.name, lines, limit, args, env, wait)
 
 
-def _run(script: str, lines: int, limit: bool, args: list[str], env: dict[str, str]
-         ) -> tuple[float, int]:
+def _run(script: str, lines: int, limit: bool, args: list[str], env: dict[str, str],
+         wait: float) -> tuple[float, int]:
     out = subprocess.run([sys.executable, script, str(lines),
-                          "limit" if limit else "free", "2.0", "--ros-args", *args],
+                          "limit" if limit else "free", str(wait), "--ros-args", *args],
                          env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                          timeout=300)
     us, held = out.stdout.split()
@@ -85,9 +86,9 @@ def main() -> int:
     try:
         reader.stdout.readline()
         time.sleep(0.5)
-        us, _ = run(a.lines, False, [], env)
+        us, _ = run(a.lines, False, [], env, wait=2.0)
         print(f"{'/rosout, one reader':<44} {us:7.1f} us CPU per line")
-        us, held = run(a.lines, True, [], env)
+        us, held = run(a.lines, True, [], env, wait=2.0)
         print(f"{'/rosout, one reader, rate-limited (default)':<44} {us:7.1f} us CPU per "
               f"line ({held} of {a.lines} held back)")
     finally:

@@ -40,6 +40,7 @@ def test_package_xml_format3_and_dependencies():
 ROSDEP_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml",
                "matplotlib": "python3-matplotlib", "rclpy": "rclpy", "std_msgs": "std_msgs",
                "rcl_interfaces": "rcl_interfaces", "ament_index_python": "ament_index_python",
+               "lifecycle_msgs": "lifecycle_msgs", "diagnostic_msgs": "diagnostic_msgs",
                "mcap": None, "distributed": None,
                "pymodbus": "python3-pymodbus", "serial": "python3-serial"}
 

@@ -98,10 +98,11 @@ class Supervisor:
         """Destroy the node and the context, waiting for it at most ROS_SHUTDOWN_S."""
         def shutdown() -> None:
             self._ws = None   # the wait set first: it holds the context
-            if self._clients is not None:
+            clients = getattr(self, "_clients", None)
+            if clients is not None:
                 with contextlib.suppress(Exception):
-                    self._clients[1].shutdown(timeout_sec=0.1)
-                    self._clients[0].destroy_node()
+                    clients[1].shutdown(timeout_sec=0.1)
+                    clients[0].destroy_node()
             node = getattr(self, "node", None)
             if node is not None:
                 with contextlib.suppress(Exception):
