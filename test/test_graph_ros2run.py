@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ros_env, wait_node_up
+from conftest import CONFIGS, ros_env, wait_node_up
 
 from neuro_mrac import registry
 from neuro_mrac.nodes.process import STATS_PREFIX
@@ -118,3 +118,35 @@ def test_installed_container_refuses_bad_input_in_one_line(args, what, domain, t
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and what in lines[0] and "container" in lines[0], proc.stderr
+
+
+def test_a_mimo_params_file_alone_sizes_every_node_or_it_refuses_in_one_line(domain, tmp_path):
+    """Example 6 without `n_outputs`/`n_inputs` in `/**`: the nodes whose parameters carry
+    the sizes refuse them in one line (exit 2); with them, realtime is refused by the
+    nodes whose vector blocks have no resync. (With them, in lockstep, the README runs
+    the whole graph from the file: test_readme_commands.)"""
+    text = (CONFIGS / "example6.yaml").read_text()
+    assert "    n_outputs: 2" in text and "    n_inputs: 2" in text
+    unsized = tmp_path / "example6_unsized.yaml"
+    unsized.write_text("\n".join(ln for ln in text.splitlines()
+                                 if not ln.lstrip().startswith(("n_outputs:", "n_inputs:"))))
+    p = prefix()
+    cases = {  # node, config, extra arguments -> what its one line must say
+        ("plant_sim", unsized, ()): "has n = 2 outputs and r = 2 inputs; the node was "
+                                    "started with n_outputs = 1",
+        ("reference_model", unsized, ()): "'yd0' has 2 entries; the plant has 1 output",
+        ("augmented_output", unsized, ()): "'A' is 2 x 2; eq 4 needs it n x n = 1 x 1",
+        ("identifier", CONFIGS / "example6.yaml", ("-p", "mode:=realtime")):
+            "n = 2, r = 2 runs as a node graph in lockstep mode only",
+        ("controller", CONFIGS / "example6.yaml", ("-p", "mode:=realtime")):
+            "n = 2, r = 2 runs as a node graph in lockstep mode only",
+    }
+    procs = {case: subprocess.Popen(
+        [os.path.join(p, "lib", "neuro_mrac", case[0]), "--ros-args", "--params-file",
+         str(case[1]), *case[2]], cwd=tmp_path, env=installed_env(domain),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for case in cases}
+    for case, proc in procs.items():
+        out, err = proc.communicate(timeout=120)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 2 and len(lines) == 1, (case[0], out, err)
+        assert lines[0].startswith(f"{case[0]}: error: ") and cases[case] in lines[0], lines

@@ -134,31 +134,7 @@ def test_deactivate_mid_run_writes_the_safe_state_and_activate_resumes(domain, t
     assert ("deactivate", k_off) in recorded and ("activate", k_on) in recorded, recorded
 
 
-INTRUDER = """
-import signal, sys, time, rclpy
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Float64MultiArray
-from neuro_mrac import topics
-from neuro_mrac.nodes.qos import qos_profile
-from neuro_mrac.wire import topic_codec
-stop = []
-signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-node = rclpy.create_node("intruder")
-pub = node.create_publisher(Float64MultiArray, topics.PLANT_COMMAND.name,
-                            qos_profile(topics.LOOP_QOS))
-codec = topic_codec(topics.PLANT_COMMAND)
-k, deadline = 0, time.monotonic() + float(sys.argv[1])
-print("PUBLISHING", time.monotonic(), flush=True)
-burst = time.monotonic() + 1.0   # then it stays, silent: a publisher all the same
-while time.monotonic() < deadline and not stop:
-    if time.monotonic() > burst:
-        time.sleep(0.01)
-        continue
-    pub.publish(codec.encode(k, (7.77,)))   # a valid command, in range, for any sample
-    k += 1
-    time.sleep(0.005)
-"""
+INTRUDER = str(Path(__file__).resolve().parent / "intruder.py")
 
 
 def test_a_second_publisher_on_plant_command_is_refused_safe_and_named(domain, tmp_path):
@@ -174,7 +150,7 @@ def test_a_second_publisher_on_plant_command_is_refused_safe_and_named(domain, t
         o.wait_started()
         wait_for(lambda: not rig.state()["safe"], 20, "the controller to drive the pumps")
         t_in = time.monotonic()
-        intruder = subprocess.Popen([PYTHON, "-c", INTRUDER, "30"], env=ros_env(domain),
+        intruder = subprocess.Popen([PYTHON, INTRUDER, "30"], env=ros_env(domain),
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True, start_new_session=True)
         rc = o.wait(120)

@@ -159,30 +159,7 @@ def test_plant_on_another_host(netns, safety_domain, tmp_path):
     assert "stopping: applied safe_command = 0" in perr, perr[-2000:]
 
 
-INTRUDER = """
-import signal, sys, time, rclpy
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Float64MultiArray
-from neuro_mrac import topics
-from neuro_mrac.nodes.qos import qos_profile
-from neuro_mrac.wire import topic_codec
-stop = []
-signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-node = rclpy.create_node("intruder")
-pub = node.create_publisher(Float64MultiArray, topics.PLANT_COMMAND.name,
-                            qos_profile(topics.LOOP_QOS))
-codec = topic_codec(topics.PLANT_COMMAND)
-k, matched, deadline = 0, 0, time.monotonic() + float(sys.argv[1])
-burst = time.monotonic() + 1.0   # then it stays, silent: a publisher all the same
-while time.monotonic() < deadline and not stop:
-    matched = max(matched, pub.get_subscription_count())
-    if time.monotonic() < burst:
-        pub.publish(codec.encode(k, (7.77,)))
-        k += 1
-    time.sleep(0.01)
-print("MATCHED", matched, flush=True)
-"""
+INTRUDER = str(Path(__file__).resolve().parent / "intruder.py")
 
 
 @pytest.mark.parametrize("discovery", ["localhost", "subnet"])
@@ -195,7 +172,7 @@ def test_an_intruder_on_another_host_reaches_the_plant_only_with_subnet_discover
                      orchestrator__discovery=discovery, orchestrator__ready_timeout=30.0)
     env = ros_env(safety_domain, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
     rig = RigSim(cfg, tmp_path, modbus_port=port, wrap=("ip", "netns", "exec", ns_b))
-    intruder = subprocess.Popen(["ip", "netns", "exec", ns_a, sys.executable, "-c", INTRUDER,
+    intruder = subprocess.Popen(["ip", "netns", "exec", ns_a, sys.executable, INTRUDER,
                                  "60"], env=dict(env, FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)

@@ -38,32 +38,17 @@ __all__ = ["ManagedPlant", "transitions_entity"]
 
 
 def transitions_entity(owner: ManagedPlant) -> Any:
-    """An ``rclpy.lifecycle.ManagedEntity`` whose callbacks are ``owner``'s ``lifecycle_*``."""
+    """An ``rclpy.lifecycle.ManagedEntity`` whose ``on_<t>`` runs ``owner.lifecycle_<t>``."""
     from rclpy.lifecycle import ManagedEntity, TransitionCallbackReturn
 
-    def result(ok: bool) -> Any:
-        return TransitionCallbackReturn.SUCCESS if ok else TransitionCallbackReturn.FAILURE
+    def callback(name: str) -> Any:
+        def on(self: Any, state: Any) -> Any:
+            ok = owner.transition(name, getattr(owner, f"lifecycle_{name}"))
+            return TransitionCallbackReturn.SUCCESS if ok else TransitionCallbackReturn.FAILURE
+        return on
 
-    class Transitions(ManagedEntity):
-        def on_configure(self, state: Any) -> Any:
-            return result(owner.transition("configure", owner.lifecycle_configure))
-
-        def on_activate(self, state: Any) -> Any:
-            return result(owner.transition("activate", owner.lifecycle_activate))
-
-        def on_deactivate(self, state: Any) -> Any:
-            return result(owner.transition("deactivate", owner.lifecycle_deactivate))
-
-        def on_cleanup(self, state: Any) -> Any:
-            return result(owner.transition("cleanup", owner.lifecycle_cleanup))
-
-        def on_shutdown(self, state: Any) -> Any:
-            return result(owner.transition("shutdown", owner.lifecycle_shutdown))
-
-        def on_error(self, state: Any) -> Any:
-            return result(owner.transition("error", owner.lifecycle_error))
-
-    return Transitions()
+    return type("Transitions", (ManagedEntity,), {f"on_{name}": callback(name)
+                                                  for name in GOAL})()
 
 
 # the state each transition leads to when it succeeds (lifecycle_msgs' labels)
@@ -87,6 +72,7 @@ class ManagedPlant:
     safe_command: Any
     u_held: Any
     last_command_t: float
+    t_end: float
 
     def node_base(self) -> type:
         """A lifecycle node (rclpy.lifecycle)."""
@@ -166,27 +152,26 @@ class ManagedPlant:
 
     def lifecycle_cleanup(self) -> bool:
         """End the run (if any) and close the device."""
-        if self.started and not self.done:
-            self._finish()
-        self._close()
-        return True
+        return self._end(safe=False)
 
     def lifecycle_shutdown(self) -> bool:
         """The safe command, the device closed; the node stops."""
-        self.commanding = False
-        self._to_safe()
-        if self.started and not self.done:
-            self._finish()
-        self._close()
+        self._end(safe=True)
         self.request_stop()
         return True
 
     def lifecycle_error(self) -> bool:
         """A transition raised: the safe command, the device closed, unconfigured."""
-        self.commanding = False
-        self._to_safe()
+        return self._end(safe=True, failure="plant_hw: a lifecycle transition failed; "
+                                            "actuators safe")
+
+    def _end(self, safe: bool, failure: str | None = None) -> bool:
+        """End a run that goes on (``_finish`` writes the safe state), close the device."""
+        if safe:
+            self.commanding = False
+            self._to_safe()
         if self.started and not self.done:
-            self._finish("plant_hw: a lifecycle transition failed; actuators safe")
+            self._finish(failure)
         self._close()
         return True
 
@@ -224,7 +209,8 @@ class ManagedPlant:
 
     def lifecycle_stats(self) -> dict[str, Any]:
         """State, transitions, mid-run deactivations and the time they lasted."""
-        inactive = self.inactive_s + (time.monotonic() - self._inactive_since
+        end = self.t_end if self.done else time.monotonic()   # deactivated until the end
+        inactive = self.inactive_s + (max(0.0, end - self._inactive_since)
                                       if self._inactive_since is not None else 0.0)
         return {"state": self.lifecycle_state, "transitions": self.transitions,
                 "deactivations": self.deactivations, "inactive_s": inactive,

@@ -206,9 +206,10 @@ def refuse_unknown_arguments(name: str, args: list[str]) -> None:
     Reads what is certain to reach the node from its command line: ``-p``/``--param``
     (unscoped, or ``-p NODE:NAME:=VALUE`` scoped to this node; one scoped to another node
     is not this node's), and the ``/**`` and own sections of ``--params-file`` files (a
-    remapped name or namespace names its section by the remapped name). What this cannot tell (wildcard
-    sections, files it cannot read) is left to :func:`declare_parameters`, which checks
-    the overrides rcl resolved once the node exists. Refusing here means no DDS
+    remapped name or namespace names its section by the remapped name). What this
+    cannot tell (wildcard sections, files it cannot read) is left to
+    :func:`declare_parameters`, which checks the overrides rcl resolved once the node
+    exists. Refusing here means no DDS
     participant is created just to be torn down again: its peers, starting at the same
     moment, would discover it and then see its endpoints go, which is where Fast DDS
     deadlocks (eProsima/Fast-DDS#6502).

@@ -74,36 +74,28 @@ class RateLimitedLogger:
                  f"burst of {self.burst:g})")
         return True
 
-    def _held_back(self, severity: str) -> None:
-        self.suppressed[severity] = self.suppressed.get(severity, 0) + 1
-        self._held += 1
+    def _log(self, severity: str, text: str) -> None:
+        # rclpy ties a call site to one severity: this module is skipped when it looks
+        # for the call site, so the site is the node's own line
+        emit = getattr(self.logger, severity)
+        if self._allow(emit):
+            emit(text)
+        else:
+            self.suppressed[severity] = self.suppressed.get(severity, 0) + 1
+            self._held += 1
 
-    # rclpy's logger ties a call site to one severity (this module is skipped when it
-    # looks for the call site, so that is the node's line).
     def debug(self, text: str) -> None:
         """A debug line (rclpy's level decides whether it shows)."""
-        if self._allow(self.logger.debug):
-            self.logger.debug(text)
-        else:
-            self._held_back("debug")
+        self._log("debug", text)
 
     def info(self, text: str) -> None:
         """An info line."""
-        if self._allow(self.logger.info):
-            self.logger.info(text)
-        else:
-            self._held_back("info")
+        self._log("info", text)
 
     def warning(self, text: str) -> None:
         """A warning line."""
-        if self._allow(self.logger.warning):
-            self.logger.warning(text)
-        else:
-            self._held_back("warning")
+        self._log("warning", text)
 
     def error(self, text: str) -> None:
         """An error line."""
-        if self._allow(self.logger.error):
-            self.logger.error(text)
-        else:
-            self._held_back("error")
+        self._log("error", text)
