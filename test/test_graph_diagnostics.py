@@ -24,6 +24,7 @@ LISTENER = """
 import json, signal, sys, time, rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 stop = []
 signal.signal(signal.SIGINT, lambda *a: stop.append(1))
@@ -38,7 +39,10 @@ def log(msg):
     print(json.dumps({"t": time.monotonic(), "log": msg.name, "level": msg.level,
                       "msg": msg.msg}), flush=True)
 node.create_subscription(DiagnosticArray, "/diagnostics", diag, 100)
-node.create_subscription(Log, "/rosout", log, 1000)
+# as rcl offers /rosout (transient local, 1000 deep): a line from before the match too
+node.create_subscription(Log, "/rosout", log, QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL))
 print(json.dumps({"listening": True}), flush=True)
 while not stop:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -99,7 +103,11 @@ def test_every_node_reports_on_diagnostics_and_logs_on_rosout(domain, tmp_path):
         names = [f"{n}: loop" for n in registry.LOOP_NODES]
         listener.wait(lambda: all(any(m["level"] == 0 for m in listener.diagnostics(n))
                                   for n in names), 30, "an OK status from every loop node")
-        plant = listener.diagnostics("plant_sim: loop")[-1]
+        # the status sent once a second may still be the one from before graph/start
+        running = lambda: [m for m in listener.diagnostics("plant_sim: loop")  # noqa: E731
+                           if m["message"].startswith("running, sample ")]
+        listener.wait(running, 30, "the plant's status of a running sample")
+        plant = running()[-1]
         assert {"sample", "samples", "deadline_misses", "watchdog", "received",
                 "published"} <= set(plant["values"]), plant
         assert plant["message"].startswith("running, sample "), plant
@@ -152,3 +160,29 @@ def test_rosout_false_keeps_the_log_lines_off_rosout(domain, tmp_path):
     assert rc == 0
     assert not listener.logs(), listener.logs()[:5]
     assert listener.diagnostics("controller: loop")   # /diagnostics is not a log
+
+
+def test_composed_nodes_report_on_diagnostics_and_log_on_rosout(domain, tmp_path):
+    """`--compose`: every loop node hosted in one container still has its own status on
+    /diagnostics (about once a second) and its own name on its /rosout lines."""
+    listener = Listener(domain)
+    try:
+        # 20 s of samples: composed, several seconds of wall time even on a quiet host
+        rc = Orchestrator([find_config("example1"), "--duration", 20, "--no-bag", "--compose"],
+                          domain, tmp_path).wait(180)
+        listener.wait(lambda: any("stopping: applied safe_command" in m["msg"]
+                                  for m in listener.logs()), 5, "the plant's last log line")
+    finally:
+        listener.close()
+    assert rc == 0
+    names = [f"{n}: loop" for n in registry.LOOP_NODES]
+    for n in names:
+        got = listener.diagnostics(n)
+        assert len(got) >= 2 and any(m["level"] == 0 for m in got), (n, got[-1:])
+    assert any(m["message"].startswith("running, sample ")
+               for m in listener.diagnostics("plant_sim: loop"))
+    logs = listener.logs()
+    assert any(m["log"] == "plant_sim" and "stopping: applied safe_command" in m["msg"]
+               for m in logs), [m["msg"] for m in logs][-20:]
+    # the controller's warm-up choices, logged by its own node inside the container
+    assert any(m["log"] == "controller" for m in logs), sorted({m["log"] for m in logs})

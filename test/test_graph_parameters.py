@@ -97,8 +97,11 @@ def test_node_answers_parameter_services(process, domain):
 
 
 @pytest.mark.ros
-def test_a_set_while_running_is_checked_applied_from_a_sample_and_recorded(domain, tmp_path):
-    """read-only refused with its reason, a bad value refused, a rate applied at a recorded k.
+@pytest.mark.parametrize("compose", [[], ["--compose"]], ids=["own", "composed"])
+def test_a_set_while_running_is_checked_applied_from_a_sample_and_recorded(compose, domain,
+                                                                           tmp_path):
+    """read-only refused with its reason, a bad value refused, a rate applied at a recorded k,
+    with every node in its own process or the loop nodes composed in one container.
 
     rate_a0 = 0 makes the controller's rate a_c(k) (controller/status) exactly 0 from the
     sample it applies at, and only from there; after switch-in it is > 0 at every sample
@@ -109,7 +112,7 @@ def test_a_set_while_running_is_checked_applied_from_a_sample_and_recorded(domai
             ["/controller", "safe_command", 20.0], ["/controller", "rate_a0", "fast"],
             ["/controller", "rate_a0", 0.0],
             ["/neuro_mrac_run", "deadline_miss_budget", 0.2]]
-    o = Orchestrator([find_config("example1"), "--duration", 5], domain, tmp_path)
+    o = Orchestrator([find_config("example1"), "--duration", 5, *compose], domain, tmp_path)
     setter = subprocess.run([PYTHON, "-c", SETTER, str(HERE), str(at), json.dumps(sets)],
                             env=ros_env(domain), capture_output=True, text=True, timeout=300)
     rc = o.wait(300)

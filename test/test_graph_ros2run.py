@@ -122,9 +122,8 @@ def test_installed_container_refuses_bad_input_in_one_line(args, what, domain, t
 
 def test_a_mimo_params_file_alone_sizes_every_node_or_it_refuses_in_one_line(domain, tmp_path):
     """Example 6 without `n_outputs`/`n_inputs` in `/**`: the nodes whose parameters carry
-    the sizes refuse them in one line (exit 2); with them, realtime is refused by the
-    nodes whose vector blocks have no resync. (With them, in lockstep, the README runs
-    the whole graph from the file: test_readme_commands.)"""
+    the sizes refuse them in one line (exit 2). (With them, the README runs the whole
+    graph from the file: test_readme_commands.)"""
     text = (CONFIGS / "example6.yaml").read_text()
     assert "    n_outputs: 2" in text and "    n_inputs: 2" in text
     unsized = tmp_path / "example6_unsized.yaml"
@@ -136,10 +135,6 @@ def test_a_mimo_params_file_alone_sizes_every_node_or_it_refuses_in_one_line(dom
                                     "started with n_outputs = 1",
         ("reference_model", unsized, ()): "'yd0' has 2 entries; the plant has 1 output",
         ("augmented_output", unsized, ()): "'A' is 2 x 2; eq 4 needs it n x n = 1 x 1",
-        ("identifier", CONFIGS / "example6.yaml", ("-p", "mode:=realtime")):
-            "n = 2, r = 2 runs as a node graph in lockstep mode only",
-        ("controller", CONFIGS / "example6.yaml", ("-p", "mode:=realtime")):
-            "n = 2, r = 2 runs as a node graph in lockstep mode only",
     }
     procs = {case: subprocess.Popen(
         [os.path.join(p, "lib", "neuro_mrac", case[0]), "--ros-args", "--params-file",

@@ -181,19 +181,25 @@ def test_a_second_publisher_on_plant_command_is_refused_safe_and_named(domain, t
     assert s["samples"] < s["samples_expected"]
 
 
-def test_plant_hw_started_by_hand_stays_on_this_host_and_reports_unconfigured(domain, tmp_path):
+@pytest.mark.parametrize("launcher", [["plant_hw"], ["container", "plant_hw"]],
+                         ids=["own", "composed"])
+def test_plant_hw_started_by_hand_stays_on_this_host_and_reports_unconfigured(launcher, domain,
+                                                                              tmp_path):
     """`ros2 run neuro_mrac plant_hw` with no discovery setting: localhost only, on /diagnostics.
 
     Started as a user would (the launcher, the params file, no ROS_AUTOMATIC_DISCOVERY_RANGE
     in its environment), the node comes up unconfigured (no device opened: no rig runs
-    here) and says so, with the discovery range it took, on /diagnostics.
+    here) and says so, with the discovery range it took, on /diagnostics; hosted in a
+    container (`ros2 run neuro_mrac container plant_hw`), the same, through the
+    container's lifecycle services.
     """
     port = free_port()
     cfg = rig_config(tmp_path, MODBUS, "by_hand", plant_hw__modbus_port=port)
     env = ros_env(domain)
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    exe = Path(sys.prefix) / "lib" / "neuro_mrac" / "plant_hw"
-    plant = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(cfg)], env=env,
+    exe = Path(sys.prefix) / "lib" / "neuro_mrac" / launcher[0]
+    plant = subprocess.Popen([str(exe), *launcher[1:], "--ros-args", "--params-file", str(cfg)],
+                             env=env,
                              cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True, start_new_session=True)
     ros2 = Shell(domain)

@@ -17,8 +17,11 @@ better here (doc/graph.md) and has known faults with Fast DDS (a lock-order dead
 with QoS-event callbacks, segfaults when entities are created during discovery or
 when a callback raises).
 
-A node that fails stops the whole process (exit 1), as its own process would have
-ended. SIGINT/SIGTERM stop every node at once; then, as the orchestrator stops
+Hosted ``plant_hw`` is the same lifecycle node with the same one commander
+(``ros2 lifecycle set /plant_hw ...`` reaches it through the container's executor), and
+its discovery stays on this host unless the environment says otherwise, as in its own
+process. A node that fails stops the whole process (exit 1), as its own process would
+have ended. SIGINT/SIGTERM stop every node at once; then, as the orchestrator stops
 separate processes, the plant applies its safe command, every writer waits (bounded)
 for its readers' acknowledgements, the recorder drains and closes its bag last. Each
 node prints its own ``NEURO_MRAC_STATS`` line, and the container one more with the
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import gc
 import importlib
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -197,6 +201,9 @@ def run(args: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"{NAME}: error: {exc}", file=sys.stderr, flush=True)
         return 2
+
+    if registry.HARDWARE_PLANT in names:   # as plant_hw's own process: this host only
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
     def build() -> NodeProcess:
         return Container(names)

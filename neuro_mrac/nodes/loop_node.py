@@ -7,7 +7,7 @@ needs. The base class
 
 * declares the node's parameters from SCHEMA (:mod:`neuro_mrac.nodes.parameters`),
   checks them against its sizes, refuses ``ros2 param set`` of a read-only one and
-  applies a dynamic one from its next sample (:meth:`LoopNode.on_retune`), recording
+  applies a dynamic one from its next sample (:mod:`neuro_mrac.nodes.tuning`), recording
   the change on ``graph/status``;
 * subscribes raw and decodes through a :class:`~neuro_mrac.wire.Codec`, each
   field at its size for the plant's n outputs and r inputs (the plumbing parameters
@@ -42,14 +42,10 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac import topics
-from neuro_mrac.nodes import diagnostics
 from neuro_mrac.nodes.aligner import RESYNC_BACKLOG_S, Aligner, Input, LostError, StaleError
 from neuro_mrac.nodes.codec import AnyCodec, LayoutCodec
 from neuro_mrac.nodes.parameters import (
-    Tunables,
-    check_node_section,
     declare_parameters,
-    event,
     given_value,
     node_class,
     node_sizes,
@@ -68,6 +64,7 @@ from neuro_mrac.nodes.spinner import (
     WaitSetSpinner,
     spin_with,
 )
+from neuro_mrac.nodes.tuning import Tuning
 from neuro_mrac.topics import Topic
 from neuro_mrac.wire import DropCounter, WireError, topic_codec
 
@@ -85,7 +82,7 @@ CONTROL_CHECKS: dict[str, Callable[[dict[str, Any]], str | None]] = {
     topics.GRAPH_START: _start_error}
 
 
-class LoopNode(Readiness):
+class LoopNode(Tuning, Readiness):
     """Base of the loop nodes: wiring, alignment, handshake, spin and stats.
 
     Subclasses set ``NAME`` (their SCHEMA section), call :meth:`add_input` /
@@ -93,8 +90,6 @@ class LoopNode(Readiness):
     """
 
     NAME = ""
-    DIAGNOSTIC_TASK = "loop"   # the status name on /diagnostics is "<node>: <task>"
-    REPORT = staticmethod(diagnostics.loop_report)   # what it says on /diagnostics
 
     def __init__(self) -> None:
         import rclpy
@@ -122,7 +117,6 @@ class LoopNode(Readiness):
         self._control_subs: list[tuple[Any, Callable[[Any], None], str]] = []
         # per input: a check of each message's sender (its MessageInfo); False drops it
         self.sender_checks: dict[str, Callable[[dict[str, Any]], bool]] = {}
-        self.parameter_events: list[dict[str, Any]] = []
         self.schedule = Schedule()
         self._stop = False
         # > 0: at most one wake-up per this many seconds; inputs queue meanwhile (for a
@@ -143,10 +137,8 @@ class LoopNode(Readiness):
             self.mode = str(self.params.get("mode", "lockstep"))
             # realtime against a simulated plant N times faster than its sample time
             self.speedup = node_speedup(self.node, self.NAME, self.mode)
-            # the sizes the node was started with fit its parameters, and its mode (one line)
-            check_node_section(self.NAME, self.params, self.n_outputs, self.n_inputs)
-            self.tunables = Tunables(self.node, self.NAME, self.params, self.n_outputs,
-                                     self.n_inputs)
+            # the sizes the node was started with fit its parameters (one line)
+            self.start_tuning()
             self.aligner: Aligner | None = None
             self._ready_pub = self.node.create_publisher(String, topics.GRAPH_READY,
                                                          self.ready_qos)
@@ -160,10 +152,7 @@ class LoopNode(Readiness):
                                        sample_time=self.wall_period())
             self._ready_poll = self.every(READY_POLL_S, self._poll_ready)
             self.every(0.5, self._check_stall)
-            self._diag_changes = diagnostics.Changes()
-            self.diagnostics_pub = diagnostics.DiagnosticsPublisher(
-                self.node, self.DIAGNOSTIC_TASK, self.diagnostic_status)
-            self.every(diagnostics.PERIOD_S, self.diagnostics_pub.publish)
+            self.start_diagnostics(self.every)
 
     def node_base(self) -> type:
         """The rclpy node class this node is (plant_hw: a lifecycle node)."""
@@ -336,31 +325,6 @@ class LoopNode(Readiness):
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Act on sample ``k`` (subclasses)."""
         raise NotImplementedError
-
-    # ------------------------------------------------------------ parameters, diagnostics
-    def retune(self, k: int) -> None:
-        """Apply the parameter sets accepted since the last sample, from sample ``k`` on.
-
-        Each is logged and recorded on ``graph/status`` as an event (k, name, old, new):
-        the bag keeps it, and ``neuro-mrac report`` lists it.
-        """
-        changes = self.tunables.take()
-        self.on_retune({name: new for name, _, new in changes})
-        for name, old, new in changes:
-            self.log.info(f"sample {k}: {name} = {new!r} (was {old!r}), set while running")
-            ev = event(self.NAME, k, name, old, new)
-            self.parameter_events.append(ev)
-            self.publish_json(self.status_pub, ev)
-
-    def on_retune(self, changes: dict[str, Any]) -> None:
-        """Take new values of dynamic parameters (subclasses hand theirs to the block)."""
-        self.params.update({k: v for k, v in changes.items() if k in self.params})
-        if "stall_timeout" in changes:
-            self.stall_timeout = float(changes["stall_timeout"])
-
-    def diagnostic_status(self) -> diagnostics.Report:
-        """The node's /diagnostics status (``REPORT``: the plants report more)."""
-        return type(self).REPORT(self, self._diag_changes)
 
     def on_resync(self, k: int, gap: int) -> None:
         """Realtime: samples ``k - gap .. k - 1`` were skipped; ``k`` is served next.

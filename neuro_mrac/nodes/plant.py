@@ -346,7 +346,7 @@ class PlantNode(LoopNode):
                 self.u_held = self.safe_command
                 self.apply_safe()
         if "watchdog_timeout" in changes:
-            self.watchdog = float(changes["watchdog_timeout"])
+            self.watchdog = float(changes["watchdog_timeout"]) / self.speedup   # wall seconds
             self._watch(self.watchdog)
 
     def _watch(self, timeout: float) -> None:

@@ -165,7 +165,7 @@ class Recorder:
 
     @staticmethod
     def _noop(msg: Any) -> None:
-        """Subscriptions are drained by the wait-set loop, not by executor callbacks."""
+        """Until a spin loop starts: then a message the executor takes is recorded too."""
 
     def request_stop(self) -> None:
         """First call: drain and close; second call: close now."""
@@ -247,6 +247,9 @@ class Recorder:
         classes = {topics.MSG_TYPE: Float64MultiArray, topics.STATUS_TYPE: self._string}
         data = [(name, sub, sub.handle, classes[t], t) for name, sub, t in self.subs]
         handles = [h for _, _, h, _, _ in data]
+        # The executor beside this loop serves parameter services (of every node, composed)
+        # and, when it runs, may take a message itself: it is recorded, not dropped.
+        self._record_executor_takes()
         schedule = Schedule()
         schedule.every(READY_POLL_S, self._poll_ready, start=time.monotonic())
         # the flush deadline is kept while no message comes too (and, composed, while
@@ -268,11 +271,15 @@ class Recorder:
                           wake_period=lambda: 0.0 if self._stop else self.batch_period,
                           max_wait_s=WAIT_S)
 
-    def _spin_executor(self, executor: Any) -> None:
-        # The executor path: same drain-by-take, driven from its timer-free spin_once.
+    def _record_executor_takes(self) -> None:
+        """A message the executor takes goes to the bag (``_on_executor_msg``)."""
         for name, sub, msgtype in self.subs:
             sub.callback = (lambda raw, info, n=name, s=sub, t=msgtype:
                             self._on_executor_msg(n, s, t, raw, info))
+
+    def _spin_executor(self, executor: Any) -> None:
+        # The executor path: same drain-by-take, driven from its timer-free spin_once.
+        self._record_executor_takes()
         schedule = Schedule()
         schedule.every(READY_POLL_S, self._poll_ready, start=time.monotonic())
         deadline = None
@@ -297,6 +304,7 @@ class Recorder:
         self.writer.write(cid, recv, raw, info.get("source_timestamp") or recv,
                           (info.get("publication_sequence_number") or 0) & 0xFFFFFFFF)
         self.recorded[name] += 1
+        self._last_msg = time.monotonic()
 
     def close(self) -> None:
         """Close the bag (summary, footer, metadata.yaml)."""

@@ -45,7 +45,9 @@ class RateLimitedLogger:
     """``info``, ``warning``, ``error``, ``debug`` of an rclpy logger, at most RATE/s.
 
     Lines beyond the budget are counted per severity (``suppressed``), and one line
-    saying how many precedes the next line let through.
+    saying how many precedes the next line let through. A line with rclpy's own filters
+    (``skip_first``, ``once``, ``throttle_duration_sec``) goes to rclpy as it is: they
+    bound it already (``LoopNode.prime_logging``'s line prints nothing).
     """
 
     def __init__(self, logger: Any, burst: int = BURST, rate: float = RATE) -> None:
@@ -74,28 +76,30 @@ class RateLimitedLogger:
                  f"burst of {self.burst:g})")
         return True
 
-    def _log(self, severity: str, text: str) -> None:
+    def _log(self, severity: str, text: str, **filters: Any) -> None:
         # rclpy ties a call site to one severity: this module is skipped when it looks
         # for the call site, so the site is the node's own line
         emit = getattr(self.logger, severity)
-        if self._allow(emit):
+        if filters:   # rclpy's own filters (skip_first, once, throttle) bound the line
+            emit(text, **filters)
+        elif self._allow(emit):
             emit(text)
         else:
             self.suppressed[severity] = self.suppressed.get(severity, 0) + 1
             self._held += 1
 
-    def debug(self, text: str) -> None:
+    def debug(self, text: str, **filters: Any) -> None:
         """A debug line (rclpy's level decides whether it shows)."""
-        self._log("debug", text)
+        self._log("debug", text, **filters)
 
-    def info(self, text: str) -> None:
+    def info(self, text: str, **filters: Any) -> None:
         """An info line."""
-        self._log("info", text)
+        self._log("info", text, **filters)
 
-    def warning(self, text: str) -> None:
+    def warning(self, text: str, **filters: Any) -> None:
         """A warning line."""
-        self._log("warning", text)
+        self._log("warning", text, **filters)
 
-    def error(self, text: str) -> None:
+    def error(self, text: str, **filters: Any) -> None:
         """An error line."""
-        self._log("error", text)
+        self._log("error", text, **filters)
