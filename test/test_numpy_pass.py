@@ -46,6 +46,8 @@ NOT_IN_NUMPY_PASS = {
     "test_graph_malformed.py": GRAPH,
     "test_graph_mimo.py": GRAPH,
     "test_graph_realtime.py": GRAPH,
+    "test_graph_parameters.py": "the node graph's parameter services; the identifier only "
+                                "sizes the weights an override asks for",
 }
 
 
