@@ -1422,6 +1422,31 @@ static PyGetSetDef Core_getset[] = {
     {"stability_failures", (getter)Core_get_stability_failures, NULL, "its shrinks", NULL},
     {NULL, NULL, NULL, NULL, NULL}};
 
+/* Set the doubles of a retune from a fastcall argument vector (``names`` says what each is). */
+static int retune_doubles(PyObject *const *args, Py_ssize_t nargs, double **out,
+                          Py_ssize_t count, const char *usage) {
+    if (nargs != count) {
+        PyErr_Format(PyExc_TypeError, "%s takes %zd numbers, got %zd", usage, count, nargs);
+        return -1;
+    }
+    double v[8];
+    for (Py_ssize_t i = 0; i < count; i++) {
+        v[i] = PyFloat_AsDouble(args[i]);
+        if (v[i] == -1.0 && PyErr_Occurred()) return -1;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) *out[i] = v[i];
+    return 0;
+}
+
+/* retune(rate_a0, rate_a1, rate_max, momentum): controller_core.ControllerCore.retune. */
+static PyObject *Core_retune(ControllerCore *c, PyObject *const *args, Py_ssize_t nargs) {
+    if (core_ready(c) < 0) return NULL;
+    double *out[] = {&c->rate_a0, &c->rate_a1, &c->rate_max, &c->momentum};
+    if (retune_doubles(args, nargs, out, 4, "retune(rate_a0, rate_a1, rate_max, momentum)") < 0)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef Core_methods[] = {
     {"sense", (PyCFunction)(void (*)(void))Core_sense, METH_FASTCALL,
      "sense(y, r, yd, ym, J, terms, fresh, track) -> (e, inputs finite, J finite)."},
@@ -1435,6 +1460,8 @@ static PyMethodDef Core_methods[] = {
     {"sane", (PyCFunction)Core_sane, METH_O, "sane(J) -> J with its sign and floor."},
     {"consistent", (PyCFunction)Core_consistent, METH_NOARGS, "consistent() -> J is sane."},
     {"switch_in", (PyCFunction)Core_switch_in, METH_NOARGS, "switch_in(): sign and floor."},
+    {"retune", (PyCFunction)(void (*)(void))Core_retune, METH_FASTCALL,
+     "retune(rate_a0, rate_a1, rate_max, momentum): eq 8's rate and momentum from now on."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject CoreType = {
@@ -1830,6 +1857,15 @@ static PyGetSetDef Ident_getset[] = {
     {"last_error", (getter)Ident_get_last_error, NULL, "y(k) - y_hat(k) last scored", NULL},
     {NULL, NULL, NULL, NULL, NULL}};
 
+/* retune(learning_rate, momentum): identifier_core.IdentifierCore.retune. */
+static PyObject *Ident_retune(IdentifierCore *c, PyObject *const *args, Py_ssize_t nargs) {
+    if (ident_ready(c) < 0) return NULL;
+    double *out[] = {&c->learning_rate, &c->momentum};
+    if (retune_doubles(args, nargs, out, 2, "retune(learning_rate, momentum)") < 0)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef Ident_methods[] = {
     {"complete", (PyCFunction)Ident_complete, METH_O, "complete(u): u(k-1) into x."},
     {"predict", (PyCFunction)Ident_predict, METH_O, "predict(x) -> y_hat."},
@@ -1837,6 +1873,8 @@ static PyMethodDef Ident_methods[] = {
     {"score", (PyCFunction)(void (*)(void))Ident_score, METH_FASTCALL,
      "score(y, scored, learning, limit2, snapshot) -> (y_hat, verdict, |w|^2)."},
     {"advance", (PyCFunction)Ident_advance, METH_O, "advance(y): x(k) from x(k-1)."},
+    {"retune", (PyCFunction)(void (*)(void))Ident_retune, METH_FASTCALL,
+     "retune(learning_rate, momentum): eq 8's rate and momentum from now on."},
     {"write_payload", (PyCFunction)Ident_write_payload, METH_NOARGS,
      "write_payload() -> the weights payload, written: W(k) and x(k)."},
     {NULL, NULL, 0, NULL}};

@@ -84,6 +84,14 @@ class ControllerCore(JacobianSanity):
         self.stability_factor = 1.0
         self.stability_failures = 0
 
+    def retune(self, rate_a0: float, rate_a1: float, rate_max: float, momentum: float) -> None:
+        """Eq 8's rate and momentum from the next learning step on (``ros2 param set``).
+
+        alpha_c = rate_a0 exp(rate_a1 |e|), capped at rate_max where the step rule caps it.
+        """
+        self.rate_a0, self.rate_a1, self.rate_max = rate_a0, rate_a1, rate_max
+        self.momentum = momentum
+
     # ------------------------------------------------------------ sense
     def sense(self, y: Floats, r: Floats, yd: Floats, ym: Floats | None, J: Floats | None,
               terms: tuple[Floats, Floats] | None, fresh: bool, track: bool

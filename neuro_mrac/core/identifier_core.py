@@ -56,6 +56,10 @@ class IdentifierCore:
         self.payload, self.blocks, self.x_at = ident._payload, ident._blocks, ident._x_at
         self.last_error = [math.nan] * self.n
 
+    def retune(self, learning_rate: float, momentum: float) -> None:
+        """Eq 8's rate and momentum from the next learning step on (``ros2 param set``)."""
+        self.learning_rate, self.momentum = learning_rate, momentum
+
     def write_payload(self) -> np.ndarray:
         """The weights payload written: every network's block (W1, b1, W2, b2), then x(k)."""
         payload = self.payload
