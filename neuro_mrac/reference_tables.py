@@ -53,14 +53,28 @@ def render_tables() -> str:
             "`{node, ready, pid, pubs: {topic: matched subscribers}, subs: {topic: matched "
             "publishers}}`, re-sent when a count changes |",
             f"| `{topics.GRAPH_START}` | orchestrator | plant_sim | `{{start: true, samples}}` |",
-            f"| `{topics.GRAPH_STATUS}` | plant_sim | orchestrator, recorder | 5 Hz `{{k, "
-            "samples, done, mode, deadline_misses, wall_s, samples_per_s}`; the last has "
-            "`done: true`, `produced`, `jitter`, `failure` |", ""]
+            f"| `{topics.GRAPH_STATUS}` | plant_sim (progress); every node, the orchestrator "
+            "(events) | orchestrator, recorder | 5 Hz `{k, samples, done, mode, "
+            "deadline_misses, wall_s, samples_per_s}`; the last has `done: true`, "
+            "`produced`, `jitter`, `failure`; an event has `event`: `parameter` (`k, name, "
+            "old, new`: a dynamic parameter set, applied from sample k), `lifecycle` "
+            "(`transition, ok, state, k`: plant_hw), `safe_stop` |", "",
+            "Where ROS tools look (absolute names, as every ROS node publishes them):", "",
+            "| topic | type | publisher | content |", "|---|---|---|---|",
+            f"| `{topics.DIAGNOSTICS}` | `{topics.DIAGNOSTICS_TYPE}` | every loop node | "
+            "~1 Hz, one status `<node>: loop` (plant_hw: `plant_hw: device`, its device as "
+            "`hardware_id`): level OK / WARN / ERROR, a one-line message, key-values |",
+            f"| `{topics.ROSOUT}` | `rcl_interfaces/msg/Log` | every node | its log lines, "
+            "rate-limited (off with `--disable-rosout-logs`) |", ""]
     out += ["## Node parameters", "",
             "Declared by each node from `core.schema.SCHEMA` (dynamic typing: an integer "
             "is accepted for a float; ranges in the descriptor). Shared keys may sit in "
-            "`/**`. Every node also has the plumbing parameter(s): "
-            + ", ".join(f"`{k}` (default {_fmt(v[0])}: {v[1]})"
+            "`/**`. A parameter marked **dynamic** may be set while the node runs (`ros2 "
+            "param set`): checked as a config value is, applied from the node's next "
+            "sample, recorded in the bag; every other one is read-only (fixed when the "
+            "node starts). Every node also has the plumbing parameter(s): "
+            + ", ".join(f"`{k}` (default {_fmt(v.default)}: {v.description}"
+                        + ("; dynamic" if v.dynamic else "") + ")"
                         for k, v in PLUMBING_PARAMS.items()) + ".", ""]
     for node in schema.NODE_NAMES:
         out += [f"### `{node}`", "", "| parameter | default | range / choices | meaning |",
@@ -70,8 +84,9 @@ def render_tables() -> str:
                 f"{_fmt(p.minimum)} .. {_fmt(p.maximum)}"
                 if p.minimum is not None or p.maximum is not None else "")
             shared = " (shared, `/**`)" if p.shared else ""
+            dynamic = " **dynamic**" if p.dynamic else ""
             out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | "
-                       f"{p.description.replace('|', '/')}{shared} |")
+                       f"{p.description.replace('|', '/')}{shared}{dynamic} |")
         out.append("")
     return "\n".join(out)
 
