@@ -1,10 +1,11 @@
 """``neuro-mrac sweep``: the in-process loop over several seeds (and configs), on all cores.
 
-One config: one row per seed (tracks?, rmse over the last third, max error,
-identifier RMSE, the command's total variation) and the median of each column.
-Several configs: one row per config (seeds tracked, median and worst
-rmse_last_third, the largest u total variation). ``tracks`` is defined once,
-here, and the tests import it.
+One config: one row per seed (tracks?, smooth?, rmse over the last third, max
+error, identifier RMSE, the command's total variation and its bound) and the median
+of each column. Several configs: one row per config (seeds that tracked, that were
+smooth, that did both; median and worst rmse_last_third; median and largest u total
+variation). ``tracks`` is defined once, here, and the tests import it; ``smooth`` is
+``core.metrics.command_smoothness``, computed from each run's own command.
 
 Runs go to local worker processes, or with ``scheduler`` to an existing
 dask.distributed cluster (the ``cluster`` extra). Each job carries the config's
@@ -32,6 +33,12 @@ import neuro_mrac
 from neuro_mrac.core import kernel
 from neuro_mrac.core.config import from_dict, load_config
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.metrics import (
+    SMOOTH_FACTOR,
+    SMOOTH_FLOOR,
+    SMOOTH_WINDOW,
+    command_smoothness,
+)
 from neuro_mrac.errors import EXIT_FAILED, EXIT_OK, UsageError
 from neuro_mrac.simulate import add_run_overrides, overrides_from
 
@@ -40,8 +47,8 @@ from neuro_mrac.simulate import add_run_overrides, overrides_from
 TRACKING_FRACTION = 0.05
 
 COLUMNS = ("rmse_last_third", "max_abs_error_last_third", "identifier_rmse_last_third",
-           "u_total_variation_per_s_last_third")
-HEADERS = ("rmse_last3", "max_err_last3", "ident_rmse", "u_tv_per_s")
+           "u_total_variation_per_s_last_third", "u_tv_bound_per_s_last_third")
+HEADERS = ("rmse_last3", "max_err_last3", "ident_rmse", "u_tv_per_s", "u_tv_bound")
 # Seconds to wait for a dask scheduler to answer before --scheduler is reported unreachable.
 CONNECT_TIMEOUT_S = 10
 
@@ -101,8 +108,17 @@ def run_seed(job: Job) -> dict[str, Any]:
     if duration is not None:
         overrides["duration"] = duration
     config = from_dict(yaml.safe_load(text) or {}, Path(path), text, overrides)
-    summary = run_loop(config, record_weights=False).summary()
-    return {"seed": seed, "tracks": tracks(summary), **summary}
+    traj = run_loop(config, record_weights=False)
+    summary = traj.summary()
+    ctrl = config.params("controller")
+    smooth = command_smoothness(traj.u, traj.sample_time, ctrl["u_min"], ctrl["u_max"])
+    if "inputs" in summary and "inputs" in smooth:
+        for mine, its in zip(summary["inputs"], smooth.pop("inputs"), strict=True):
+            mine.update(its)
+    summary.update(smooth)
+    tracked = tracks(summary)
+    return {"seed": seed, "tracks": tracked, "tracks_and_smooth": tracked and smooth["smooth"],
+            **summary}
 
 
 def run_jobs(work: list[Job], jobs: int | None = None,
@@ -193,8 +209,10 @@ def sweep_many(paths: list[str | Path], seeds: list[int], duration: float | None
 
 
 def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Median of each metric column over the runs, and how many tracked."""
+    """Median of each metric column over the runs; how many tracked, were smooth, both."""
     out: dict[str, Any] = {"tracks": sum(bool(r["tracks"]) for r in runs),
+                           "smooth": sum(bool(r["smooth"]) for r in runs),
+                           "tracks_and_smooth": sum(bool(r["tracks_and_smooth"]) for r in runs),
                            "seeds": len(runs)}
     for key in COLUMNS:
         # A diverged run's NaN ranks as the worst value (NaN would break the sort).
@@ -206,15 +224,19 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def format_table(result: dict[str, Any]) -> str:
     """One row per seed and a median row."""
-    lines = [f"{'seed':>6} {'tracks':>7} " + " ".join(f"{h:>14}" for h in HEADERS)]
+    lines = [f"{'seed':>6} {'tracks':>8} {'smooth':>7} " + " ".join(f"{h:>14}" for h in HEADERS)]
     for r in result["runs"]:
         mark = "yes" if r["tracks"] else ("DIVERGED" if r["diverged"] else "no")
-        lines.append(f"{r['seed']:>6} {mark:>7} "
+        lines.append(f"{r['seed']:>6} {mark:>8} {'yes' if r['smooth'] else 'no':>7} "
                      + " ".join(f"{float(r[k]):>14.5g}" for k in COLUMNS))
     m = result["median"]
-    lines.append(f"{'median':>6} {str(m['tracks']) + '/' + str(m['seeds']):>7} "
+    lines.append(f"{'median':>6} {_count(m, 'tracks'):>8} {_count(m, 'smooth'):>7} "
                  + " ".join(f"{float(m[k]):>14.5g}" for k in COLUMNS))
     return "\n".join(lines)
+
+
+def _count(median: dict[str, Any], key: str) -> str:
+    return f"{median[key]}/{median['seeds']}"
 
 
 def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -227,18 +249,27 @@ def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "u_total_variation_per_s_last_third": max(tv) if tv else float("nan")}
 
 
+CONFIG_HEADERS = ("tracks", "smooth", "both", "median_rmse3", "worst_rmse3", "median_u_tv",
+                  "max_u_tv")
+
+
 def format_configs_table(result: dict[str, Any]) -> str:
-    """One row per config: seeds tracked, median and worst rmse_last_third, largest u TV."""
+    """One row per config: seeds that tracked, were smooth and both, and the rmse and u TV.
+
+    Median and worst rmse_last_third; median and largest u TV per second (the largest of
+    the runs that did not diverge).
+    """
     rows = result["configs"]
     width = max([len("config")] + [len(c["config"]) for c in rows])
-    lines = [f"{'config':<{width}} {'tracks':>7} {'median_rmse3':>13} {'worst_rmse3':>13} "
-             f"{'max_u_tv_per_s':>15}"]
+    lines = [f"{'config':<{width}} " + " ".join(f"{h:>{len(h) if i < 3 else 12}}" for i, h
+                                                 in enumerate(CONFIG_HEADERS))]
     for c in rows:
         m, w = c["median"], worst_of(c["runs"])
         worst = "diverged" if w["rmse_last_third"] is None else f"{w['rmse_last_third']:.5g}"
-        lines.append(f"{c['config']:<{width}} {str(m['tracks']) + '/' + str(m['seeds']):>7} "
-                     f"{float(m['rmse_last_third']):>13.5g} {worst:>13} "
-                     f"{float(w['u_total_variation_per_s_last_third']):>15.5g}")
+        lines.append(f"{c['config']:<{width}} {_count(m, 'tracks'):>6} {_count(m, 'smooth'):>6} "
+                     f"{_count(m, 'tracks_and_smooth'):>5} {float(m['rmse_last_third']):>12.5g} "
+                     f"{worst:>12} {float(m['u_total_variation_per_s_last_third']):>12.5g} "
+                     f"{float(w['u_total_variation_per_s_last_third']):>12.5g}")
     return "\n".join(lines)
 
 
@@ -258,7 +289,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run ``sweep``; exit 1 unless every seed tracks."""
+    """Run ``sweep``; exit 1 unless every seed tracks and is smooth."""
     seeds = parse_seeds(args.seeds)
     if args.jobs is not None and args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
@@ -271,7 +302,10 @@ def main(args: argparse.Namespace) -> int:
     where = f", on {args.scheduler}" if args.scheduler else ""
     print(f"neuro-mrac sweep {' '.join(paths)} (seeds {args.seeds}{where}; tracks = not "
           f"diverged and rmse_last_third <= {TRACKING_FRACTION:g} x yd peak-to-peak; several "
-          "outputs: each within its own, no input chattering)")
+          "outputs: each within its own, no input chattering; smooth = u's total variation "
+          f"per second over the last third <= max({SMOOTH_FACTOR:g} x that of its "
+          f"{SMOOTH_WINDOW}-sample moving average, {SMOOTH_FLOOR:g} x the actuator span), "
+          "every input)")
     if len(paths) == 1:
         result = sweep(paths[0], seeds, args.duration, args.jobs, args.scheduler, overrides)
         print(format_table(result))
@@ -282,9 +316,11 @@ def main(args: argparse.Namespace) -> int:
         per_config = result["configs"]
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-    failed = sum(len(seeds) - c["median"]["tracks"] for c in per_config)
-    if failed:
-        print(f"neuro-mrac sweep: {failed} of {len(seeds) * len(per_config)} runs did not "
-              "track", file=sys.stderr)
+    total = len(seeds) * len(per_config)
+    failed = sum(total // len(per_config) - c["median"]["tracks"] for c in per_config)
+    rough = sum(total // len(per_config) - c["median"]["smooth"] for c in per_config)
+    if failed or rough:
+        print(f"neuro-mrac sweep: of {total} runs, {failed} did not track and {rough} were "
+              "not smooth", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK

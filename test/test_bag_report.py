@@ -89,14 +89,15 @@ def test_report_override_sample_time_changes_only_the_rate_metric() -> None:
         a["u_total_variation_per_s_last_third"] * a["sample_time"] / 0.02, rel=1e-12)
 
 
-def test_report_gives_eq15_as_the_run_summary_counts_it() -> None:
-    """eq 15's held fraction from the bag alone equals the run summary's (the orchestrator's
-    bag source into the loop's Trajectory), and needs NNC switched in to count a sample."""
+def test_report_counts_the_shrinking_error_as_the_run_summary_does() -> None:
+    """the fraction of samples where |e| shrank, from the bag alone, equals the run
+    summary's (the orchestrator's bag source into the loop's Trajectory), and needs NNC
+    switched in to count a sample."""
     from neuro_mrac.core.loop import Trajectory
     from neuro_mrac.orchestrator import BagSource
 
     got = report(SAMPLE_BAG)
     n = got["samples"]
     run = Trajectory(got["sample_time"], BagSource(SAMPLE_BAG).signals(n), n, 1.0).summary()
-    assert 0 < got["eq15_samples"] == run["eq15_samples"] < n
-    assert got["eq15_held_fraction"] == run["eq15_held_fraction"]
+    assert 0 < got["error_shrank_samples"] == run["error_shrank_samples"] < n
+    assert got["error_shrank_fraction"] == run["error_shrank_fraction"]

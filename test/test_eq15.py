@@ -1,4 +1,5 @@
-"""Eq 15 evaluated online, and the controller's updates per plant sample (Example 1's 0.1 ms)."""
+"""Eq 15 with the measured eps is Delta V < 0 restated, and the summary names the figure for
+what it is; the controller's updates per plant sample (Example 1's 0.1 ms)."""
 
 from __future__ import annotations
 
@@ -37,10 +38,11 @@ def test_eq15_margin_is_minus_delta_v_for_matrices():
         e @ e - e_next @ e_next, abs=1e-12)
 
 
-def test_online_eq15_in_the_status_and_the_summary():
-    """example 1, 2 s: the status' eq 15 margin at k is computed from ym(k)'s terms and
-    equals -(V(k) - V(k-1)); the summary's fraction equals a recount from y and yd alone
-    (samples after switch-in where |e(k)| < |e(k-1)|)."""
+def test_the_summary_counts_the_samples_where_the_error_shrank():
+    """example 1, 2 s: the status' eq 15 margin at k, computed from ym(k)'s terms, equals
+    -(V(k) - V(k-1)) (eq 12 holds by construction, so eq 15 with the measured eps says no
+    more than Delta V < 0); the summary's error_shrank_fraction equals a recount from y and
+    yd alone (samples after switch-in where |e(k)| < |e(k-1)|)."""
     traj = run_loop(load_config(CONFIGS / "example1.yaml", {"duration": 2.0}),
                     record_weights=False)
     margin = traj.field("controller/status", "eq15_margin")
@@ -51,10 +53,11 @@ def test_online_eq15_in_the_status_and_the_summary():
     after = np.flatnonzero(switched[:-1] == 1.0) + 1
     assert len(after) > 1000
     s = traj.summary()
-    assert s["eq15_samples"] == len(after)
-    assert s["eq15_held_fraction"] == pytest.approx(
+    assert s["error_shrank_samples"] == len(after)
+    assert s["error_shrank_fraction"] == pytest.approx(
         np.mean(np.abs(e[after]) < np.abs(e[after - 1])), abs=1e-12)
-    assert 0.0 < s["eq15_held_fraction"] < 1.0
+    assert 0.0 < s["error_shrank_fraction"] < 1.0
+    assert "eq15_held_fraction" not in s
 
 
 def controller_move(updates: int) -> float:

@@ -111,12 +111,12 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
 def test_paper_example1_ten_controller_steps_per_sample_equal_the_loop(processes, domain,
                                                                        tmp_path):
     """config/paper/example1.yaml (Remark 2 on, controller at 0.1 ms: 10 learning steps per
-    plant sample, eq 15 in the status): the graph reproduces the loop sample by sample."""
+    plant sample, Delta V in the status): the graph reproduces the loop sample by sample."""
     config = CONFIGS / "paper" / "example1.yaml"
     assert load_config(config).params("controller")["updates_per_sample"] == 10
     s = check_run(config, domain, tmp_path, 0.4,
                   ("--compose",) if processes == "composed" else ())
-    assert s["eq15_samples"] > 0
+    assert s["error_shrank_samples"] > 0
 
 
 def test_two_graphs_on_two_domains_do_not_cross(domain, domain2, tmp_path):

@@ -8,8 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from neuro_mrac.core.metrics import SMOOTH_WINDOW, command_smoothness
 from neuro_mrac.errors import UsageError
 from neuro_mrac.sweep import sweep, sweep_many
 
@@ -38,7 +40,8 @@ def numbers(result: dict) -> list[dict]:
 
 def test_several_configs_give_one_json_entry_and_one_row_each(tmp_path):
     """two configs: {"configs": [{config, runs, median}, ...]} in the order given, one text
-    row per config with its tracked count, median and worst rmse and largest u TV."""
+    row per config with its tracked, smooth and both counts, median and worst rmse, median
+    and largest u TV."""
     js = tmp_path / "s.json"
     out = cli("sweep", *TWO, "--seeds", "0-1", "--duration", "1", "--jobs", "2", "--json", js)
     result = json.loads(js.read_text())
@@ -47,19 +50,23 @@ def test_several_configs_give_one_json_entry_and_one_row_each(tmp_path):
         assert set(c) == {"config", "runs", "median"}
         assert [r["seed"] for r in c["runs"]] == [0, 1]
         assert c["median"]["seeds"] == 2
-    tracked = sum(c["median"]["tracks"] for c in result["configs"])
-    assert out.returncode == (0 if tracked == 4 else 1), out.stderr
+    both = sum(c["median"]["tracks_and_smooth"] for c in result["configs"])
+    assert out.returncode == (0 if both == 4 else 1), out.stderr
     rows = out.stdout.strip().splitlines()[2:]
     assert len(rows) == 2
     for row, c in zip(rows, result["configs"], strict=True):
-        runs = c["runs"]
+        runs, m = c["runs"], c["median"]
         fields = row.split()
         assert fields[0] == c["config"]
-        assert fields[1] == f"{c['median']['tracks']}/2"
-        assert float(fields[2]) == pytest.approx(c["median"]["rmse_last_third"], rel=1e-4)
-        assert float(fields[3]) == pytest.approx(max(r["rmse_last_third"] for r in runs),
+        assert fields[1:4] == [f"{m['tracks']}/2", f"{m['smooth']}/2",
+                               f"{m['tracks_and_smooth']}/2"]
+        assert m["tracks_and_smooth"] == sum(r["tracks"] and r["smooth"] for r in runs)
+        assert float(fields[4]) == pytest.approx(m["rmse_last_third"], rel=1e-4)
+        assert float(fields[5]) == pytest.approx(max(r["rmse_last_third"] for r in runs),
                                                  rel=1e-4)
-        assert float(fields[4]) == pytest.approx(
+        assert float(fields[6]) == pytest.approx(m["u_total_variation_per_s_last_third"],
+                                                 rel=1e-4)
+        assert float(fields[7]) == pytest.approx(
             max(r["u_total_variation_per_s_last_third"] for r in runs), rel=1e-4)
 
 
@@ -119,3 +126,40 @@ def test_a_cluster_whose_workers_run_another_kernel_is_refused():
     msg = str(err.value)
     assert f"runs kernel {other}" in msg and f"this process {kernel.NAME}" in msg
     assert "\n" not in msg
+
+
+TS = 0.01
+T = np.arange(3000) * TS
+
+
+@pytest.mark.parametrize("name, u, smooth", [
+    ("a slow sine", np.sin(0.5 * T), True),
+    ("two steps across the range", np.where((T > 12) & (T < 25), 0.9, -0.9), True),
+    ("the sine, alternating by 0.05 every sample", np.sin(0.5 * T)
+     + 0.025 * (-1.0) ** np.arange(len(T)), False),
+    ("a burst of 6-sample chatter in the last third", np.sin(0.5 * T)
+     + np.where((T > 22) & (T < 24), 0.3 * np.sign(np.sin(2 * np.pi * T / (6 * TS))), 0.0),
+     False),
+    ("chatter smaller than a tenth of the span per second",
+     0.001 * (-1.0) ** np.arange(len(T)), True),
+])
+def test_smooth_is_judged_from_the_command_itself(name, u, smooth):
+    """smooth: u's total variation per second over the last third within max(5 x that of
+    its SMOOTH_WINDOW-sample moving average, 0.1 x the actuator span per second); motion on
+    the scale of a few samples counts, a reference's or a step's does not."""
+    got = command_smoothness(u, TS, -1.0, 1.0)
+    assert got["smooth"] == smooth, (name, got)
+    u3 = u[len(u) - len(u) // 3:]
+    tv = np.sum(np.abs(np.diff(u3))) / (len(u3) * TS)
+    ma = np.convolve(u3, np.ones(SMOOTH_WINDOW) / SMOOTH_WINDOW, mode="valid")
+    bound = max(5.0 * np.sum(np.abs(np.diff(ma))) / (len(u3) * TS), 0.1 * 2.0)
+    assert got["u_tv_bound_per_s_last_third"] == pytest.approx(bound, rel=1e-9)
+    assert got["u_tv_ratio_last_third"] == pytest.approx(tv / bound, rel=1e-9)
+
+
+def test_smooth_for_several_inputs_is_every_input_smooth():
+    """r = 2: the smooth input and the chattering one are judged apart; smooth is both."""
+    u = np.column_stack([np.sin(0.5 * T), np.sin(0.5 * T) + 0.025 * (-1.0) ** np.arange(len(T))])
+    got = command_smoothness(u, TS, [-1.0, -1.0], [1.0, 1.0])
+    assert [i["smooth"] for i in got["inputs"]] == [True, False]
+    assert not got["smooth"]

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.bag.reader import Bag, TopicData, read_bag
-from neuro_mrac.core.metrics import eq15_summary, summarize, summarize_vector
+from neuro_mrac.core.metrics import error_shrink_summary, summarize, summarize_vector
 from neuro_mrac.core.sizes import entries
 from neuro_mrac.errors import EXIT_OK, UsageError
 from neuro_mrac.topics import (
@@ -117,15 +117,15 @@ def report(bag: str | Path | Bag, sample_time: float | None = None) -> dict[str,
     k = arr["k"]
     status = bag.topic(CONTROLLER_STATUS.name) if bag.has_topic(CONTROLLER_STATUS.name) \
         else None
-    if status is not None and {"eq15_margin", "switched_in"} <= set(status.fields):
-        # eq 15 as the run summary counts it, on the samples the metrics cover
-        ks, margin = _by_k(status, "eq15_margin")
+    if status is not None and {"lyapunov_dv", "switched_in"} <= set(status.fields):
+        # how often |e| shrank, as the run summary counts it, on the samples the metrics cover
+        ks, dv = _by_k(status, "lyapunov_dv")
         _, switched = _by_k(status, "switched_in")
         rows = np.full((len(k), 2), np.nan)
         pos = np.searchsorted(ks, k)
         hit = (pos < len(ks)) & (ks[np.minimum(pos, len(ks) - 1)] == k)
-        rows[hit, 0], rows[hit, 1] = margin[pos[hit]], switched[pos[hit]]
-        out.update(eq15_summary(rows[:, 0], rows[:, 1]))
+        rows[hit, 0], rows[hit, 1] = dv[pos[hit]], switched[pos[hit]]
+        out.update(error_shrink_summary(rows[:, 0], rows[:, 1]))
     out.update({
         "bag": str(bag.path),
         "sample_time": ts,
@@ -253,7 +253,7 @@ def main(args: argparse.Namespace) -> int:
           f"({res['sample_time_from']})")
     for key in ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
-                "yd_peak_to_peak", "diverged", "eq15_held_fraction"):
+                "yd_peak_to_peak", "diverged", "error_shrank_fraction"):
         if key in res:
             print(f"  {key:<36} {_fmt(res[key])}")
     for i, one in enumerate(res.get("outputs") or []):

@@ -32,7 +32,7 @@ from neuro_mrac.core.augmented import AugmentedOutput
 from neuro_mrac.core.config import Config
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.identifier import Identifier
-from neuro_mrac.core.metrics import eq15_summary, summarize, summarize_vector
+from neuro_mrac.core.metrics import error_shrink_summary, summarize, summarize_vector
 from neuro_mrac.core.plants import make_plant
 from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
@@ -142,8 +142,8 @@ class Trajectory:
             s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time, missing)
         s["diverged"] = bool(s["diverged"] or self.failure is not None)
         if "controller/status" in self.signals:
-            s.update(eq15_summary(self.field("controller/status", "eq15_margin"),
-                                  self.field("controller/status", "switched_in")))
+            s.update(error_shrink_summary(self.field("controller/status", "lyapunov_dv"),
+                                          self.field("controller/status", "switched_in")))
         s.update(wall_s=self.wall_s,
                  samples_per_s=self.samples / self.wall_s if self.wall_s > 0 else float("inf"),
                  failure=self.failure)

@@ -6,20 +6,109 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CHATTER_FRACTION", "RUNAWAY_FACTOR", "eq15_summary", "last_third",
-           "settled_tracking", "summarize", "summarize_vector"]
+__all__ = ["CHATTER_FRACTION", "RUNAWAY_FACTOR", "SMOOTH_FACTOR", "SMOOTH_FLOOR",
+           "SMOOTH_WINDOW", "command_smoothness", "error_shrink_summary", "last_third",
+           "settled_tracking", "summarize", "summarize_vector", "total_variation_per_s"]
 
 # |y| beyond this many times the reference's own range (plus margin) is a runaway.
 RUNAWAY_FACTOR = 100.0
 # An input chatters when its mean |u(k+1) - u(k)| over the last third exceeds this fraction
 # of its actuator span (u_max - u_min): bang-bang between the limits on 1 % of the samples.
 CHATTER_FRACTION = 0.01
+# "smooth": u's total variation per second over the last third is at most SMOOTH_FACTOR
+# times that of its own SMOOTH_WINDOW-sample moving average (what the command needs once
+# its sample-scale motion is averaged out), or SMOOTH_FLOOR times the actuator span per
+# second, whichever is larger (command_smoothness).
+SMOOTH_WINDOW = 20
+SMOOTH_FACTOR = 5.0
+SMOOTH_FLOOR = 0.1
 
 
 def last_third(x: np.ndarray) -> np.ndarray:
     """The last third of a trajectory, where learning transients are over."""
     n = len(x)
     return x[n - n // 3:] if n >= 3 else x
+
+
+def total_variation_per_s(x: np.ndarray, sample_time: float, samples: int) -> float:
+    """Total variation sum |x(k+1) - x(k)| per second, over ``samples`` of ``sample_time``."""
+    if samples < 1 or len(x) < 2:
+        return 0.0
+    return float(np.sum(np.abs(np.diff(x))) / (samples * sample_time))
+
+
+def command_smoothness(u: np.ndarray, sample_time: float, u_min: Any, u_max: Any
+                       ) -> dict[str, Any]:
+    """Whether the command is smooth over the last third, input by input.
+
+    A command that chatters moves back and forth from one sample to the next far more
+    than following the reference needs. What it needs is measured on the run itself:
+    the total variation of the command's own SMOOTH_WINDOW-sample moving average, in
+    which motion on the scale of a few samples (chatter, bursts after a step) cancels
+    while a command that follows a reference, a step or a slow disturbance keeps its
+    variation. The command is smooth when its total variation per second over the last
+    third is within ``max(SMOOTH_FACTOR x that need, SMOOTH_FLOOR x (u_max - u_min))``:
+    five times what the averaged command moves, and never below a tenth of the actuator
+    span per second, slow beside any chatter at the sample times of ``config/``.
+
+    Parameters
+    ----------
+    u : array (N,) or (N, r)
+        The command of every sample; non-finite samples (not recorded) are left out.
+    sample_time : float
+        Ts in seconds.
+    u_min, u_max : float or array (r,)
+        The actuator range of each input.
+
+    Returns
+    -------
+    dict with ``smooth`` (every input), ``u_tv_bound_per_s_last_third`` (the bound of the
+    input closest to or furthest past its bound) and ``u_tv_ratio_last_third`` (that
+    input's total variation over its bound; <= 1: smooth), and for r > 1 ``inputs``:
+    per input ``u_total_variation_per_s_last_third``, ``u_tv_bound_per_s_last_third``
+    and ``smooth``.
+
+    Examples
+    --------
+    A command alternating by 0.5 every sample around a slow ramp is not smooth; the ramp
+    alone is.
+
+    >>> t = np.arange(3000) * 0.01
+    >>> command_smoothness(0.1 * t, 0.01, -1.0, 1.0)["smooth"]
+    True
+    >>> command_smoothness(0.1 * t + 0.25 * (-1.0) ** np.arange(3000), 0.01, -1.0,
+    ...                    1.0)["smooth"]
+    False
+    """
+    u = np.asarray(u, dtype=float)
+    u = u.reshape(len(u), -1)
+    r = u.shape[1]
+    lo, hi = np.broadcast_to(np.asarray(u_min, dtype=float), (r,)), np.broadcast_to(
+        np.asarray(u_max, dtype=float), (r,))
+    inputs = []
+    for j in range(r):
+        u3 = last_third(u[:, j])
+        u3 = u3[np.isfinite(u3)]
+        n = len(u3)
+        tv = total_variation_per_s(u3, sample_time, n)
+        w = max(1, min(SMOOTH_WINDOW, n))
+        c = np.cumsum(np.concatenate([[0.0], u3]))
+        need = total_variation_per_s((c[w:] - c[:-w]) / w, sample_time, n)
+        bound = max(SMOOTH_FACTOR * need, SMOOTH_FLOOR * float(hi[j] - lo[j]))
+        inputs.append({"u_total_variation_per_s_last_third": tv,
+                       "u_tv_bound_per_s_last_third": bound,
+                       "smooth": bool(n > 0 and tv <= bound)})
+    worst = max(inputs, key=lambda i: i["u_total_variation_per_s_last_third"]
+                / max(i["u_tv_bound_per_s_last_third"], 1e-300))
+    out: dict[str, Any] = {
+        "smooth": all(i["smooth"] for i in inputs),
+        "u_tv_bound_per_s_last_third": worst["u_tv_bound_per_s_last_third"],
+        "u_tv_ratio_last_third": (worst["u_total_variation_per_s_last_third"]
+                                  / max(worst["u_tv_bound_per_s_last_third"], 1e-300)),
+    }
+    if r > 1:
+        out["inputs"] = inputs
+    return out
 
 
 def summarize(
@@ -139,27 +228,36 @@ def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
     return out
 
 
-def eq15_summary(margin: np.ndarray, switched_in: np.ndarray) -> dict[str, float | int]:
-    """How often eq 15 held once NNC drove the plant (the ``controller/status`` fields).
+def error_shrink_summary(dv: np.ndarray, switched_in: np.ndarray) -> dict[str, float | int]:
+    """How often |e| shrank once NNC drove the plant: Delta V(k) = e(k)^2 - e(k-1)^2 < 0.
 
-    Sample k counts when NNC produced u(k-1), the command behind e(k) (``switched_in``
-    at k-1); eq 15 held when its ``margin`` > 0. NaN rows (not produced) are left out.
+    V = e^T e is eq 13's Lyapunov candidate; ``dv`` is its change V(k) - V(k-1), as
+    ``controller/status`` publishes it (``lyapunov_dv``). Sample k counts when NNC
+    produced u(k-1), the command behind e(k) (``switched_in`` at k-1). NaN rows (not
+    produced) are left out.
+
+    This is also what inequality 15 says when it is evaluated with the measured eps:
+    ym is built so that e(k) = eps(k) + A e(k-1) + B e(k-2) holds exactly (eq 12), and
+    with it eq 15's left side minus its right side is -Delta V term by term
+    (``core.augmented.eq15_margin``). So "eq 15 held" on exactly these samples; the
+    paper's guarantee needs it on every sample.
 
     Returns
     -------
-    dict with ``eq15_samples`` (samples counted), ``eq15_held_fraction`` (of them,
-    NaN if none) and ``eq15_held_fraction_last_third`` (of those in the run's last third).
+    dict with ``error_shrank_samples`` (samples counted), ``error_shrank_fraction`` (of
+    them, NaN if none) and ``error_shrank_fraction_last_third`` (of those in the run's
+    last third).
     """
-    margin = np.asarray(margin, dtype=float)
+    dv = np.asarray(dv, dtype=float)
     switched = np.asarray(switched_in, dtype=float)
-    counted = np.zeros(len(margin), dtype=bool)
-    counted[1:] = (switched[:-1] == 1.0) & np.isfinite(margin[1:])
-    held = margin > 0.0
-    n = len(margin)
+    counted = np.zeros(len(dv), dtype=bool)
+    counted[1:] = (switched[:-1] == 1.0) & np.isfinite(dv[1:])
+    shrank = dv < 0.0
+    n = len(dv)
     tail = np.arange(n) >= n - n // 3 if n >= 3 else np.ones(n, dtype=bool)
-    return {"eq15_samples": int(counted.sum()),
-            "eq15_held_fraction": _fraction(held, counted),
-            "eq15_held_fraction_last_third": _fraction(held, counted & tail)}
+    return {"error_shrank_samples": int(counted.sum()),
+            "error_shrank_fraction": _fraction(shrank, counted),
+            "error_shrank_fraction_last_third": _fraction(shrank, counted & tail)}
 
 
 def _fraction(held: np.ndarray, counted: np.ndarray) -> float:

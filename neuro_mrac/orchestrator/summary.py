@@ -250,7 +250,7 @@ def format_run_summary(summary: dict[str, Any]) -> str:
             "samples_per_s": summary.get("samples_per_s")}
     for key in ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third",
-                "eq15_held_fraction"):
+                "error_shrank_fraction"):
         if key in summary:
             head[key] = summary[key]
     if summary.get("outputs"):   # MIMO: the overall rmse_last_third is the worst of these
