@@ -10,8 +10,16 @@ import pytest
 from neuro_mrac.core.arx import PROBE_SAMPLES
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.defaults import (
+    ERROR_POLE_CEILING,
+    ERROR_POLE_FLOOR,
+    ReferenceProbe,
+    error_dynamics,
+)
+from neuro_mrac.core.error_dynamics import is_stable
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
 
 pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
@@ -197,3 +205,48 @@ def test_weak_feedback_choice_by_hand(pole, weak):
     assert np.array_equal(ctrl.net.W1[:, fb:], w1[:, fb:])
     assert np.allclose(ctrl.net.W1[:, :fb], w1[:, :fb] * (0.1 if weak else 1.0), rtol=1e-12)
     assert "feedback_init" not in drawn.choices
+
+
+def probe_reference(path: Path) -> tuple[float | None, int | None]:
+    """(pole, sample at which the probe completed) of a config's reference, as the
+    augmented-output block receives it."""
+    cfg = load_config(path)
+    ref = ReferenceModel.from_params(cfg.params("reference_model"), cfg.n_outputs)
+    probe = ReferenceProbe()
+    for k in range(cfg.samples):
+        if probe.observe(*ref.sample(k)):
+            return probe.pole, k
+    return probe.pole, None
+
+
+@pytest.mark.parametrize("path, pole, at", [
+    ("example1.yaml", 0.5583, 101),           # eq 19: z^2 - 0.2 z - 0.2
+    ("example3.yaml", 0.0, 101),              # eq 28: yd = sin r, static
+    ("example4.yaml", 0.0, 101),              # eq 32: yd = 5 sin r, static
+    ("example5.yaml", None, None),            # yd = r: it moves at a step only
+    ("suite/tank.yaml", 0.98, 101),
+    ("suite/oscillator.yaml", 0.3487, 101),
+    ("example6.yaml", 0.99005, 2100),         # at rest until h1's step at 200 s
+])
+def test_the_reference_pole_is_measured_from_r_and_yd(path, pole, at):
+    """the probe fits the reference model from r(k) and yd(k) alone, over 100 samples in
+    which yd moved: a difference model's slowest pole, 0 for a static one, none yet for
+    a reference that does not move (yd = r between steps) or before it moves."""
+    got, k = probe_reference(CONFIGS / path)
+    assert k == at
+    if pole is None:
+        assert got is None
+    else:
+        assert got == pytest.approx(pole, abs=1e-4)
+
+
+@pytest.mark.parametrize("pole, a", [(None, ERROR_POLE_FLOOR), (0.0, ERROR_POLE_FLOOR),
+                                     (0.35, ERROR_POLE_FLOOR), (0.8, 0.8), (0.99, 0.99),
+                                     (1.2, ERROR_POLE_CEILING)])
+def test_eq4_a_follows_the_reference_pole_above_its_floor(pole, a):
+    """A = a I with a = the reference pole, at least ERROR_POLE_FLOOR, below 1; B = 0;
+    the error dynamics of eq 12 are then stable for every n."""
+    for n in (1, 3):
+        A, B = error_dynamics(pole, n)
+        assert np.array_equal(A, a * np.eye(n)) and not B.any()
+        assert is_stable(A, B)
