@@ -5,6 +5,7 @@ import pytest
 
 from neuro_mrac.core import plants
 from neuro_mrac.core.config import resolve
+from neuro_mrac.core.input_maps import NonMonotonic
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import ConfigError
 
@@ -186,6 +187,20 @@ def test_delay_by_hand(d):
     assert ys[:d] == [0.0] * d
     assert ys[d] == pytest.approx(0.2)
     assert ys[d + 1] == pytest.approx(0.18)
+
+
+def test_nonmonotonic_map_by_hand():
+    """y(k+1) = 0.95 y(k) + 0.05 sin u: the gain changes sign at +-pi/2, and at u = 4 the
+    map gives the opposite of its middle."""
+    def y_next(u, y0=0.5):
+        p = NonMonotonic(params(model="nonmonotonic", y0=y0))
+        assert p.reset() == y0
+        return p.step(u)
+
+    assert y_next(1.0) == pytest.approx(0.475 + 0.05 * math.sin(1.0))
+    gain = [(y_next(u + 1e-6) - y_next(u)) / 1e-6 for u in (1.5, 1.65)]
+    assert gain[0] > 0.0 > gain[1]
+    assert y_next(4.0) < 0.475 < y_next(1.0)
 
 
 # ------------------------------------------------------- the ZOH against scipy's

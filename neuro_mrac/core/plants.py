@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from neuro_mrac.core.input_maps import NonMonotonic
 from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.quadruple_tank import QuadrupleTank
@@ -443,6 +444,7 @@ BUILT_IN: dict[str, type] = {
     "two_tank": TwoTank, "two_tank_noisy": TwoTank, "two_tank_rig": TwoTankRig,
     "tank": Tank, "oscillator": Oscillator, "deadzone": DeadZone, "gain_drop": GainDrop,
     "delay": Delay, "decoupled": Decoupled, "quadruple_tank": QuadrupleTank,
+    "nonmonotonic": NonMonotonic,
 }
 assert set(BUILT_IN) == set(PLANT_MODELS)
 

@@ -109,7 +109,7 @@ WINDOW_MIN_SAMPLES = 100
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
                 "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay",
-                "decoupled", "quadruple_tank")
+                "decoupled", "quadruple_tank", "nonmonotonic")
 
 _NETWORK_NORMALISATION = {
     "y_offset": _p(0.0, "plant output normalisation offset (Remark 2; per output)", -1e9, 1e9,
