@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core.arx import PROBE_SAMPLES
+from neuro_mrac.core.branch import BRANCH_MIN_COUNT, Branch
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.defaults import (
@@ -250,3 +251,35 @@ def test_eq4_a_follows_the_reference_pole_above_its_floor(pole, a):
         A, B = error_dynamics(pole, n)
         assert np.array_equal(A, a * np.eye(n)) and not B.any()
         assert is_stable(A, B)
+
+
+def branch_of(gain, seen: tuple[float, float], u0: float = 0.0) -> tuple[float, float]:
+    """The branch around u0 after the gain was seen at every command of ``seen``."""
+    b = Branch(-4.0, 4.0)
+    for u in np.linspace(*seen, 4001):
+        b.observe(float(u), float(gain(u)))
+    return b.interval(u0, 1.0, 0.1 * abs(gain(u0)))
+
+
+def test_the_branch_ends_where_the_identified_gain_reverses():
+    """a gain cos u seen over the whole range: the branch around 0 ends in the bins where
+    cos changes sign (bins of 0.4: -1.6 .. 1.6); a monotonic gain (1 + u^2, or one
+    weak near 0 like a dead zone's) gives the whole range."""
+    assert branch_of(np.cos, (-4.0, 4.0)) == (-1.6, 1.6)
+    assert branch_of(lambda u: 1.0 + u * u, (-4.0, 4.0)) == (-4.0, 4.0)
+    assert branch_of(lambda u: 0.01 if abs(u) < 0.3 else 1.0, (-4.0, 4.0), 1.0) == (-4.0, 4.0)
+
+
+def test_the_branch_reaches_one_bin_past_what_was_seen():
+    """seen on [-1, 2] only (the warm-up's excitation): the branch takes one unseen bin
+    more on each side, so the command explores the range a bin at a time; a bin seen
+    fewer than BRANCH_MIN_COUNT times is not yet seen."""
+    assert branch_of(lambda u: 1.0, (-1.0, 2.0)) == (-1.6, 2.4)
+    b = Branch(-4.0, 4.0)
+    for _ in range(BRANCH_MIN_COUNT - 1):
+        b.observe(0.1, 1.0)
+    assert b.interval(0.1, 1.0, 0.0) == (0.0, 0.4)
+    b.observe(0.1, 1.0)
+    assert b.interval(0.1, 1.0, 0.0) == (-0.4, 0.8)
+    b.observe(0.1, 0.0)                       # J = 0 (the gate closed): not seen
+    assert b.count[b.bin_of(0.1)] == BRANCH_MIN_COUNT

@@ -1,0 +1,110 @@
+"""The branch of the input map the controller keeps its command on.
+
+Eq 11 steps the controller through the identified gain J = dy_hat(k+1)/du(k), whose
+sign it takes at switch-in (``Controller.j_sign``). Where a plant's input map is not
+monotonic over the actuator range (its gain changes sign between the limits), a step
+past a peak of the map lands where the gain has the other sign: the plant answers the
+wrong way, the error grows, the next step pushes further, and the command ends at a
+limit, where a constant command excites nothing and the identified gain there is never
+corrected (``config/suite/nonmonotonic.yaml``).
+
+``Branch`` keeps, per bin of the actuator range, the running mean of the identified
+gain at the commands applied in it (J(k-1) at u(k-1): the warm-up's excitation scans
+the middle of the range, the commands after switch-in the rest). The branch is the run
+of bins around the operating point in which the identified gain was seen and kept the
+learned sign, bounded by the nearest bins where it was seen reversed; it reaches one
+bin past the bins seen so far (BRANCH_MIN_COUNT samples each), so the command explores
+the range a bin at a time and the identifier sees the gain of each bin before the
+command goes further. A plant whose
+identified gain keeps its sign over the range has one branch, the whole range, reached
+within a few samples of switch-in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["BRANCH_BINS", "BRANCH_MIN_COUNT", "BRANCH_WINDOW", "Branch"]
+
+# Bins of the actuator range; the samples a bin needs before its mean can count as
+# reversed; the samples its running mean averages over (then exponential forgetting).
+BRANCH_BINS = 20
+BRANCH_MIN_COUNT = 10
+BRANCH_WINDOW = 200
+
+
+class Branch:
+    """Running means of the identified gain per bin of [u_min, u_max], and the branch.
+
+    Parameters
+    ----------
+    u_min, u_max : float
+        The actuator range.
+    bins, min_count, window : int
+        See BRANCH_BINS, BRANCH_MIN_COUNT, BRANCH_WINDOW.
+
+    Examples
+    --------
+    A gain cos(u) over [-4, 4], seen at every command: the branch around 0 ends where
+    cos changes sign (bins 0.4 wide: -1.6 .. 1.6). Seen only on [-1, 1], the branch
+    reaches one bin further on each side.
+
+    >>> b = Branch(-4.0, 4.0)
+    >>> for u in np.linspace(-4.0, 4.0, 4001):
+    ...     b.observe(float(u), float(np.cos(u)))
+    >>> b.interval(0.0, 1.0, 0.05)
+    (-1.6, 1.6)
+    >>> b = Branch(-4.0, 4.0)
+    >>> for u in np.linspace(-1.0, 1.0, 4001):
+    ...     b.observe(float(u), float(np.cos(u)))
+    >>> b.interval(0.0, 1.0, 0.05)
+    (-1.6, 1.6)
+    """
+
+    def __init__(self, u_min: float, u_max: float, bins: int = BRANCH_BINS,
+                 min_count: int = BRANCH_MIN_COUNT, window: int = BRANCH_WINDOW) -> None:
+        self.u_min, self.u_max, self.bins = float(u_min), float(u_max), int(bins)
+        self.width = (self.u_max - self.u_min) / self.bins
+        self.min_count, self.window = int(min_count), int(window)
+        self.mean = np.zeros(self.bins)
+        self.count = np.zeros(self.bins, dtype=int)
+
+    def bin_of(self, u: float) -> int:
+        """The bin of command ``u`` (clipped to the range)."""
+        i = int((u - self.u_min) / self.width)
+        return min(max(i, 0), self.bins - 1)
+
+    def observe(self, u: float, jacobian: float) -> None:
+        """The identified gain J(k-1) at the command u(k-1) applied (0: none yet, ignored)."""
+        if jacobian == 0.0 or not np.isfinite(jacobian):
+            return
+        i = self.bin_of(u)
+        self.count[i] += 1
+        self.mean[i] += (jacobian - self.mean[i]) / min(self.count[i], self.window)
+
+    def reversed(self, sign: float, threshold: float) -> np.ndarray:
+        """Bins whose mean gain is opposite to ``sign`` by more than ``threshold``."""
+        return (self.count >= self.min_count) & (sign * self.mean < -threshold)
+
+    def interval(self, u: float, sign: float, threshold: float) -> tuple[float, float]:
+        """The branch around the operating point ``u``, as a command range.
+
+        From bin(u) outwards, each side runs over the bins seen and not reversed, stops
+        before the first reversed bin, and otherwise takes one unseen bin more (the
+        limit when it gets there). A reversed bin(u) is a branch of its own width.
+        """
+        rev = self.reversed(sign, threshold)
+        seen = self.count >= self.min_count
+        i = self.bin_of(u)
+        if rev[i]:
+            lo_bin, hi_bin = i, i
+        else:
+            lo_bin = i
+            while lo_bin > 0 and not rev[lo_bin - 1] and seen[lo_bin]:
+                lo_bin -= 1
+            hi_bin = i
+            while hi_bin < self.bins - 1 and not rev[hi_bin + 1] and seen[hi_bin]:
+                hi_bin += 1
+        lo = self.u_min + lo_bin * self.width
+        hi = self.u_min + (hi_bin + 1) * self.width
+        return (round(float(lo), 12), round(float(hi), 12))
