@@ -258,28 +258,30 @@ def branch_of(gain, seen: tuple[float, float], u0: float = 0.0) -> tuple[float, 
     b = Branch(-4.0, 4.0)
     for u in np.linspace(*seen, 4001):
         b.observe(float(u), float(gain(u)))
-    return b.interval(u0, 1.0, 0.1 * abs(gain(u0)))
+    return b.interval(u0, 1.0)
 
 
 def test_the_branch_ends_where_the_identified_gain_reverses():
     """a gain cos u seen over the whole range: the branch around 0 ends in the bins where
-    cos changes sign (bins of 0.4: -1.6 .. 1.6); a monotonic gain (1 + u^2, or one
-    weak near 0 like a dead zone's) gives the whole range."""
+    cos changes sign (bins of 0.4: -1.6 .. 1.6), and around 3 it is the outer branch's
+    own bins; a monotonic gain (1 + u^2), one that is weak and of either sign over a
+    dead zone, or cos u seen only where it is positive give the whole range."""
     assert branch_of(np.cos, (-4.0, 4.0)) == (-1.6, 1.6)
     assert branch_of(lambda u: 1.0 + u * u, (-4.0, 4.0)) == (-4.0, 4.0)
-    assert branch_of(lambda u: 0.01 if abs(u) < 0.3 else 1.0, (-4.0, 4.0), 1.0) == (-4.0, 4.0)
+    assert branch_of(lambda u: 0.1 * np.sin(40 * u) if abs(u) < 0.3 else 1.0,
+                     (-4.0, 4.0), 1.0) == (-4.0, 4.0)
+    assert branch_of(np.cos, (-1.2, 1.2)) == (-4.0, 4.0)
 
 
-def test_the_branch_reaches_one_bin_past_what_was_seen():
-    """seen on [-1, 2] only (the warm-up's excitation): the branch takes one unseen bin
-    more on each side, so the command explores the range a bin at a time; a bin seen
-    fewer than BRANCH_MIN_COUNT times is not yet seen."""
-    assert branch_of(lambda u: 1.0, (-1.0, 2.0)) == (-1.6, 2.4)
+def test_a_bin_is_reversed_after_enough_samples_only():
+    """BRANCH_MIN_COUNT samples of a reversed gain in one bin cut the branch there; one
+    fewer, or J = 0 (the sensitivity gate closed), do not."""
     b = Branch(-4.0, 4.0)
+    for u in np.linspace(-1.0, 1.0, 200):
+        b.observe(float(u), 1.0)
     for _ in range(BRANCH_MIN_COUNT - 1):
-        b.observe(0.1, 1.0)
-    assert b.interval(0.1, 1.0, 0.0) == (0.0, 0.4)
-    b.observe(0.1, 1.0)
-    assert b.interval(0.1, 1.0, 0.0) == (-0.4, 0.8)
-    b.observe(0.1, 0.0)                       # J = 0 (the gate closed): not seen
-    assert b.count[b.bin_of(0.1)] == BRANCH_MIN_COUNT
+        b.observe(2.1, -1.0)
+        b.observe(2.1, 0.0)
+    assert b.interval(0.0, 1.0) == (-4.0, 4.0)
+    b.observe(2.1, -1.0)
+    assert b.interval(0.0, 1.0) == (-4.0, 2.0)

@@ -5,31 +5,32 @@ sign it takes at switch-in (``Controller.j_sign``). Where a plant's input map is
 monotonic over the actuator range (its gain changes sign between the limits), a step
 past a peak of the map lands where the gain has the other sign: the plant answers the
 wrong way, the error grows, the next step pushes further, and the command ends at a
-limit, where a constant command excites nothing and the identified gain there is never
-corrected (``config/suite/nonmonotonic.yaml``).
+limit, or bangs from one to the other.
 
 ``Branch`` keeps, per bin of the actuator range, the running mean of the identified
 gain at the commands applied in it (J(k-1) at u(k-1): the warm-up's excitation scans
-the middle of the range, the commands after switch-in the rest). The branch is the run
-of bins around the operating point in which the identified gain was seen and kept the
-learned sign, bounded by the nearest bins where it was seen reversed; it reaches one
-bin past the bins seen so far (BRANCH_MIN_COUNT samples each), so the command explores
-the range a bin at a time and the identifier sees the gain of each bin before the
-command goes further. A plant whose
-identified gain keeps its sign over the range has one branch, the whole range, reached
-within a few samples of switch-in.
+the middle of the range, the commands after switch-in the rest). A bin is reversed when
+its mean gain, over at least BRANCH_MIN_COUNT samples, has the sign opposite to the
+learned one by more than BRANCH_REVERSAL of the strongest gain of the learned sign seen
+in any bin (a weak gain of either sign, a dead zone's, is not a reversal). The branch
+is the run of bins around the operating point up to the nearest reversed bin on either
+side, or the limit: the controller clips its command to it, so it does not cross a
+peak of the map it has identified. A plant whose identified gain keeps its sign over
+the range has one branch, the whole range.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BRANCH_BINS", "BRANCH_MIN_COUNT", "BRANCH_WINDOW", "Branch"]
+__all__ = ["BRANCH_BINS", "BRANCH_MIN_COUNT", "BRANCH_REVERSAL", "BRANCH_WINDOW", "Branch"]
 
 # Bins of the actuator range; the samples a bin needs before its mean can count as
-# reversed; the samples its running mean averages over (then exponential forgetting).
+# reversed; how strongly reversed, as a fraction of the strongest gain of the learned
+# sign; the samples its running mean averages over (then exponential forgetting).
 BRANCH_BINS = 20
-BRANCH_MIN_COUNT = 10
+BRANCH_MIN_COUNT = 20
+BRANCH_REVERSAL = 0.2
 BRANCH_WINDOW = 200
 
 
@@ -46,19 +47,19 @@ class Branch:
     Examples
     --------
     A gain cos(u) over [-4, 4], seen at every command: the branch around 0 ends where
-    cos changes sign (bins 0.4 wide: -1.6 .. 1.6). Seen only on [-1, 1], the branch
-    reaches one bin further on each side.
+    cos changes sign (bins 0.4 wide: -1.6 .. 1.6); seen only on [-1, 1], it has not
+    been seen reversed anywhere, and the branch is the whole range.
 
     >>> b = Branch(-4.0, 4.0)
     >>> for u in np.linspace(-4.0, 4.0, 4001):
     ...     b.observe(float(u), float(np.cos(u)))
-    >>> b.interval(0.0, 1.0, 0.05)
+    >>> b.interval(0.0, 1.0)
     (-1.6, 1.6)
     >>> b = Branch(-4.0, 4.0)
     >>> for u in np.linspace(-1.0, 1.0, 4001):
     ...     b.observe(float(u), float(np.cos(u)))
-    >>> b.interval(0.0, 1.0, 0.05)
-    (-1.6, 1.6)
+    >>> b.interval(0.0, 1.0)
+    (-4.0, 4.0)
     """
 
     def __init__(self, u_min: float, u_max: float, bins: int = BRANCH_BINS,
@@ -82,29 +83,31 @@ class Branch:
         self.count[i] += 1
         self.mean[i] += (jacobian - self.mean[i]) / min(self.count[i], self.window)
 
-    def reversed(self, sign: float, threshold: float) -> np.ndarray:
-        """Bins whose mean gain is opposite to ``sign`` by more than ``threshold``."""
-        return (self.count >= self.min_count) & (sign * self.mean < -threshold)
+    def reversed(self, sign: float) -> np.ndarray:
+        """Bins whose mean gain is reversed with respect to ``sign`` (see the module).
 
-    def interval(self, u: float, sign: float, threshold: float) -> tuple[float, float]:
+        Opposite to ``sign`` by more than BRANCH_REVERSAL of the strongest gain of that
+        sign, over at least BRANCH_MIN_COUNT samples.
+        """
+        counted = self.count >= self.min_count
+        strongest = float(np.max(sign * self.mean[counted], initial=0.0))
+        return counted & (sign * self.mean < -BRANCH_REVERSAL * strongest) & (strongest > 0.0)
+
+    def interval(self, u: float, sign: float) -> tuple[float, float]:
         """The branch around the operating point ``u``, as a command range.
 
-        From bin(u) outwards, each side runs over the bins seen and not reversed, stops
-        before the first reversed bin, and otherwise takes one unseen bin more (the
-        limit when it gets there). A reversed bin(u) is a branch of its own width.
+        From the nearest reversed bin below to the one above (the limits where there is
+        none); a reversed bin(u) is a branch of its own width.
         """
-        rev = self.reversed(sign, threshold)
-        seen = self.count >= self.min_count
+        rev = self.reversed(sign)
         i = self.bin_of(u)
         if rev[i]:
-            lo_bin, hi_bin = i, i
+            lo_bin = hi_bin = i
         else:
-            lo_bin = i
-            while lo_bin > 0 and not rev[lo_bin - 1] and seen[lo_bin]:
-                lo_bin -= 1
-            hi_bin = i
-            while hi_bin < self.bins - 1 and not rev[hi_bin + 1] and seen[hi_bin]:
-                hi_bin += 1
+            below = np.flatnonzero(rev[:i])
+            above = np.flatnonzero(rev[i + 1:])
+            lo_bin = below[-1] + 1 if len(below) else 0
+            hi_bin = i + above[0] if len(above) else self.bins - 1
         lo = self.u_min + lo_bin * self.width
         hi = self.u_min + (hi_bin + 1) * self.width
         return (round(float(lo), 12), round(float(hi), 12))
