@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core.arx import PROBE_SAMPLES
-from neuro_mrac.core.branch import BRANCH_MIN_COUNT, Branch
+from neuro_mrac.core.branch import BRANCH_MIN_COUNT, RECHECK_EVERY, Branch
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.defaults import (
@@ -274,14 +274,20 @@ def test_the_branch_ends_where_the_identified_gain_reverses():
 
 
 def test_a_bin_is_reversed_after_enough_samples_only():
-    """BRANCH_MIN_COUNT samples of a reversed gain in one bin cut the branch there; one
-    fewer, or J = 0 (the sensitivity gate closed), do not."""
-    b = Branch(-4.0, 4.0)
-    for u in np.linspace(-1.0, 1.0, 200):
-        b.observe(float(u), 1.0)
-    for _ in range(BRANCH_MIN_COUNT - 1):
-        b.observe(2.1, -1.0)
-        b.observe(2.1, 0.0)
-    assert b.interval(0.0, 1.0) == (-4.0, 4.0)
-    b.observe(2.1, -1.0)
-    assert b.interval(0.0, 1.0) == (-4.0, 2.0)
+    """BRANCH_MIN_COUNT samples of a reversed gain in one bin cut the branch there (worked
+    out again every RECHECK_EVERY gains); one fewer, or J = 0 (the sensitivity gate
+    closed), do not. A column of gains (n = 2) is judged along the learned signs."""
+    for sign, good, bad in ((1.0, 1.0, -1.0), ([1.0, -1.0], [0.5, -0.5], [-0.5, 0.5])):
+        b = Branch(-4.0, 4.0)
+        for u in np.linspace(-1.0, 1.0, 200):
+            b.observe(float(u), good)
+        for _ in range(BRANCH_MIN_COUNT - 1):
+            b.observe(2.1, bad)
+            b.observe(2.1, 0.0 if sign == 1.0 else [0.0, 0.0])
+        for _ in range(RECHECK_EVERY):
+            b.observe(0.0, good)
+        assert b.interval(0.0, sign) == (-4.0, 4.0)
+        b.observe(2.1, bad)
+        for _ in range(RECHECK_EVERY):
+            b.observe(0.0, good)
+        assert b.interval(0.0, sign) == (-4.0, 2.0)
