@@ -155,9 +155,10 @@ USER = ROOT / "test" / "data" / "user"
 
 
 @pytest.mark.parametrize("name", ["periodic", "nonmonotonic", "cubic", "saturating"])
-def test_plants_no_config_was_tuned_on_track_at_1_s(name):
-    """plants the defaults were not tuned on (test/user_plant.py), sampled at 1 s, facts
-    only: tracks on seed 0 with a slow command (0.1 x the span per second)."""
+def test_the_1_s_plants_track(name):
+    """the plants of test/user_plant.py (written as plants no config was tuned on, since
+    used to choose defaults: doc/results.md), sampled at 1 s, facts only: tracks on seed 0
+    with a slow command (0.1 x the span per second)."""
     s = summary(USER / f"{name}.yaml")
     assert tracks(s), s
     assert s["u_total_variation_per_s_last_third"] <= 0.4, s

@@ -70,7 +70,7 @@ def test_sweep_json_shape_and_seed_parsing():
 
 
 def test_user_plant_tracks_with_default_rates():
-    """a plant no config was tuned on: only plant, reference and actuator range set."""
+    """a user plant (test/user_plant.py): only plant, reference and actuator range set."""
     cfg = {"/**": {"ros__parameters": {"duration": 8.0, "u_min": -3.0, "u_max": 3.0,
                                        "seed": 0}},
            "plant_sim": {"ros__parameters": {"model": "user_plant:SaturatingPlant"}},

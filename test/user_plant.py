@@ -1,4 +1,8 @@
-"""Plants none of the shipped configs was tuned on, for the generality tests.
+"""User plants in the README's plugin form, for the generality tests.
+
+Written as plants none of the shipped configs was tuned on, they were then used to
+choose defaults (doc/results.md), so they are part of the tuning set; the holdout is
+config/holdout/.
 
 First-order plants ``y(k+1) = f(y(k), u(k))``: a saturating, input-dependent gain
 (``SaturatingPlant``), an odd periodic input map (``PeriodicInputPlant``) and a cubic
