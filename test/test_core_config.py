@@ -10,8 +10,10 @@ CONFIGS = sorted(Path(__file__).resolve().parent.parent.joinpath("config").rglob
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(p.parents[1])))
-def test_every_shipped_config_loads(path):
-    """every config in config/ validates."""
+def test_every_shipped_config_loads(path, monkeypatch):
+    """every config in config/ validates (config/holdout/'s user plants with their directory
+    on the import path, as its README runs them)."""
+    monkeypatch.syspath_prepend(str(path.parent))
     cfg = load_config(path)
     assert cfg.samples >= 1
 

@@ -268,3 +268,13 @@ def test_a_sinusoid_drives_every_output_alike():
     yd = run_loop(cfg, record_weights=False).yd
     assert yd.shape == (40, 2) and np.array_equal(yd[:, 0], yd[:, 1])
     assert np.ptp(yd[:, 0]) > 0.0
+
+
+def test_one_number_for_a_and_b_is_that_number_times_the_identity():
+    """A: [0.5], B: [0.1] for a plant of n = 2 outputs is 0.5 I and 0.1 I (as a number is
+    the same for every entry of a per-entry parameter); the default loads for n = 2."""
+    cfg = config_of(DECOUPLED, augmented_output={"A": [0.5], "B": [0.1]})
+    assert cfg.params("augmented_output")["A"] == [0.5, 0.0, 0.0, 0.5]
+    assert cfg.params("augmented_output")["B"] == [0.1, 0.0, 0.0, 0.1]
+    default = {k: v for k, v in DECOUPLED.items() if k != "augmented_output"}
+    assert config_of(default).params("augmented_output")["A"] == [0.01, 0.0, 0.0, 0.01]

@@ -248,9 +248,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         **{k: SHARED[k] for k in ("sample_time", "duration", "mode")},
     },
     "augmented_output": {
-        "A": _p([0.01], "eq 4: A (n x n, row-major); roots of z^2 - A z - B inside the unit "
-                "disc"),
-        "B": _p([0.001], "eq 4: B (n x n, row-major)"),
+        "A": _p([0.01], "eq 4: A (n x n, row-major; one number a: a I); roots of z^2 - A z - B "
+                "inside the unit disc"),
+        "B": _p([0.001], "eq 4: B (n x n, row-major; one number b: b I)"),
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "identifier": {

@@ -5,9 +5,10 @@ A plant declares its sizes (``n_outputs``, ``n_inputs`` class attributes, or a
 ``decoupled``'s N does); a plant without them is a 1 x 1 plant. Every parameter
 marked ``per_entry`` in ``core.schema`` is a number (the same for every output or
 input) or a list of one number per entry; ``check_sizes`` checks every such list,
-eq 4's A and B (n x n) and the reference's levels against (n, r), each mistake one
-line naming the key. For n = r = 1 a one-entry list becomes its number. The blocks
-read a per-entry parameter with ``per_entry``: one float per output or input.
+eq 4's A and B (n x n; one number a is a I) and the reference's levels against (n, r),
+each mistake one line naming the key. For n = r = 1 a one-entry list becomes its
+number. The blocks read a per-entry parameter with ``per_entry``: one float per output
+or input.
 """
 
 from __future__ import annotations
@@ -125,6 +126,10 @@ def check_sizes(where: str, sections: dict[str, dict[str, Any]]) -> tuple[int, i
         _check_ranges(where, node, p, n, r)
     aug = sections["augmented_output"]
     for key in ("A", "B"):
+        if len(aug[key]) == 1 and n > 1:
+            # One number a for eq 4's A or B is a I, as a number is the same for every
+            # entry of a per-entry parameter.
+            aug[key] = (aug[key][0] * np.eye(n)).ravel().tolist()
         side = int(round(len(aug[key]) ** 0.5))
         # Not a square at all: AugmentedOutput says so ("must hold n*n numbers").
         if side * side == len(aug[key]) and side != n:
