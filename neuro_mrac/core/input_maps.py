@@ -12,26 +12,15 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from neuro_mrac.core.params import PlantParams
+from neuro_mrac.core.first_order import FirstOrder
 
 __all__ = ["NonMonotonic"]
 
 
-class NonMonotonic:
+class NonMonotonic(FirstOrder):
     """``y(k+1) = 0.95 y(k) + 0.05 sin u(k)``, resting at ``y0``."""
 
     POLE = 0.95
-
-    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
-        self.y0 = params.y0
-        self.reset()
-
-    def reset(self) -> float:
-        """Rest at y0."""
-        self.y = self.y0
-        return self.y
 
     def step(self, u: float) -> float:
         """One sample: the sine input map through the 0.95 pole."""

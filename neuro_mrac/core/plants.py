@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from neuro_mrac.core.first_order import FirstOrder
 from neuro_mrac.core.input_maps import NonMonotonic
 from neuro_mrac.core.integrate import rk4_step
 from neuro_mrac.core.params import PlantParams
@@ -39,7 +40,7 @@ from neuro_mrac.core.vector_plants import Decoupled
 
 __all__ = [
     "BUILT_IN", "LTI", "BandLimitedNoise", "DeadZone", "Delay", "Example1", "Example2",
-    "Example3", "FirstOrder", "GainDrop", "Oscillator", "Plant", "Tank", "TwoTank",
+    "Example3", "GainDrop", "Oscillator", "Plant", "Tank", "TwoTank",
     "TwoTankRig", "check_lti", "dead_zone", "example3_f", "expm", "import_class",
     "load_plant_class", "make_plant", "plant_params", "pump_flow", "zoh_discretize",
 ]
@@ -76,19 +77,6 @@ class Example1:
         y_next = y * y1 * (y + 2.5) / (1.0 + y * y + y1 * y1) + u
         self.y, self.y1 = y_next, y
         return y_next
-
-
-class FirstOrder:
-    """A plant whose state is its output y, resting at ``y0``; subclasses define ``step``."""
-
-    def __init__(self, params: PlantParams, rng: np.random.Generator | None = None) -> None:
-        self.y0 = params.y0
-        self.reset()
-
-    def reset(self) -> float:
-        """Rest at y0."""
-        self.y = self.y0
-        return self.y
 
 
 class Example2(FirstOrder):
