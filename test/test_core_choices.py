@@ -8,10 +8,19 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core.arx import PROBE_SAMPLES
+from neuro_mrac.core.branch import BRANCH_MIN_COUNT, RECHECK_EVERY, Branch
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
+from neuro_mrac.core.defaults import (
+    ERROR_POLE_CEILING,
+    ERROR_POLE_FLOOR,
+    ReferenceProbe,
+    error_dynamics,
+)
+from neuro_mrac.core.error_dynamics import is_stable
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.reference import ReferenceModel
 from neuro_mrac.core.sensitivity import Sensitivity
 
 pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
@@ -197,3 +206,88 @@ def test_weak_feedback_choice_by_hand(pole, weak):
     assert np.array_equal(ctrl.net.W1[:, fb:], w1[:, fb:])
     assert np.allclose(ctrl.net.W1[:, :fb], w1[:, :fb] * (0.1 if weak else 1.0), rtol=1e-12)
     assert "feedback_init" not in drawn.choices
+
+
+def probe_reference(path: Path) -> tuple[float | None, int | None]:
+    """(pole, sample at which the probe completed) of a config's reference, as the
+    augmented-output block receives it."""
+    cfg = load_config(path)
+    ref = ReferenceModel.from_params(cfg.params("reference_model"), cfg.n_outputs)
+    probe = ReferenceProbe()
+    for k in range(cfg.samples):
+        if probe.observe(*ref.sample(k)):
+            return probe.pole, k
+    return probe.pole, None
+
+
+@pytest.mark.parametrize("path, pole, at", [
+    ("example1.yaml", 0.5583, 101),           # eq 19: z^2 - 0.2 z - 0.2
+    ("example3.yaml", 0.0, 101),              # eq 28: yd = sin r, static
+    ("example4.yaml", 0.0, 101),              # eq 32: yd = 5 sin r, static
+    ("example5.yaml", None, None),            # yd = r: it moves at a step only
+    ("suite/tank.yaml", 0.98, 101),
+    ("suite/oscillator.yaml", 0.3487, 101),
+    ("example6.yaml", 0.99005, 2100),         # at rest until h1's step at 200 s
+])
+def test_the_reference_pole_is_measured_from_r_and_yd(path, pole, at):
+    """the probe fits the reference model from r(k) and yd(k) alone, over 100 samples in
+    which yd moved: a difference model's slowest pole, 0 for a static one, none yet for
+    a reference that does not move (yd = r between steps) or before it moves."""
+    got, k = probe_reference(CONFIGS / path)
+    assert k == at
+    if pole is None:
+        assert got is None
+    else:
+        assert got == pytest.approx(pole, abs=1e-4)
+
+
+@pytest.mark.parametrize("pole, a", [(None, ERROR_POLE_FLOOR), (0.0, ERROR_POLE_FLOOR),
+                                     (0.35, ERROR_POLE_FLOOR), (0.8, 0.8), (0.99, 0.99),
+                                     (1.2, ERROR_POLE_CEILING)])
+def test_eq4_a_follows_the_reference_pole_above_its_floor(pole, a):
+    """A = a I with a = the reference pole, at least ERROR_POLE_FLOOR, below 1; B = 0;
+    the error dynamics of eq 12 are then stable for every n."""
+    for n in (1, 3):
+        A, B = error_dynamics(pole, n)
+        assert np.array_equal(A, a * np.eye(n)) and not B.any()
+        assert is_stable(A, B)
+
+
+def branch_of(gain, seen: tuple[float, float], u0: float = 0.0) -> tuple[float, float]:
+    """The branch around u0 after the gain was seen at every command of ``seen``."""
+    b = Branch(-4.0, 4.0)
+    for u in np.linspace(*seen, 4001):
+        b.observe(float(u), float(gain(u)))
+    return b.interval(u0, 1.0)
+
+
+def test_the_branch_ends_where_the_identified_gain_reverses():
+    """a gain cos u seen over the whole range: the branch around 0 ends in the bins where
+    cos changes sign (bins of 0.4: -1.6 .. 1.6), and around 3 it is the outer branch's
+    own bins; a monotonic gain (1 + u^2), one that is weak and of either sign over a
+    dead zone, or cos u seen only where it is positive give the whole range."""
+    assert branch_of(np.cos, (-4.0, 4.0)) == (-1.6, 1.6)
+    assert branch_of(lambda u: 1.0 + u * u, (-4.0, 4.0)) == (-4.0, 4.0)
+    assert branch_of(lambda u: 0.1 * np.sin(40 * u) if abs(u) < 0.3 else 1.0,
+                     (-4.0, 4.0), 1.0) == (-4.0, 4.0)
+    assert branch_of(np.cos, (-1.2, 1.2)) == (-4.0, 4.0)
+
+
+def test_a_bin_is_reversed_after_enough_samples_only():
+    """BRANCH_MIN_COUNT samples of a reversed gain in one bin cut the branch there (worked
+    out again every RECHECK_EVERY gains); one fewer, or J = 0 (the sensitivity gate
+    closed), do not. A column of gains (n = 2) is judged along the learned signs."""
+    for sign, good, bad in ((1.0, 1.0, -1.0), ([1.0, -1.0], [0.5, -0.5], [-0.5, 0.5])):
+        b = Branch(-4.0, 4.0)
+        for u in np.linspace(-1.0, 1.0, 200):
+            b.observe(float(u), good)
+        for _ in range(BRANCH_MIN_COUNT - 1):
+            b.observe(2.1, bad)
+            b.observe(2.1, 0.0 if sign == 1.0 else [0.0, 0.0])
+        for _ in range(RECHECK_EVERY):
+            b.observe(0.0, good)
+        assert b.interval(0.0, sign) == (-4.0, 4.0)
+        b.observe(2.1, bad)
+        for _ in range(RECHECK_EVERY):
+            b.observe(0.0, good)
+        assert b.interval(0.0, sign) == (-4.0, 2.0)

@@ -122,7 +122,7 @@ WINDOW_MIN_SAMPLES = 100
 
 PLANT_MODELS = ("example1", "example2", "example3", "lti", "two_tank", "two_tank_noisy",
                 "two_tank_rig", "tank", "oscillator", "deadzone", "gain_drop", "delay",
-                "decoupled", "quadruple_tank")
+                "decoupled", "quadruple_tank", "nonmonotonic")
 
 _NETWORK_NORMALISATION = {
     "y_offset": _p(0.0, "plant output normalisation offset (Remark 2; per output)", -1e9, 1e9,
@@ -261,9 +261,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         **{k: SHARED[k] for k in ("sample_time", "duration", "mode")},
     },
     "augmented_output": {
-        "A": _p([0.01], "eq 4: A (n x n, row-major); roots of z^2 - A z - B inside the unit "
-                "disc"),
-        "B": _p([0.001], "eq 4: B (n x n, row-major)"),
+        "A": _p([0.01], "eq 4: A (n x n, row-major; one number a: a I); roots of z^2 - A z - B "
+                "inside the unit disc"),
+        "B": _p([0.001], "eq 4: B (n x n, row-major; one number b: b I)"),
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "identifier": {
