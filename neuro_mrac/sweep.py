@@ -23,6 +23,7 @@ import os
 import statistics
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -129,7 +130,11 @@ def run_jobs(work: list[Job], jobs: int | None = None,
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
     if jobs == 1:
         return [run_seed(w) for w in work]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    # Fresh interpreters, not forks: a fork copies whatever the caller holds (a process that
+    # also ran ROS nodes or the middleware's threads), and the child's garbage collector
+    # then finalises those copies; a sweep started from such a process ended one worker
+    # with SIGSEGV inside a collection. A spawned worker imports only what run_seed needs.
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
         return list(pool.map(run_seed, work))
 
 
