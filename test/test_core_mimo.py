@@ -17,6 +17,7 @@ from neuro_mrac.core.config import from_dict, load_config, resolve
 from neuro_mrac.core.error_dynamics import is_stable
 from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.metrics import summarize_vector
 from neuro_mrac.core.params import PlantParams
 from neuro_mrac.core.schema import ConfigError
 from neuro_mrac.core.vector_plants import (
@@ -278,3 +279,15 @@ def test_one_number_for_a_and_b_is_that_number_times_the_identity():
     assert cfg.params("augmented_output")["B"] == [0.1, 0.0, 0.0, 0.1]
     default = {k: v for k, v in DECOUPLED.items() if k != "augmented_output"}
     assert config_of(default).params("augmented_output")["A"] == [0.01, 0.0, 0.0, 0.01]
+
+
+def test_a_graph_runs_missing_commands_are_samples_not_recorded_not_a_divergence():
+    """missing="skip" (a realtime run read back): a resync's NaN commands are not a runaway."""
+    y, yd, u = np.ones((300, 2)), np.full((300, 2), 1.01), np.ones((300, 2))
+    u[100:120] = np.nan      # commands a stopped controller never sent
+    u[250:260] = np.nan      # ... in the last third too
+    s = summarize_vector(y, yd, u, None, 0.1, missing="skip")
+    assert not s["diverged"]
+    assert [i["u_total_variation_per_s_last_third"] for i in s["inputs"]] == [0.0, 0.0]
+    assert s["rmse_last_third"] == pytest.approx(0.01)
+    assert summarize_vector(y, yd, u, None, 0.1)["diverged"]      # one process: computed NaN

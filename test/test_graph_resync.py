@@ -1,5 +1,7 @@
 """Realtime resynchronisation: a loop node stopped (SIGSTOP) for 2 s or 10 s, then continued.
 
+SISO below (the dead-zone plant); MIMO at the end (Example 6, the quadruple tank).
+
 The public suite's dead-zone plant (config/suite/deadzone.yaml) at Ts = 20 ms, a sample
 time with margin on a loaded 2-core host (README, Test): the in-process loop at 20 ms
 leaves its warm-up and Jacobian gate (their 200-sample floors, 4 s) and tracks from ~5 s
@@ -19,7 +21,9 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+import yaml
 from conftest import ROOT, Orchestrator, find_config, node_pid, ros_env
 
 pytestmark = pytest.mark.ros
@@ -41,13 +45,13 @@ def config(tmp_path):
     return path
 
 
-def run(tmp_path, domain, duration, node, stall):
+def run(tmp_path, domain, duration, node, stall, cfg=None, stall_at=STALL_AT, extra=()):
     """One realtime run with ``node`` stopped for ``stall`` s: (rc, summary, t_cont, stderr)."""
     # --force: the sustainable-rate check has its own test (test_graph_sustainable.py)
-    o = Orchestrator([config(tmp_path), "--duration", duration, "--mode", "realtime",
-                      "--force"], domain, tmp_path)
+    o = Orchestrator([cfg or config(tmp_path), "--duration", duration, "--mode", "realtime",
+                      "--force", *extra], domain, tmp_path)
     o.wait_started()
-    time.sleep(STALL_AT)
+    time.sleep(stall_at)
     pid = node_pid(domain, node)
     assert pid is not None, o.stderr
     os.kill(pid, signal.SIGSTOP)
@@ -149,3 +153,81 @@ def test_lockstep_input_lost_for_good_fails_the_run_at_once(domain, tmp_path):
     assert "lockstep input lost: plant/output[" in o.stderr, o.stderr
     assert s["reasons"][0].startswith("node "), s["reasons"]
     assert took < 5.0, took    # not the 5 s stall_timeout
+
+
+# Example 6 (the quadruple tank, n = r = 2, Ts = 0.1 s) at a speed-up of 5: a sample every
+# 20 ms of wall time, the margin sample time above, the plant stepping 0.1 s per sample.
+# The in-process loop holds both levels at the operating point from ~50 s of plant time
+# on; the controller is stopped at ~70 s for 2 s of wall time (100 samples, 10 s of plant
+# time with both pumps off: the lower tanks drain by 1-3 cm), then continued. Measured on
+# this graph: the levels are back within 0.06 cm 15 s of plant time after the jump.
+MIMO_SPEEDUP = 5
+MIMO_STALL_AT = 14.0          # s of wall time after the start: ~700 samples
+MIMO_DURATION = 125.0         # s of plant time: 25 s of wall time
+MIMO_SETTLE = 200             # samples (20 s of plant time) after the jump to regain tracking
+MIMO_BACK = 200               # samples it must track over from then on
+MIMO_WINDOW = 200             # samples before the stop the loop is tracking over
+
+
+def window_rmse(y: np.ndarray, yd: np.ndarray, ks: range) -> np.ndarray:
+    """Per output, the rmse of y - yd over the samples ``ks`` that both have."""
+    e = (y - yd)[ks.start:ks.stop]
+    return np.sqrt(np.nanmean(e ** 2, axis=0))
+
+
+@pytest.mark.realtime
+def test_mimo_controller_stopped_2s_resynchronises_and_tracking_returns(domain, tmp_path):
+    """Example 6 in realtime: the controller jumps over a 2 s stop; both levels track again."""
+    cfg, traj = find_config("example6"), tmp_path / "t.npz"
+    stall, wall_ts = 2.0, 0.1 / MIMO_SPEEDUP
+    rc, s, t_cont, err = run(tmp_path, domain, MIMO_DURATION, "controller", stall, cfg,
+                             MIMO_STALL_AT, ("--speedup", MIMO_SPEEDUP, "--trajectory", traj))
+    n = round(MIMO_DURATION / 0.1)
+    assert s["samples"] == n and s["speedup"] == MIMO_SPEEDUP, err
+    r = s["resyncs"].get("controller")
+    assert r is not None, s["resyncs"]
+    after = [g for g in r["gaps"] if g["t"] >= t_cont - 0.05]
+    assert after, r
+    gap = after[0]
+    print(f"controller resynchronised {gap['t'] - t_cont:.3f} s after the continue, samples "
+          f"{gap['from']}..{gap['to'] - 1} skipped; misses {s['deadline_misses']}, "
+          f"reasons {s['reasons']}")
+    assert gap["t"] - t_cont <= RESYNC_WITHIN, (gap, t_cont)
+    assert gap["to"] - gap["from"] >= 0.9 * stall / wall_ts, gap
+    # the watchdog engaged with the safe command and released once the controller was back
+    wd = s["watchdog"]
+    assert not wd["engaged_at_end"], wd
+    assert wd["engagements"] >= 1 and wd["released"] == wd["engagements"], wd
+    released = [e["released_t"] for e in wd["events"] if e["released_t"] >= t_cont]
+    assert released and released[0] - t_cont <= RESYNC_WITHIN, (wd, t_cont)
+    # the stall's samples are the plant's deadline misses, counted and named
+    missed = set(s["node_stats"]["plant_sim"]["missed_samples"])
+    stalled = set(range(gap["from"] + 1, min(gap["to"] - 1, gap["from"] + 100)))
+    assert stalled <= missed or len(missed) == 100, (gap, sorted(missed)[:20])
+    assert any(x.startswith(f"deadline misses: {s['deadline_misses']} of {n} samples")
+               for x in s["reasons"]), s["reasons"]
+    assert any(x.startswith("controller resynchronised") for x in s["reasons"]), s["reasons"]
+    assert rc == 1 and not s["ok"]
+    # the commands the stall never sent are missing samples, not a divergence
+    assert not s["diverged"] and not any(x.startswith("diverged") for x in s["reasons"])
+    for name in ("controller", "identifier", "sensitivity", "augmented_output"):
+        assert s["node_stats"][name]["next_sample"] >= n - RESYNC_WITHIN / wall_ts, (
+            name, s["node_stats"][name])
+    # tracking: each level, over the window before the stop, and over MIMO_BACK samples
+    # from MIMO_SETTLE after the jump, within 5 % of the experiment's step in it (yd holds
+    # its first level in a 125 s run: the step the config takes next)
+    t = np.load(traj)
+    y, yd = t["plant.output"][:, :2], t["reference"][:, 2:4]
+    raw = yaml.safe_load(cfg.read_text())["reference_model"]["ros__parameters"]
+    levels = np.asarray(raw["levels"]).reshape(-1, 2)
+    bound = TRACKS * (levels.max(axis=0) - levels.min(axis=0))
+    before = window_rmse(y, yd, range(gap["from"] - MIMO_WINDOW, gap["from"]))
+    stalled_rmse = window_rmse(y, yd, range(gap["from"], gap["to"] + 50))
+    assert gap["to"] + MIMO_SETTLE + MIMO_BACK <= n, gap     # the window is in the run
+    back = window_rmse(y, yd, range(gap["to"] + MIMO_SETTLE, gap["to"] + MIMO_SETTLE
+                                    + MIMO_BACK))
+    print(f"rmse per level (cm): before {before.round(4)}, stalled {stalled_rmse.round(4)}, "
+          f"from {MIMO_SETTLE} samples after the jump {back.round(4)}; bound {bound}")
+    assert np.all(before <= bound), (before, bound)
+    assert np.any(stalled_rmse > bound), stalled_rmse    # the stop did disturb the levels
+    assert np.all(back <= bound), (back, bound)

@@ -137,7 +137,7 @@ class Trajectory:
                                  self.yd.reshape(self.samples, -1),
                                  self.u.reshape(self.samples, -1),
                                  self.y_hat.reshape(self.samples, -1), self.sample_time,
-                                 self.u_range)
+                                 self.u_range, missing)
         else:
             s = summarize(self.y, self.yd, self.u, self.y_hat, self.sample_time, missing)
         s["diverged"] = bool(s["diverged"] or self.failure is not None)

@@ -176,8 +176,8 @@ def summarize(
 
 def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
                      y_hat: np.ndarray | None = None, sample_time: float = 1e-3,
-                     u_range: tuple[np.ndarray, np.ndarray] | None = None
-                     ) -> dict[str, Any]:
+                     u_range: tuple[np.ndarray, np.ndarray] | None = None,
+                     missing: str = "nan") -> dict[str, Any]:
     """:func:`summarize` for n outputs and r inputs: per output, per input and overall.
 
     Parameters
@@ -186,6 +186,9 @@ def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
     u_range : (u_min, u_max) per input, optional
         For ``chattering``: an input whose mean step |u(k+1) - u(k)| over the last third
         exceeds CHATTER_FRACTION of its span.
+    missing : {"nan", "skip"}
+        As in :func:`summarize`, for every output; with ``"skip"`` a command missing
+        (NaN) is a sample not recorded, not a divergence.
 
     Returns
     -------
@@ -199,19 +202,24 @@ def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
     outputs = []
     for i in range(n):
         one = summarize(y[:, i], yd[:, i], u[:, 0] if r == 1 else np.zeros(len(y)),
-                        None if y_hat is None else y_hat[:, i], sample_time)
+                        None if y_hat is None else y_hat[:, i], sample_time, missing)
         outputs.append({k: v for k, v in one.items()
                         if k not in ("u_total_variation_per_s_last_third", "samples")})
     inputs = []
     for j in range(r):
         u3 = last_third(u[:, j])
-        tv = float(np.sum(np.abs(np.diff(u3))) / (len(u3) * sample_time)) if len(u3) > 1 \
-            else 0.0
+        du = np.abs(np.diff(u3))
+        n_u3 = len(u3)
+        if missing == "skip":     # over the commands that exist, as summarize's
+            du, n_u3 = du[np.isfinite(du)], int(np.count_nonzero(np.isfinite(u3)))
+        tv = float(np.sum(du) / (n_u3 * sample_time)) if n_u3 > 1 else 0.0
         span = float(u_range[1][j] - u_range[0][j]) if u_range is not None else np.inf
         inputs.append({"u_total_variation_per_s_last_third": tv,
                        "chattering": bool(tv * sample_time > CHATTER_FRACTION * span)})
     worst = max(range(n), key=lambda i: (np.nan_to_num(outputs[i]["rmse_last_third"],
                                                        nan=np.inf)))
+    # a graph run's missing command is NaN; only an infinite one is a runaway there
+    u_bad = np.isinf(u).any() if missing == "skip" else not np.isfinite(u).all()
     out: dict[str, Any] = {
         "samples": int(len(y)),
         "rmse": max(o["rmse"] for o in outputs),
@@ -221,7 +229,7 @@ def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
         "u_total_variation_per_s_last_third": max(i["u_total_variation_per_s_last_third"]
                                                   for i in inputs),
         "yd_peak_to_peak": outputs[worst]["yd_peak_to_peak"],
-        "diverged": bool(any(o["diverged"] for o in outputs) or not np.isfinite(u).all()),
+        "diverged": bool(any(o["diverged"] for o in outputs) or u_bad),
         "outputs": outputs,
         "inputs": inputs,
     }
