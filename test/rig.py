@@ -163,3 +163,15 @@ def mcap_count(bag: Path, topic: str) -> int:
         summary = make_reader(fh).get_summary()
     ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
     return sum(summary.statistics.channel_message_counts.get(i, 0) for i in ids)
+
+
+def unpublished_samples(summary) -> list[int]:
+    """The samples plant_hw stepped without publishing: its own resyncs' gaps (from..to-1).
+
+    A stall of the host longer than a sample makes plant_hw resynchronise to the wall
+    clock; the samples it jumps over are counted there, not lost.
+    """
+    hw = summary["resyncs"].get("plant_hw", {"skipped": 0, "gaps": []})
+    unpublished = [k for g in hw["gaps"] for k in range(g["from"], g["to"])]
+    assert len(unpublished) == hw["skipped"], hw
+    return unpublished

@@ -17,7 +17,16 @@ import time
 import numpy as np
 import pytest
 from conftest import ROOT, Orchestrator, assert_timing_only, node_pid, ros_env
-from rig import MODBUS, SERIAL, RigSim, free_port, mcap_count, plant_output_ks, rig_config
+from rig import (
+    MODBUS,
+    SERIAL,
+    RigSim,
+    free_port,
+    mcap_count,
+    plant_output_ks,
+    rig_config,
+    unpublished_samples,
+)
 
 from neuro_mrac.bag.reader import read_bag
 from neuro_mrac.core.metrics import settled_tracking
@@ -184,18 +193,6 @@ def first_fault(summary):
     faults = summary["node_stats"]["plant_hw"]["io"]["first_faults"]
     assert faults, summary["node_stats"]["plant_hw"]["io"]
     return faults[0]
-
-
-def unpublished_samples(summary) -> list[int]:
-    """The samples plant_hw stepped without publishing: its own resyncs' gaps (from..to-1).
-
-    A stall of the host longer than a sample makes plant_hw resynchronise to the wall
-    clock; the samples it jumps over are counted there, not lost.
-    """
-    hw = summary["resyncs"].get("plant_hw", {"skipped": 0, "gaps": []})
-    unpublished = [k for g in hw["gaps"] for k in range(g["from"], g["to"])]
-    assert len(unpublished) == hw["skipped"], hw
-    return unpublished
 
 
 def bag_complete_up_to(tmp_path, summary, k_fault: int) -> int:
