@@ -159,8 +159,10 @@ def test_lockstep_input_lost_for_good_fails_the_run_at_once(domain, tmp_path):
 # 20 ms of wall time, the margin sample time above, the plant stepping 0.1 s per sample.
 # The in-process loop holds both levels at the operating point from ~50 s of plant time
 # on; the controller is stopped at ~70 s for 2 s of wall time (100 samples, 10 s of plant
-# time with both pumps off: the lower tanks drain by 1-3 cm), then continued. Measured on
-# this graph: the levels are back within 0.06 cm 15 s of plant time after the jump.
+# time with both pumps off: the lower tanks drain by 1-3 cm), then continued. A stall of
+# the host shows 5 times longer to the plant (a 0.1 s stall engages the watchdog's 0.5 s
+# of plant time): on a host shared with other realtime graphs (load 10, 10-25 % misses)
+# the levels were disturbed before the stop too (doc/graph.md).
 MIMO_SPEEDUP = 5
 MIMO_STALL_AT = 14.0          # s of wall time after the start: ~700 samples
 MIMO_DURATION = 125.0         # s of plant time: 25 s of wall time
