@@ -203,8 +203,11 @@ def summarize_vector(y: np.ndarray, yd: np.ndarray, u: np.ndarray,
     for i in range(n):
         one = summarize(y[:, i], yd[:, i], u[:, 0] if r == 1 else np.zeros(len(y)),
                         None if y_hat is None else y_hat[:, i], sample_time, missing)
+        # per output what every run reports alike: the commands (and their count of
+        # missing ones, which "skip" adds) are the inputs', below
         outputs.append({k: v for k, v in one.items()
-                        if k not in ("u_total_variation_per_s_last_third", "samples")})
+                        if k not in ("u_total_variation_per_s_last_third", "samples",
+                                     "samples_missing", "commands_missing")})
     inputs = []
     for j in range(r):
         u3 = last_third(u[:, j])
