@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import CONFIGS, ROOT, ros_env
 
@@ -118,3 +119,20 @@ def test_no_plant_command_is_a_usage_error(tmp_path):
                         str(RIG), "--"], cwd=tmp_path, env=ros_env(0), capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "no plant command" in r.stderr
+
+
+def test_the_realtime_rate_accepts_only_the_gaps_the_plant_reports():
+    """A sample missing from plant/output is a deadline miss if the plant's own resync
+    reports it, and a lost message otherwise; a repeat is never accepted."""
+    from neuro_mrac.plant_contract.clauses import rate_verdict
+    ts = np.full(29, 0.02)
+    ks = list(range(30))
+    assert rate_verdict(ks, ts, 0.02, set())[:1] == (True,)
+    gap = ks[:10] + ks[12:]
+    ok, text, lost = rate_verdict(gap, ts[:27], 0.02, set())
+    assert not ok and lost == {10, 11} and "2 samples missing" in text
+    ok, text, lost = rate_verdict(gap, ts[:27], 0.02, {10, 11})
+    assert ok and not lost and "2 samples the plant resynchronised over" in text
+    assert not rate_verdict(gap, ts[:27], 0.02, {10})[0]
+    assert not rate_verdict(ks[:5] + [4] + ks[5:], ts, 0.02, set())[0]
+    assert not rate_verdict(ks, np.full(29, 0.03), 0.02, set())[0]

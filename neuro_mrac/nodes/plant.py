@@ -442,7 +442,11 @@ class PlantNode(LoopNode):
                   "wall_s": wall, "samples_per_s": samples / wall,
                   "u_applied": as_report(self.u_held), "watchdog": self.watchdog_engaged,
                   "watchdog_engagements": self.watchdog_engagements,
-                  "safe": self.watchdog_engaged or self.done}
+                  "safe": self.watchdog_engaged or self.done,
+                  # the samples a realtime overrun stepped unpublished, so a reader of
+                  # plant/output can tell them from lost messages
+                  "resynced": {"count": self.resyncs, "skipped": self.skipped,
+                               "gaps": self.gaps}}
         if self.done:
             report.update(produced=samples, failure=self.failure,
                           jitter=latency_percentiles(self.jitter), clipped_commands=self.clipped)

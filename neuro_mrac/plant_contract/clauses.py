@@ -43,6 +43,30 @@ from neuro_mrac.plant_contract.spec import (
 __all__ = ["Clauses"]
 
 
+
+def rate_verdict(ks: list[int], intervals: np.ndarray, sample_time: float,
+                 unpublished: set[int]) -> tuple[bool, str, set[int]]:
+    """Realtime rate: (ok, what was seen, samples missing that no resync reports).
+
+    The outputs' k increase by one but for the samples the plant says its own
+    resynchronisations stepped unpublished (deadline misses, counted); any other gap or
+    repeat is a lost or disordered message. The median interval is within 20 % of Ts.
+    """
+    if len(intervals) == 0:
+        return False, "no samples", set()
+    missing = set(range(ks[0], ks[-1] + 1)) - set(ks)
+    lost = missing - unpublished
+    ordered = ks == sorted(set(ks))
+    median = float(np.median(intervals))
+    ok = len(intervals) > 10 and ordered and not lost and \
+        abs(median - sample_time) <= 0.2 * sample_time + 2e-4
+    order = ("k repeated or out of order" if not ordered else
+             f"k not consecutive: {len(lost)} samples missing that no resync reports" if lost
+             else f"consecutive k but {len(missing)} samples the plant resynchronised over "
+             "(deadline misses)" if missing else "consecutive k")
+    return ok, (f"{len(ks)} samples, median interval {1e3 * median:.3f} ms "
+                f"(Ts {1e3 * sample_time:g} ms), {order}"), lost
+
 class Clauses:
     """The contract's clauses against one plant process, seen through one probe."""
 
@@ -202,6 +226,12 @@ class Clauses:
                     f"{pr.statuses[-1][1] if pr.statuses else None}")
 
     # ------------------------------------------------------------ realtime
+    def unpublished(self) -> set[int]:
+        """The samples the plant's own resyncs stepped unpublished (its latest graph/status)."""
+        latest = next((d for _, d in reversed(self.probe.statuses) if "resynced" in d), {})
+        return {k for g in latest.get("resynced", {}).get("gaps", [])
+                for k in range(g["from"], g["to"])}
+
     def span(self, seconds: float, samples: int) -> float:
         """How long a realtime clause watches: ``seconds``, or ``samples`` samples if longer.
 
@@ -221,12 +251,12 @@ class Clauses:
         outs = [o for o in pr.outputs if o.t >= pr.outputs[0].t]
         ts = np.diff([o.t for o in outs])
         ks = [o.k for o in outs]
-        rate_ok = len(ts) > 10 and ks == list(range(ks[0], ks[0] + len(ks))) and \
-            abs(float(np.median(ts)) - s.sample_time) <= 0.2 * s.sample_time + 2e-4
-        self.clause("realtime_rate", rate_ok,
-                    f"{len(outs)} samples, median interval {1e3 * float(np.median(ts)):.3f} ms"
-                    f" (Ts {1e3 * s.sample_time:g} ms), consecutive k" if len(ts) else
-                    "no samples")
+        # a stall of the host makes the plant resynchronise to the wall clock, stepping
+        # samples unpublished: wait for the status that reports them (none: at once)
+        pr.spin_until(lambda: not rate_verdict(ks, ts, s.sample_time, self.unpublished())[2],
+                      STEP_TIMEOUT_S)
+        rate_ok, seen, _ = rate_verdict(ks, ts, s.sample_time, self.unpublished())
+        self.clause("realtime_rate", rate_ok, seen)
         applied = [(o, pr.sent.get(o.k - 1)) for o in outs[1:]]
         match = [same(o.u_applied, c[1]) for o, c in applied if c is not None]
         frac = float(np.mean(match)) if match else 0.0
