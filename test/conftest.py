@@ -530,13 +530,12 @@ def inject_main() -> None:
     plant_k = [-1]
     node.create_subscription(Float64MultiArray, topics.PLANT_OUTPUT.name,
                              lambda m: plant_k.__setitem__(0, int(m.data[0])), qos)
-    if not wait_links(node, pubs, 15, until=lambda: plant_k[0] >= 2):
-        sys.exit("the injector's publishers never matched every graph node "
-                 f"(or the plant never reached sample 2: last {plant_k[0]})")
     from neuro_mrac.core.config import load_config
     from neuro_mrac.core.identifier import Identifier
     params = load_config(sys.argv[2]).params("identifier")
     shapes = Identifier.from_params(params, 0).weights_shapes
+    # every message built before the wait, so they go out the moment the links hold
+    raws = []
     for name, kind in plan:
         t = topics.TOPICS_BY_NAME[name]
         good = (Codec.of(t.fields, shapes) if name == topics.IDENTIFIER_WEIGHTS.name
@@ -558,10 +557,20 @@ def inject_main() -> None:
             raw = _bare(-3, [0.5] * n)
         else:
             raise ValueError(kind)
+        raws.append((name, raw))
+    if not wait_links(node, pubs, 15, until=lambda: plant_k[0] >= 2):
+        sys.exit("the injector's publishers never matched every graph node "
+                 f"(or the plant never reached sample 2: last {plant_k[0]})")
+    for name, raw in raws:
         pubs[name].publish(raw)
-    for p in pubs.values():
-        p.wait_for_all_acked(rclpy.duration.Duration(seconds=2))
-    print("INJECTED", len(plan), flush=True)
+    at = plant_k[0]
+    # a reliable writer destroyed before its readers acknowledged can take unrepaired
+    # samples with it (a starved reader's receive thread): wait for every ack
+    unacked = [name for name, p in pubs.items()
+               if not p.wait_for_all_acked(rclpy.duration.Duration(seconds=30))]
+    if unacked:
+        sys.exit(f"the injector's messages were not acknowledged within 30 s on {unacked}")
+    print("INJECTED", len(plan), "at plant sample", at, flush=True)
     node.destroy_node()
     rclpy.shutdown()
 

@@ -24,21 +24,30 @@ def test_malformed_inputs_are_dropped_counted_and_harmless(domain, tmp_path):
     config = find_config("example1")
     duration = 5.0
     traj = tmp_path / "traj.npz"
-    o = Orchestrator([config, "--duration", duration, "--no-bag", "--trajectory", traj],
-                     domain, tmp_path)
-    o.wait_started()
     plan = [[t, kind] for t in INPUTS for kind in KINDS]
-    inj = subprocess.run(
+    # the injector starts with the graph: its imports and discovery overlap the graph's
+    # start-up, so its messages arrive while every node still runs (held below)
+    inj = subprocess.Popen(
         [sys.executable, "-c", "import sys; sys.path.insert(0, 'test'); import conftest; "
                                "conftest.inject_main()", json.dumps(plan), str(config)],
-        cwd=ROOT, env=ros_env(domain), capture_output=True, text=True, timeout=60)
-    assert "INJECTED" in inj.stdout, inj.stderr
+        cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    o = Orchestrator([config, "--duration", duration, "--no-bag", "--trajectory", traj],
+                     domain, tmp_path)
+    try:
+        out, err = inj.communicate(timeout=90)
+    finally:
+        inj.kill()
+    assert "INJECTED" in out, err
     assert o.wait(120) == 0, o.stderr
     s = o.summary()
     assert s["ok"], s["failure"]
     assert o.proc.returncode == 0
     progressed = s["samples"]
     assert progressed == s["samples_expected"]
+    # published while every node still ran: at least 500 samples before the end
+    at = int(out.split("at plant sample")[1])
+    assert at < progressed - 500, (at, progressed)
     dropped = s["dropped_messages"]
     for t in INPUTS:
         for node in topics.TOPICS_BY_NAME[t].subscribers:
