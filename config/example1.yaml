@@ -1,5 +1,6 @@
 # Example 1 (section 5.1). Plant eq 17-18, r = sin t, switching reference model eq 19-20,
-# A = 0.01, B = 0.001, network sizes as printed. Facts only: every learning option at its
+# facts only (the paper's A, B, network sizes and warm-up are config/paper/'s): every
+# learning option, A and B (chosen from the reference), sizes and warm-up at their
 # default (NLMS steps, whose rate is the fraction of the error removed per sample, instead
 # of the printed plain-gradient 0.002 and 3e-4, which learn next to nothing in 1 ms
 # samples; warm-up, Remark 2 and Jacobian sanity from the actuator range; divergence guards).
@@ -26,22 +27,6 @@ reference_model:
     switch_time: 8.0
     a_after: [0.5]
     b_after: [0.5]
-augmented_output:
-  ros__parameters:
-    A: [0.01]
-    B: [0.001]
-identifier:
-  ros__parameters:
-    hidden: 5
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 8
-    y_taps: 2
-    u_taps: 2
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

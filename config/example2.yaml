@@ -1,5 +1,5 @@
 # Example 2 (section 5.2). Plant eq 23; Example 1's reference (not printed for Example 2);
-# A = 0.1, B = 0.005; NNI 5-5-1, NNC 6-5-1; u in [-10, 10]. Facts only: every learning
+# u in [-10, 10]. Facts only: every learning
 # option at its default (NLMS steps instead of the printed plain-gradient rates).
 /**:
   ros__parameters:
@@ -25,22 +25,6 @@ reference_model:
     switch_time: 8.0
     a_after: [0.5]
     b_after: [0.5]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.005]
-identifier:
-  ros__parameters:
-    hidden: 5
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 5
-    y_taps: 2
-    u_taps: 2
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

@@ -1,5 +1,5 @@
 # Example 3 (section 5.3). Plant eq 25-26 with D ~ U(-0.3, 0.3) every 3 s; r eq 27,
-# yd = sin r (eq 28); A = 0.1, B = 0.01; NNI 5-5-1, NNC 8-6-1. Facts only: every learning
+# yd = sin r (eq 28). Facts only: every learning
 # option at its default (NLMS steps instead of the printed plain-gradient rates).
 # The actuator range is +-2 (not printed; the paper config's +-10): u(k-1) multiplies the
 # cubic term of eq 26, so a warm-up at half of +-10 makes the plant escape in 60 samples.
@@ -22,22 +22,6 @@ reference_model:
     signal: example3
     model: static_sin
     gain: 1.0
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
-identifier:
-  ros__parameters:
-    hidden: 5
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 6
-    y_taps: 2
-    u_taps: 4
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

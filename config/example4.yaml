@@ -1,6 +1,5 @@
 # Example 4 (section 5.4). G(s) = 2s/(s^2 - 1), unstable, zero-order hold; r eq 31,
-# yd = 5 sin r (eq 32); A = 0.1, B = 0.05; NNI 5-5-1, NNC 6-5-1 (u taps 2, the printed
-# NNC has 4). Facts only: every learning option at its default.
+# yd = 5 sin r (eq 32). Facts only: every learning option at its default.
 # Changed from config/paper/example4.yaml:
 # - sample time 10 ms, not 1 ms. With ZOH, G(z) = 2 sinh(Ts) (z - 1) / (z^2 - 2 cosh(Ts) z + 1):
 #   y(k+1) = 2 cosh(Ts) y(k) - y(k-1) + 2 sinh(Ts) (u(k) - u(k-1)), so dy(k+1)/du(k) is
@@ -29,22 +28,6 @@ reference_model:
     signal: example4
     model: static_sin
     gain: 5.0
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.05]
-identifier:
-  ros__parameters:
-    hidden: 5
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 5
-    y_taps: 2
-    u_taps: 2
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

@@ -33,22 +33,6 @@ reference_model:
     levels: [2.0, 5.0, 8.0, 4.0, 6.0, 3.0]
     step_period: 5.0
     model: identity
-augmented_output:
-  ros__parameters:
-    A: [0.8]
-    B: [0.1]
-identifier:
-  ros__parameters:
-    hidden: 6
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 5
-    y_taps: 2
-    u_taps: 4
-    r_taps: 2
-    warmup: 0.2
 plant_hw:
   ros__parameters:
     driver: modbus

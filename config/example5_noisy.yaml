@@ -1,6 +1,6 @@
 # Example 5, noisy model (eq 37-38): D1 std 0.1 (pump gain), D2 std 0.002 gal per sample,
 # both held 10 ms (band-limited; powers not printed). Volume steps 2, 5, 8, 4, 6, 3 gal
-# (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
+# (5 s each), yd = r.
 # Changed from config/paper/: y_min/y_max, the 0-10 gal tank (Remark 2 for y and r).
 # Facts only: every learning option at its default. The identifier chooses
 # predict_increment from its warm-up (ARX a1 + a2 = 0.99: the volume integrates the pump
@@ -30,22 +30,6 @@ reference_model:
     levels: [2.0, 5.0, 8.0, 4.0, 6.0, 3.0]
     step_period: 5.0
     model: identity
-augmented_output:
-  ros__parameters:
-    A: [0.8]
-    B: [0.1]
-identifier:
-  ros__parameters:
-    hidden: 6
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 5
-    y_taps: 2
-    u_taps: 4
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

@@ -2,7 +2,7 @@
 # with a 1 V dead band, AC pump on/off at full power for any negative u, volume held in
 # [0, 10] gal, pump-gain noise D1 and level measurement noise D2. The graph this file
 # configures is the one pointed at the hardware: same limits, same safe command.
-# Volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r; A = 0.8, B = 0.1 (eq 36).
+# Volume steps 2, 5, 8, 4, 6, 3 gal (5 s each), yd = r.
 # Facts only, as config/example5.yaml (the rate-shrinking stability_check, which lost
 # the volume on the rig's dead band, is off by default).
 /**:
@@ -32,22 +32,6 @@ reference_model:
     levels: [2.0, 5.0, 8.0, 4.0, 6.0, 3.0]
     step_period: 5.0
     model: identity
-augmented_output:
-  ros__parameters:
-    A: [0.8]
-    B: [0.1]
-identifier:
-  ros__parameters:
-    hidden: 6
-    y_taps: 3
-    u_taps: 2
-controller:
-  ros__parameters:
-    hidden: 5
-    y_taps: 2
-    u_taps: 4
-    r_taps: 2
-    warmup: 0.2
 orchestrator:
   ros__parameters:
     plant: sim

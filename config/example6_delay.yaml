@@ -1,5 +1,5 @@
 # Example 6 with dead time (not in the paper): the quadruple tank of config/example6.yaml
-# (P-, from its operating point, the same reference, A = 0.98 I, B = 0) whose pumps act
+# (P-, from its operating point, the same reference) whose pumps act
 # one sample late: a transport delay of 0.1 s between the command and the pumps
 # (core/quadruple_tank.py: u(k) drives the tanks over [k+1, k+2); before the start the
 # pumps ran at v0). Stated as the fact input_delay: 1, which the blocks use: the
@@ -30,10 +30,6 @@ reference_model:
     a: [0.9900498337491681]
     b: [0.009950166250831893]
     yd0: [12.4, 12.7]
-augmented_output:
-  ros__parameters:
-    A: [0.98, 0.0, 0.0, 0.98]
-    B: [0.0, 0.0, 0.0, 0.0]
 orchestrator:
   ros__parameters:
     plant: sim

@@ -31,10 +31,6 @@ reference_model:
     a: [0.9900498337491681]
     b: [0.009950166250831893]
     yd0: [12.4, 12.7]
-augmented_output:
-  ros__parameters:
-    A: [0.98, 0.0, 0.0, 0.98]
-    B: [0.0, 0.0, 0.0, 0.0]
 plant_hw:
   ros__parameters:
     driver: modbus

@@ -5,10 +5,8 @@
 # u = (v1, v2) in [0, 10] V, Ts = 0.1 s. Reference, each level held 200 s: h1 steps +3 cm
 # while h2 holds, then h2 -3 cm while h1 holds, then both (back, out again, back), each
 # output through its own first-order model of time constant 10 s: yd(k+1) = a yd(k) +
-# (1 - a) r(k), a = exp(-Ts / 10 s). A = 0.98 I, B = 0 (eq 4): the error of each output
-# decays with a 5 s time constant once eps is 0, faster than the reference model and
-# slow enough for pumps that fill 60-90 s tanks (0.1 I asks for the step in 0.1 s).
-# Facts only: every learning option at its default.
+# (1 - a) r(k), a = exp(-Ts / 10 s). Facts only: every learning option at its default,
+# eq 4's A and B chosen by the block from the reference.
 /**:
   ros__parameters:
     sample_time: 0.1
@@ -35,10 +33,6 @@ reference_model:
     a: [0.9900498337491681]
     b: [0.009950166250831893]
     yd0: [12.6, 13.0]
-augmented_output:
-  ros__parameters:
-    A: [0.98, 0.0, 0.0, 0.98]
-    B: [0.0, 0.0, 0.0, 0.0]
 orchestrator:
   ros__parameters:
     plant: sim

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from neuro_mrac.core.arx import PROBE_SAMPLES
+from neuro_mrac.core.augmented import AugmentedOutput
 from neuro_mrac.core.branch import BRANCH_MIN_COUNT, RECHECK_EVERY, Branch
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
@@ -141,8 +142,11 @@ def test_dead_time_jacobian_is_dy_k_plus_1_plus_d_du_k():
     y(k+2) from u(k), so J(k) = dy_hat(k+2)/du(k) learns the true 0.2 (a one-step J of
     this plant is 0: the paper's scheme has no gradient). While tracking, u changes
     little from sample to sample, so NNI shares the gain among its 3 u taps: J is found
-    between a third of 0.2 and 0.2, never 0 or negative."""
-    tr = run_loop(load_config(CONFIGS / "suite" / "delay.yaml", {"duration": 10.0}),
+    between a third of 0.2 and 0.2, never 0 or negative. Measured with eq 4's A = 0.1,
+    B = 0.01 set as a designer would (with the A the block chooses for this reference,
+    0.7, the loop tracks too, and J at 10 s is 0.055: the u taps share more of it)."""
+    tr = run_loop(load_config(CONFIGS / "suite" / "delay.yaml",
+                              {"duration": 10.0, "A": [0.1], "B": [0.01]}),
                   record_weights=False)
     j = tr.signals["sensitivity"][:, 0]
     assert 0.2 / 3 * 0.9 <= np.median(j[-200:]) <= 0.2 * 1.1
@@ -251,6 +255,28 @@ def test_eq4_a_follows_the_reference_pole_above_its_floor(pole, a):
         A, B = error_dynamics(pole, n)
         assert np.array_equal(A, a * np.eye(n)) and not B.any()
         assert is_stable(A, B)
+
+
+def test_the_augmented_block_chooses_a_from_the_reference_it_receives():
+    """with no A in its section the block starts at ERROR_POLE_FLOOR I and B = 0, and
+    once the reference has moved on 100 samples takes A = a I, a the pole measured (tank
+    0.98, Example 1 0.558 floored to 0.6), logged as its choice; a designer's A (and B)
+    is kept as given, and nothing is chosen."""
+    assert "0.98 I, B = 0 at sample 101" in choices(CONFIGS / "suite/tank.yaml")[
+        "augmented_output.A"]
+    assert "= 0.6 I" in choices(CONFIGS / "example1.yaml")["augmented_output.A"]
+    assert "augmented_output.A" not in choices(CONFIGS / "suite/tank.yaml", A=[0.3], B=[0.1])
+    cfg = load_config(CONFIGS / "example6.yaml")
+    aug = AugmentedOutput.from_params(cfg.params("augmented_output"), 2)
+    ref = ReferenceModel.from_params(cfg.params("reference_model"), 2)
+    for k in range(2101):
+        r, yd, yd_next = ref.sample(k)
+        if k == 2100:
+            assert np.array_equal(aug.A, ERROR_POLE_FLOOR * np.eye(2)) and not aug.B.any()
+        aug.update(yd, yd, yd_next, r)
+    assert aug.A == pytest.approx(0.99005 * np.eye(2), abs=1e-5) and not aug.B.any()
+    given = AugmentedOutput.from_params(resolve("augmented_output", {"A": [0.3]}))
+    assert given.A.tolist() == [[0.3]] and given.B.tolist() == [[0.0]] and given.probe is None
 
 
 def branch_of(gain, seen: tuple[float, float], u0: float = 0.0) -> tuple[float, float]:

@@ -117,6 +117,7 @@ def with_section(section: str, **values) -> dict:
     ("reference_model", {"signal": "steps", "levels": []}, "'steps' needs at least one entry"),
     ("augmented_output", {"A": [1.5], "B": [0.5]}, "root outside the unit"),
     ("augmented_output", {"A": [0.1], "B": [0.1, 0.2]}, "'B' must hold n\\*n numbers"),
+    ("augmented_output", {"B": [0.1]}, "'B' is given but 'A' is not"),
 ])
 def test_a_config_that_cannot_run_is_refused_at_load(section, values, match):
     """every constraint between parameters is checked when the file is loaded, one line."""
@@ -147,12 +148,15 @@ def test_configs_state_only_facts(path):
 
 
 def test_non_fact_keys_names_each_offender():
-    """the rule itself: allowed keys pass, learning options are named section.key."""
+    """the rule itself: allowed keys pass, learning options are named section.key, eq 4's
+    A and B, the sizes, taps and warm-up among them."""
     raw = {"/**": {"ros__parameters": {"sample_time": 0.01, "y_max": 1.0, "pipelined": True}},
            "plant_sim": {"ros__parameters": {"model": "tank", "y0": 5.0}},
            "identifier": {"ros__parameters": {"hidden": 4, "predict_increment": True}},
            "controller": {"ros__parameters": {"warmup": 0.2, "step_rule": "gauss_newton"}},
            "augmented_output": {"ros__parameters": {"A": [0.1], "B": [0.0]}}}
-    assert non_fact_keys(raw) == ["/**.pipelined", "identifier.predict_increment",
-                                  "controller.step_rule"]
+    assert non_fact_keys(raw) == ["/**.pipelined", "identifier.hidden",
+                                  "identifier.predict_increment", "controller.warmup",
+                                  "controller.step_rule", "augmented_output.A",
+                                  "augmented_output.B"]
     assert set(CONFIG_FACTS) <= set(SCHEMA) | {"/**"}

@@ -273,12 +273,16 @@ def test_a_sinusoid_drives_every_output_alike():
 
 def test_one_number_for_a_and_b_is_that_number_times_the_identity():
     """A: [0.5], B: [0.1] for a plant of n = 2 outputs is 0.5 I and 0.1 I (as a number is
-    the same for every entry of a per-entry parameter); the default loads for n = 2."""
+    the same for every entry of a per-entry parameter); the default (none given: the block
+    chooses A) loads for n = 2, and starts the block at the floor times I."""
     cfg = config_of(DECOUPLED, augmented_output={"A": [0.5], "B": [0.1]})
     assert cfg.params("augmented_output")["A"] == [0.5, 0.0, 0.0, 0.5]
     assert cfg.params("augmented_output")["B"] == [0.1, 0.0, 0.0, 0.1]
     default = {k: v for k, v in DECOUPLED.items() if k != "augmented_output"}
-    assert config_of(default).params("augmented_output")["A"] == [0.01, 0.0, 0.0, 0.01]
+    params = config_of(default).params("augmented_output")
+    assert params["A"] == [] and params["B"] == []
+    aug = AugmentedOutput.from_params(params, 2)
+    assert aug.A.tolist() == [[0.6, 0.0], [0.0, 0.6]] and not aug.B.any()
 
 
 def test_a_graph_runs_missing_commands_are_samples_not_recorded_not_a_divergence():

@@ -19,6 +19,7 @@ import tv_need
 
 from neuro_mrac.core.config import load_config
 from neuro_mrac.core.loop import run_loop
+from neuro_mrac.core.metrics import command_smoothness
 from neuro_mrac.sweep import tracks
 
 pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
@@ -144,11 +145,27 @@ def test_suite_tracks_without_chattering(name, seed):
     assert s["u_total_variation_per_s_last_third"] <= SUITE_TV_LIMIT[name], s
 
 
-def test_oscillator_at_10_ms_does_not_track():
+def test_oscillator_at_10_ms_rings():
     """the evidence for the oscillator's 0.1 s: at 10 ms (one-step gain 2e-4, sampling
-    zero at -0.9987) the same defaults do not track (seed 0, 20 s)."""
-    s = summary(CONFIGS / "suite" / "evidence" / "oscillator_10ms.yaml", duration=20.0)
-    assert not tracks(s), s
+    zero at -0.9987) the same defaults do not give a smooth command (seed 0, 20 s): with
+    the A the block chooses for this reference (0.9) y comes within 5 % of yd's range,
+    but the command rings (u's total variation 381 /s, four times the bound sweep
+    computes from the command's own moving average)."""
+    cfg = load_config(CONFIGS / "suite" / "evidence" / "oscillator_10ms.yaml",
+                      {"seed": 0, "duration": 20.0})
+    traj = run_loop(cfg, record_weights=False)
+    smooth = command_smoothness(traj.u, traj.sample_time, -5.0, 5.0)
+    assert not smooth["smooth"], smooth
+
+
+def test_the_nonmonotonic_plant_tracks_and_is_smooth():
+    """suite/nonmonotonic (gain sin u changes sign at +-pi/2 inside u in [-4, 4]), seeds
+    0-1, full duration: tracks, and smooth as sweep judges it."""
+    for seed in (0, 1):
+        cfg = load_config(CONFIGS / "suite" / "nonmonotonic.yaml", {"seed": seed})
+        traj = run_loop(cfg, record_weights=False)
+        assert tracks(traj.summary()), traj.summary()
+        assert command_smoothness(traj.u, traj.sample_time, -4.0, 4.0)["smooth"]
 
 
 USER = ROOT / "test" / "data" / "user"

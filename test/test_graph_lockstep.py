@@ -53,7 +53,9 @@ def check_run(config, domain, tmp_path, duration, extra=(), overrides=None):
 # Example 5, seed 0) by at least 2 s, so the controller's learning path, with J(k-1) or
 # pipelined J(k-2), is compared across processes; Example 5 adds the Gauss-Newton step
 # and the increment identifier (both chosen from the warm-up), Example 4 (switch-in at
-# k = 200, 10 ms) NNC's weak initial feedback paths, chosen by the controller node.
+# k = 200, 10 ms) NNC's weak initial feedback paths, chosen by the controller node; on
+# Examples 1 and 4 the augmented-output node chooses eq 4's A from the reference at
+# sample 101.
 PAST_SWITCH_IN_S = 2.0
 SUMMARY_KEYS = ("rmse", "rmse_last_third", "max_abs_error_last_third",
                 "identifier_rmse_last_third", "u_total_variation_per_s_last_third")
@@ -92,6 +94,14 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
     if stem in ("example4", "example5"):
         assert cfg.params("controller")["step_rule"] == "gauss_newton"
         assert ref.choices["identifier.predict_increment"].startswith("on"), ref.choices
+    # eq 4's A, chosen by the augmented-output block from the reference at sample 101
+    # (before the controller learns): the graph's block must choose it alike (Example 5's
+    # yd = r moves at its steps only: A stays at the floor, 0.6, nothing is chosen)
+    if stem == "example5":
+        assert "augmented_output.A" not in ref.choices, ref.choices
+    else:
+        assert ref.choices["augmented_output.A"].startswith("= 0.6 I, B = 0 at sample 101"), \
+            ref.choices
     if stem == "example4":
         assert ref.choices["controller.feedback_init"].startswith("y and u"), ref.choices
     learning = np.flatnonzero(ref.field("controller/status", "learning_rate") > 0)

@@ -79,9 +79,11 @@ print(json.dumps(out))
                                       "controller"]], ids=["own", "composed"])
 def test_node_answers_parameter_services(process, domain):
     """list_parameters and get_parameters are answered while the node waits for samples,
-    in its own process or beside another node in a container."""
+    in its own process or beside another node in a container (the paper's Example 1,
+    which states eq 4's A as a designer's choice)."""
     node = subprocess.Popen([PYTHON, "-m", *process, "--ros-args",
-                             "--params-file", str(CONFIGS / "example1.yaml")], cwd=ROOT,
+                             "--params-file", str(CONFIGS / "paper" / "example1.yaml")],
+                            cwd=ROOT,
                             env=ros_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:

@@ -127,8 +127,11 @@ def test_a_mimo_params_file_alone_sizes_every_node_or_it_refuses_in_one_line(dom
     text = (CONFIGS / "example6.yaml").read_text()
     assert "    n_outputs: 2" in text and "    n_inputs: 2" in text
     unsized = tmp_path / "example6_unsized.yaml"
+    # with a designer's A for both outputs (the config leaves it to the block)
     unsized.write_text("\n".join(ln for ln in text.splitlines()
-                                 if not ln.lstrip().startswith(("n_outputs:", "n_inputs:"))))
+                                 if not ln.lstrip().startswith(("n_outputs:", "n_inputs:")))
+                       + "\naugmented_output:\n  ros__parameters:\n"
+                         "    A: [0.98, 0.0, 0.0, 0.98]\n")
     p = prefix()
     cases = {  # node, config, extra arguments -> what its one line must say
         ("plant_sim", unsized, ()): "has n = 2 outputs and r = 2 inputs; the node was "

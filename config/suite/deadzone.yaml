@@ -20,10 +20,6 @@ reference_model:
     model: difference
     a: [0.6]
     b: [0.4]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
 orchestrator:
   ros__parameters:
     plant: sim

@@ -21,10 +21,6 @@ reference_model:
     model: difference
     a: [0.7]
     b: [0.3]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
 orchestrator:
   ros__parameters:
     plant: sim

@@ -26,10 +26,6 @@ reference_model:
     model: difference
     a: [0.3487]
     b: [0.6513]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
 orchestrator:
   ros__parameters:
     plant: sim

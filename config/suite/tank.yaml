@@ -25,10 +25,6 @@ reference_model:
     model: difference
     a: [0.98]
     b: [0.02]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
 orchestrator:
   ros__parameters:
     plant: sim

@@ -1,4 +1,11 @@
-"""The augmented output ym that shapes the tracking error (eq 4, eq 12), and eq 15."""
+"""The augmented output ym that shapes the tracking error (eq 4, eq 12), and eq 15.
+
+A and B are a designer's choice when the ``augmented_output`` section gives them; when
+it does not, the block chooses them from the reference it receives (r(k), yd(k),
+yd(k+1): ``core.defaults``): ``A = ERROR_POLE_FLOOR I``, ``B = 0`` until the reference
+has moved on REFERENCE_PROBE_SAMPLES samples, then ``A = a I`` with a the reference
+model's slowest pole as measured (at least ERROR_POLE_FLOOR), logged in ``choices``.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from neuro_mrac.core import kernel
-from neuro_mrac.core.error_dynamics import error_matrices
+from neuro_mrac.core.defaults import ReferenceProbe, error_dynamics, error_pole
+from neuro_mrac.core.error_dynamics import chosen, error_matrices
 from neuro_mrac.core.params import AugmentedParams
 
 __all__ = ["AugmentedOutput", "augmented_output", "augmented_step", "eq15_margin"]
@@ -100,32 +108,62 @@ class AugmentedOutput:
     """Computes ym(k+1) once per sample, keeping e(k-1) between calls (n outputs)."""
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> AugmentedOutput:
-        """The block of a resolved ``augmented_output`` section (``Config.params``)."""
-        return cls(AugmentedParams.of(params))
+    def from_params(cls, params: Mapping[str, Any], n: int = 1) -> AugmentedOutput:
+        """The block of a resolved ``augmented_output`` section for n outputs."""
+        return cls(AugmentedParams.of(params), n)
 
-    def __init__(self, params: AugmentedParams) -> None:
+    def __init__(self, params: AugmentedParams, n: int = 1) -> None:
         self.params = params
-        self.A, self.B = error_matrices(params)
+        self.A, self.B = error_matrices(params, n)
         self.n = len(self.A)
-        self._a, self._b = self.A.ravel().tolist(), self.B.ravel().tolist()   # row-major
+        self._set_matrices(self.A, self.B)
         self._step = (kernel.compiled.augmented_step if kernel.compiled is not None
                       else augmented_step)
         self.e_prev = [0.0] * self.n
         # A e(k) and B e(k-1) of the last update: the terms eq 15 is written in.
         self.terms: tuple[list[float], list[float]] = ([0.0] * self.n, [0.0] * self.n)
         self._fresh = False
+        # What the block chose from its inputs, and why (option -> reason).
+        self.choices: dict[str, str] = {}
+        self.probe = ReferenceProbe() if chosen(params) else None
+        self.k = 0
+
+    def _set_matrices(self, A: np.ndarray, B: np.ndarray) -> None:
+        self.A, self.B = A, B
+        self._a, self._b = A.ravel().tolist(), B.ravel().tolist()   # row-major
 
     def resync(self) -> None:
         """Samples were skipped: the next update takes e(k-1) = e(k) (the gap is unseen)."""
         self._fresh = True
+        if self.probe is not None:
+            self.probe.forget()
 
-    def update(self, y: Sequence[float], yd: Sequence[float],
-               yd_next: Sequence[float]) -> list[float]:
-        """ym(k+1) (n floats) from y(k), yd(k), yd(k+1) (and the stored e(k-1)): eq 4."""
+    def _choose(self, r: Sequence[float], yd: Sequence[float],
+                yd_next: Sequence[float]) -> None:
+        """Eq 4's A from the reference once the probe has seen it move (``core.defaults``)."""
+        if self.probe.observe(r, yd, yd_next):
+            pole = self.probe.pole
+            self._set_matrices(*error_dynamics(pole, self.n))
+            self.choices["A"] = (f"= {error_pole(pole):.6g} I, B = 0 at sample {self.k} "
+                                 f"(the reference model's "
+                                 f"slowest pole {pole:.6g}, measured over "
+                                 f"{self.probe.samples} samples of a moving reference; "
+                                 f"at least {error_pole(0.0):g})")
+            self.probe = None
+
+    def update(self, y: Sequence[float], yd: Sequence[float], yd_next: Sequence[float],
+               r: Sequence[float] | None = None) -> list[float]:
+        """ym(k+1) (n floats) from y(k), yd(k), yd(k+1) (and the stored e(k-1)): eq 4.
+
+        ``r`` = r(k), the reference model's input, from which the block chooses A when
+        the section does not give it (until then, and without r, A stays as it is).
+        """
+        if self.probe is not None and r is not None:
+            self._choose(r, yd, yd_next)
         if self._fresh:
             self._fresh = False
             self.e_prev = [yd[i] - y[i] for i in range(self.n)]
         ym, a_e, b_e, self.e_prev = self._step(self._a, self._b, y, yd, yd_next, self.e_prev)
         self.terms = (a_e, b_e)
+        self.k += 1
         return ym

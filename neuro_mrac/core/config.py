@@ -195,7 +195,7 @@ def _check_experiment(where: str, sections: dict[str, dict[str, Any]], n: int) -
             # A built-in plant checks its own parameters when it is built (cheap, no I/O).
             make_plant(sections["plant_sim"], np.random.default_rng(0))
         ReferenceModel.from_params(sections["reference_model"], n)
-        error_matrices(AugmentedParams.of(sections["augmented_output"]))
+        error_matrices(AugmentedParams.of(sections["augmented_output"]), n)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
 

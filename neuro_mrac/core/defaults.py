@@ -136,6 +136,10 @@ class ReferenceProbe:
     def done(self) -> bool:
         return self.pole is not None
 
+    def forget(self) -> None:
+        """Samples were skipped: no row spans the gap (the rows kept so far stay)."""
+        self._last = []
+
     def observe(self, r: float | np.ndarray, yd: float | np.ndarray,
                 yd_next: float | np.ndarray) -> bool:
         """Take sample k; True when this sample completed the probe (``pole`` is set)."""

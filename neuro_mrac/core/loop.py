@@ -5,7 +5,7 @@ state, so the order only has to respect data dependencies):
 
 1. ``r(k), yd(k), yd(k+1) = reference.sample(k)``
 2. ``identifier.observe(y(k), u(k-1))`` learns from y(k); weights W(k) and x(k)
-3. ``ym(k+1) = augmented.update(y(k), yd(k), yd(k+1))`` (eq 4), and its terms
+3. ``ym(k+1) = augmented.update(y(k), yd(k), yd(k+1), r(k))`` (eq 4), and its terms
    A e(k), B e(k-1)
 4. ``u(k) = controller.step(k, y(k), r(k), yd(k), ym(k), J(k-1))`` (J(k-2) pipelined),
    eq 15 from ym(k)'s terms
@@ -66,7 +66,7 @@ class LoopBlocks:
             plant=as_entries(make_plant(p("plant_sim"),
                                         seeds.generator(seed, seeds.DISTURBANCE)), n),
             reference=ReferenceModel.from_params(p("reference_model"), n),
-            augmented=AugmentedOutput.from_params(p("augmented_output")),
+            augmented=AugmentedOutput.from_params(p("augmented_output"), n),
             identifier=Identifier.from_params(p("identifier"), seed, n, r),
             sensitivity=Sensitivity.from_params(p("sensitivity"), n, r),
             controller=Controller.from_params(p("controller"), seed, n, r),
@@ -196,7 +196,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         w = ident.weights_payload()
         if record_weights:
             weights.append(w.copy())
-        ym_next = aug.update(y, yd, yd_next)
+        ym_next = aug.update(y, yd, yd_next, r_k)
         terms = aug.terms
         augm.append((*ym_next, *terms[0], *terms[1]))
         u = ctrl.step(k, y, r_k, yd, ym_k, j_prev2 if pipelined else j_prev, terms_k)
@@ -232,7 +232,8 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         if rows[t.name]:
             a[:len(rows[t.name])] = rows[t.name]
         sig[t.name] = a
-    choices = {f"identifier.{k}": v for k, v in ident.choices.items()}
+    choices = {f"augmented_output.{k}": v for k, v in aug.choices.items()}
+    choices.update({f"identifier.{k}": v for k, v in ident.choices.items()})
     choices.update({f"controller.{k}": v for k, v in ctrl.choices.items()})
     c = config.params("controller")
     u_range = (entries(c["u_min"], r), entries(c["u_max"], r))

@@ -88,7 +88,8 @@ SHARED: dict[str, Param] = {
 
 # What a config under config/ (other than config/paper/) may state: facts about the plant
 # and the experiment, never a learning option (those stay at their defaults, or are
-# chosen from measurements by the blocks themselves). None: every key of the section.
+# chosen from measurements by the blocks themselves: eq 4's A and B, the network sizes,
+# taps and warm-up too). None: every key of the section; a section not listed: no key.
 CONFIG_FACTS: dict[str, frozenset[str] | None] = {
     "/**": frozenset(("sample_time", "duration", "seed", "mode", "u_min", "u_max",
                       "safe_command", "y_min", "y_max", "input_delay", "n_outputs",
@@ -96,9 +97,6 @@ CONFIG_FACTS: dict[str, frozenset[str] | None] = {
     "plant_sim": None,
     "plant_hw": None,          # the device: driver, link, register map, safe state
     "reference_model": None,
-    "augmented_output": frozenset(("A", "B")),
-    "identifier": frozenset(("hidden", "y_taps", "u_taps")),
-    "controller": frozenset(("hidden", "y_taps", "u_taps", "r_taps", "warmup")),
     "orchestrator": None,
 }
 
@@ -261,9 +259,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
         **{k: SHARED[k] for k in ("sample_time", "duration", "mode")},
     },
     "augmented_output": {
-        "A": _p([0.01], "eq 4: A (n x n, row-major; one number a: a I); roots of z^2 - A z - B "
-                "inside the unit disc"),
-        "B": _p([0.001], "eq 4: B (n x n, row-major; one number b: b I)"),
+        "A": _p([], "eq 4: A (n x n, row-major; one number a: a I); roots of z^2 - A z - B "
+                "inside the unit disc (empty: chosen by the block, a I with a the reference "
+                "model's slowest pole, at least 0.6, measured from r and yd; core.defaults)"),
+        "B": _p([], "eq 4: B (n x n, row-major; one number b: b I; empty: 0)"),
         **{k: SHARED[k] for k in ("sample_time", "mode")},
     },
     "identifier": {

@@ -117,6 +117,8 @@ def check_section(where: str, node: str, p: dict[str, Any], n: int, r: int) -> N
     _check_ranges(where, node, p, n, r)
     if node == "augmented_output":
         for key in ("A", "B"):
+            if not p[key]:
+                continue        # not given: the block's choice (A), 0 (B)
             if len(p[key]) == 1 and n > 1:
                 # One number a for eq 4's A or B is a I, as a number is the same for
                 # every entry of a per-entry parameter.

@@ -21,7 +21,7 @@ class AugmentedOutputNode(LoopNode):
 
     def setup(self) -> None:
         """Build the block and its links."""
-        self.aug = AugmentedOutput.from_params(self.params)
+        self.aug = AugmentedOutput.from_params(self.params, self.n_outputs)
         self.add_input(topics.PLANT_OUTPUT, clock=True)
         self.add_input(topics.REFERENCE)
         self.add_output(topics.AUGMENTED_OUTPUT)
@@ -33,9 +33,10 @@ class AugmentedOutputNode(LoopNode):
 
     def on_sample(self, k: int, inputs: dict[str, np.ndarray | None]) -> None:
         """Publish ym(k+1) and its terms A e(k), B e(k-1) as sample k."""
-        _, yd, yd_next = self.fields(topics.REFERENCE, inputs[topics.REFERENCE.name])
+        r, yd, yd_next = self.fields(topics.REFERENCE, inputs[topics.REFERENCE.name])
         y, _ = self.fields(topics.PLANT_OUTPUT, inputs[topics.PLANT_OUTPUT.name])
-        ym_next = self.aug.update(y, yd, yd_next)
+        ym_next = self.aug.update(y, yd, yd_next, r)
+        self.log_choices(k, self.aug.choices)
         self.publish(topics.AUGMENTED_OUTPUT.name, k, (ym_next, *self.aug.terms))
 
 

@@ -23,10 +23,6 @@ reference_model:
     model: difference
     a: [0.9]
     b: [0.1]
-augmented_output:
-  ros__parameters:
-    A: [0.1]
-    B: [0.01]
 orchestrator:
   ros__parameters:
     plant: sim
