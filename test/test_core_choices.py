@@ -9,7 +9,7 @@ import pytest
 
 from neuro_mrac.core.arx import PROBE_SAMPLES
 from neuro_mrac.core.augmented import AugmentedOutput
-from neuro_mrac.core.branch import BRANCH_MIN_COUNT, RECHECK_EVERY, Branch
+from neuro_mrac.core.branch import BRANCH_MIN_COUNT, RECHECK_EVERY, Branch, BranchKeeper
 from neuro_mrac.core.config import load_config, resolve
 from neuro_mrac.core.controller import Controller
 from neuro_mrac.core.defaults import (
@@ -277,6 +277,22 @@ def test_the_augmented_block_chooses_a_from_the_reference_it_receives():
     assert aug.A == pytest.approx(0.99005 * np.eye(2), abs=1e-5) and not aug.B.any()
     given = AugmentedOutput.from_params(resolve("augmented_output", {"A": [0.3]}))
     assert given.A.tolist() == [[0.3]] and given.B.tolist() == [[0.0]] and given.probe is None
+
+
+def test_the_branch_keeper_clips_the_command_to_the_branch_and_calls_its_edge_a_limit():
+    """a gain cos u over [-4, 4] seen everywhere: a command of 3 from u(k-1) = 0 is kept at
+    1.6 (the branch's edge), NNC's output past it is clipped there for the anti-windup,
+    the narrowing is reported once, and the edges are the limits the re-excitation sees;
+    a command inside the branch is left alone."""
+    keeper = BranchKeeper([-4.0], [4.0], 1)
+    for u in np.linspace(-4.0, 4.0, 4001):
+        keeper.observe([float(u)], [float(np.cos(u))])
+    u, clipped = [3.0], [0.0]
+    assert keeper.keep(u, [0.0], [1.0], [3.2], clipped) == [(0, -1.6, 1.6)]
+    assert u == [1.6] and clipped == [1.0] and (keeper.lo, keeper.hi) == ([-1.6], [1.6])
+    u, clipped = [1.0], [0.0]
+    assert keeper.keep(u, [0.5], [1.0], [1.0], clipped) == [] and u == [1.0]
+    assert clipped == [0.0]
 
 
 def branch_of(gain, seen: tuple[float, float], u0: float = 0.0) -> tuple[float, float]:

@@ -27,11 +27,12 @@ n = 1 it is J times its sign.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 __all__ = ["BRANCH_BINS", "BRANCH_MIN_COUNT", "BRANCH_REVERSAL", "BRANCH_WINDOW", "RECHECK_EVERY",
-           "Branch"]
+           "Branch", "BranchKeeper"]
 
 # Bins of the actuator range; the samples a bin needs before its mean can count as
 # reversed; how strongly reversed, as a fraction of the strongest gain of the learned
@@ -80,7 +81,7 @@ class Branch:
         self.mean: np.ndarray | None = None      # (bins, n): the mean column per bin
         self.count = np.zeros(self.bins, dtype=int)
         self._seen = 0
-        self._cache: tuple[tuple[float, ...], tuple[float, float]] | None = None
+        self._cache: tuple[tuple[float, ...], list[tuple[float, float]]] | None = None
 
     def bin_of(self, u: float) -> int:
         """The bin of command ``u`` (clipped to the range)."""
@@ -123,26 +124,89 @@ class Branch:
         strongest = float(np.max(gain[counted], initial=0.0))
         return counted & (gain < -BRANCH_REVERSAL * strongest) & (strongest > 0.0)
 
-    def interval(self, u: float, sign: float | np.ndarray) -> tuple[float, float]:
+    def interval(self, u: float, sign: float | Sequence[float]) -> tuple[float, float]:
         """The branch around the operating point ``u``, as a command range.
 
         From the nearest reversed bin below to the one above (the limits where there is
-        none); a reversed bin(u) is a branch of its own width.
+        none). Where bin(u) is itself reversed the command is already past a peak: the
+        whole range (held there, the controller re-identifies at the limit). Every bin's branch is
+        worked out at once, again after RECHECK_EVERY gains (per sample: a look-up).
         """
-        key = (float(u), *np.atleast_1d(sign).tolist())
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
-        rev = self.reversed(sign)
-        i = self.bin_of(u)
-        if rev[i]:
-            lo_bin = hi_bin = i
-        else:
-            below = np.flatnonzero(rev[:i])
-            above = np.flatnonzero(rev[i + 1:])
-            lo_bin = below[-1] + 1 if len(below) else 0
-            hi_bin = i + above[0] if len(above) else self.bins - 1
-        lo = self.u_min + lo_bin * self.width
-        hi = self.u_min + (hi_bin + 1) * self.width
-        out = (round(float(lo), 12), round(float(hi), 12))
-        self._cache = (key, out)
+        key = (float(sign),) if isinstance(sign, float | int) else tuple(sign)
+        if self._cache is None or self._cache[0] != key:
+            self._cache = (key, self._spans(self.reversed(sign)))
+        return self._cache[1][self.bin_of(u)]
+
+    def _spans(self, rev: np.ndarray) -> list[tuple[float, float]]:
+        """Each bin's branch (lo, hi) given the reversed bins."""
+        out = []
+        for i in range(self.bins):
+            if rev[i]:
+                lo_bin, hi_bin = 0, self.bins - 1
+            else:
+                below = np.flatnonzero(rev[:i])
+                above = np.flatnonzero(rev[i + 1:])
+                lo_bin = below[-1] + 1 if len(below) else 0
+                hi_bin = i + above[0] if len(above) else self.bins - 1
+            lo = self.u_min + lo_bin * self.width
+            hi = self.u_min + (hi_bin + 1) * self.width
+            out.append((round(float(lo), 12), round(float(hi), 12)))
         return out
+
+class BranchKeeper:
+    """The controller's branch: one ``Branch`` per input, and the command kept on it.
+
+    Each sample the controller hands it the identified gain J it received with the
+    command that gain belongs to (``observe``), and after NNC's command is saturated to
+    the actuator range, ``keep`` clips each input to its branch around the command it
+    held (u(k-1)), judged along J's learned signs. An edge of the branch is a limit as
+    the anti-windup (the clip state ``keep`` sets) and the re-excitation (``lo``,
+    ``hi``) see it: a command held there excites nothing either.
+
+    Parameters
+    ----------
+    u_min, u_max : sequence of float
+        The actuator range of each of the r inputs.
+    n : int
+        The plant's outputs (J is n x r, row-major).
+    """
+
+    def __init__(self, u_min: Sequence[float], u_max: Sequence[float], n: int) -> None:
+        self.n, self.r = n, len(u_min)
+        self.branches = [Branch(lo, hi) for lo, hi in zip(u_min, u_max, strict=True)]
+        self.narrowed: list[tuple[float, float] | None] = [None] * self.r
+        # The branch each input was last kept on: limits as the re-excitation sees them.
+        self.lo = [b.u_min for b in self.branches]
+        self.hi = [b.u_max for b in self.branches]
+
+    def observe(self, u: Sequence[float], jacobian: Sequence[float]) -> None:
+        """J (n r floats, row-major) identified for the command u (r floats) it belongs to."""
+        n, r = self.n, self.r
+        for j, b in enumerate(self.branches):
+            b.observe(u[j], float(jacobian[j]) if n == 1 else
+                      np.array([jacobian[i * r + j] for i in range(n)]))
+
+    def keep(self, u: list[float], u_prev: Sequence[float], sign: Sequence[float],
+             out: Sequence[float], clipped: list[float]) -> list[tuple[int, float, float]]:
+        """Clip u (in place) to each input's branch around u_prev; the new narrowings.
+
+        ``sign``: J's learned signs (n r, row-major); ``out``: NNC's command before
+        saturation, whose clip state (``clipped``, set in place) becomes +1 / -1 where it
+        lies past the branch. Returns (input, lo, hi) for each input whose branch is
+        narrower than the range for the first time (the controller logs it).
+        """
+        n, r = self.n, self.r
+        first = []
+        for j, b in enumerate(self.branches):
+            s = sign[j] if n == 1 else [sign[i * r + j] for i in range(n)]
+            lo, hi = b.interval(u_prev[j], s)
+            self.lo[j], self.hi[j] = lo, hi
+            if (lo, hi) == (b.u_min, b.u_max):
+                continue
+            if self.narrowed[j] is None:
+                self.narrowed[j] = (lo, hi)
+                first.append((j, lo, hi))
+            if u[j] > hi or u[j] < lo:
+                u[j] = min(max(u[j], lo), hi)
+                clipped[j] = 1.0 if out[j] > hi else (-1.0 if out[j] < lo else clipped[j])
+        return first

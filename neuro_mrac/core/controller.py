@@ -48,6 +48,10 @@ only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
   clipped input by input; one unit NLMS step then moves NNC's output at x_c(k-1) toward
   it. The step no longer collapses where the plant's gain is small (a flat pump map,
   eq 35), and never asks for a command the actuator cannot give.
+- ``branch_keeping`` (``core.branch``): the identified gain is kept per bin of each
+  input's range; after switch-in the command is clipped to the run of bins around
+  u(k-1) where that gain keeps its learned sign, so a step never crosses a peak of a
+  non-monotonic input map into the branch where the plant answers the other way.
 - ``input_delay`` d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
   and back-propagates at x_c(k-1-d); it is taken when the plant applied u(k-1-d).
 """
@@ -62,6 +66,7 @@ import numpy as np
 
 from neuro_mrac.core import kernel, seeds
 from neuro_mrac.core.arx import Probe
+from neuro_mrac.core.branch import BranchKeeper
 from neuro_mrac.core.controller_core import ControllerCore, finite
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY
 from neuro_mrac.core.mlp import MLP
@@ -126,6 +131,11 @@ class Controller:
         self.detect_feedback = p.feedback_detection
         self._probe = Probe()
         self.choices: dict[str, str] = {}
+        # The branch of a non-monotonic input map (core.branch): J is seen with the command
+        # it belongs to, u(k-1) (u(k-2) pipelined), from the warm-up on.
+        self.branch = (BranchKeeper(self.u_min, self.u_max, n) if p.branch_keeping
+                       else None)
+        self._u_sent: deque[list[float]] = deque(maxlen=2 if p.pipelined else 1)
         # Dead time d: eps(k) was caused by u(k-1-d), so the step is taken at x_c(k-1-d)
         # with that command's clip state and J(k-1-d), when the plant applied it (kept for
         # d+1 samples).
@@ -194,6 +204,7 @@ class Controller:
         self._past.clear()
         self._j_past.clear()
         self._applied.clear()
+        self._u_sent.clear()
 
     @property
     def status(self) -> tuple[float, float, float, float, float]:
@@ -233,9 +244,36 @@ class Controller:
         """Back to the warm-up from sample k+1: an input's command sat at a limit too long."""
         why = self.warmup.restart(k)
         self.switch_k = None
+        if self.branch is not None:
+            # the plant is identified afresh, and so is its branch (a J that pointed the
+            # wrong way before the limit would have bounded it on the wrong side)
+            self.branch = BranchKeeper(self.u_min, self.u_max, self.n)
         self.core.clipped = [0.0] * self.r
         held = f"{u[0]:g}" if self.r == 1 else f"{[round(v, 6) for v in u]}"
         self.choices[f"reexcite{self.warmup.restarts}"] = f"at sample {k}: u {held} {why}"
+
+    # ------------------------------------------------------------ the branch
+    def _observe_branch(self, jacobian: Floats | None) -> None:
+        """J (J(k-1), or J(k-2) pipelined) with the command it is the gain of."""
+        if (self.branch is not None and jacobian is not None
+                and len(self._u_sent) == self._u_sent.maxlen):
+            self.branch.observe(self._u_sent[0], jacobian)
+
+    def _limits(self) -> tuple[Floats, Floats]:
+        """The limits a held command is judged at: the actuator's, or the branch's edges."""
+        if self.branch is None:
+            return self.u_min, self.u_max
+        return self.branch.lo, self.branch.hi
+
+    def _keep_branch(self, k: int, u: list[float], out: Floats) -> None:
+        """u(k) clipped (in place) to each input's branch around u(k-1); logged once."""
+        clipped = list(self.core.clipped)
+        for j, lo, hi in self.branch.keep(u, self.u_prev, self.core.sign, out, clipped):
+            name = "branch" if self.r == 1 else f"branch{j + 1}"
+            self.choices[name] = (f"at sample {k}: u kept in [{lo:g}, {hi:g}] (the "
+                                  "identified gain reverses past it)")
+        if self.anti_windup:
+            self.core.clipped = clipped
 
     # ------------------------------------------------------------ divergence guard
     def _fail(self, reason: str) -> None:
@@ -265,6 +303,8 @@ class Controller:
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         core, fresh = self.core, self._fresh or k == 0
+        if not fresh:
+            self._observe_branch(jacobian)
         e, inputs_ok, j_ok = core.sense(y, r, yd, ym, jacobian, ym_terms, self._fresh,
                                         not self.safe)
         if not self.safe and not inputs_ok:
@@ -306,10 +346,13 @@ class Controller:
         else:
             u = out
         u = core.finish(u, out, self.anti_windup and not self.safe and switched)
+        if self.branch is not None and switched and not self.safe:
+            self._keep_branch(k, u, out)
         if (switched and not self.safe
-                and self.warmup.held_at_limit(u, self.u_min, self.u_max)):
+                and self.warmup.held_at_limit(u, *self._limits())):
             self._reexcite(k, u)
         self.u_prev = u
+        self._u_sent.append(u)
         if self.delay:
             row = k % len(self._ring)
             self._ring[row] = self.x

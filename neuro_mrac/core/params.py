@@ -327,6 +327,8 @@ class ControllerParams(SectionParams):
         Seconds at an actuator limit before the loop returns to the warm-up.
     feedback_detection : bool
         Weak initial feedback paths for a plant the warm-up shows unstable.
+    branch_keeping : bool
+        Each input's command kept on its branch of a non-monotonic input map.
     updates_per_sample : int
         Controller steps per plant sample (Example 1's 0.1 ms controller: 10).
     anti_windup : bool
@@ -371,6 +373,7 @@ class ControllerParams(SectionParams):
     jacobian_window: float
     limit_reexcite: float
     feedback_detection: bool
+    branch_keeping: bool
     jacobian_consistency: float
     jacobian_floor: float
     jacobian_floor_window: float

@@ -358,6 +358,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                  "fit of y on u has a spectral radius >= 1 (an unstable plant),"
                                  " NNC's first-layer weights on its y and u taps start 0.1 "
                                  "times as large; logged"),
+        "branch_keeping": _p(False, "keep each input's command on the branch of the input map "
+                             "around its operating point where the identified gain keeps "
+                             "its learned sign (core.branch: running means of J per "
+                             "twentieth of the actuator range; an edge of it counts as a "
+                             "limit); logged when it narrows. Off: on the shipped plants it "
+                             "narrowed only the linear oscillator's range (doc/results.md)"),
         "jacobian_consistency": _p(0.9, "switch-in needs |mean J| >= this * mean |J|",
                                    0.0, 1.0),
         "jacobian_floor": _p(0.1, "after switch-in J is replaced by sign * max(sign J, floor *"
