@@ -44,7 +44,9 @@ def run(raw_cfg: dict, **shared) -> dict:
 # Example 5's 12 s covers the 5 -> 8 gal step at 10 s: >= 61 samples of full fill put
 # the floor of rmse_last_third at ~0.21 gal (measured 0.218-0.223), the threshold 0.3.
 # Example 4's 12 s: NNC switches in at ~2 s, the last third (8-12 s) is past the transient.
-QUICK = [("example1", 6.0), ("example2", 6.0), ("example3", 12.0), ("example4", 12.0),
+# Example 2's 8 s: with eq 4's A chosen by the block (0.6), seeds 1 and 2 are still in
+# their transient at 4-6 s (rmse 0.19-0.22, u TV ~70 /s), settled over 5.3-8 s (0.011-0.013).
+QUICK = [("example1", 6.0), ("example2", 8.0), ("example3", 12.0), ("example4", 12.0),
          ("example5", 12.0), ("example5_noisy", 12.0)]
 
 
@@ -83,7 +85,7 @@ def test_user_plant_tracks_with_default_rates():
 def test_divergence_guard_gives_safe_output_and_reports_failure():
     """a controller forced to diverge: safe output, no NaN, failure named, no warnings."""
     cfg = raw("example1")
-    c = cfg["controller"]["ros__parameters"]
+    c = cfg.setdefault("controller", {"ros__parameters": {}})["ros__parameters"]
     c.update(rate_normalisation=False, rate_a0=100.0, stability_check=False, anti_windup=False,
              step_rule="gradient")
     with warnings.catch_warnings():
