@@ -172,15 +172,17 @@ def test_a_set_while_running_is_checked_applied_from_a_sample_and_recorded(compo
 
 @pytest.mark.ros
 def test_a_run_override_reaches_a_node_whose_section_sets_it(domain, tmp_path):
-    """`neuro-mrac run -p hidden:=7`: Example 1's identifier section says 5, the node runs 7.
+    """`neuro-mrac run -p hidden:=7`: Example 1 with an identifier section saying 5 (a
+    designer's size; the shipped config leaves it at the default), the node runs 7.
 
     rcl lets a params file's section for the node win over an unscoped `-p`; the
     orchestrator scopes each override to the node, so the node runs with the value the
     orchestrator counts with (the weights on the wire carry the hidden layer's size).
     """
-    assert "hidden: 5" in (CONFIGS / "example1.yaml").read_text()
-    o = Orchestrator([find_config("example1"), "--duration", 0.3, "-p", "hidden:=7"], domain,
-                     tmp_path)
+    config = tmp_path / "example1.yaml"
+    config.write_text(find_config("example1").read_text()
+                      + "identifier:\n  ros__parameters:\n    hidden: 5\n")
+    o = Orchestrator([config, "--duration", 0.3, "-p", "hidden:=7"], domain, tmp_path)
     assert o.wait(120) == 0, o.stderr
     weights = read_bag(o.summary()["bag"]).topic("identifier/weights")
     want = Identifier.from_params(load_config(CONFIGS / "example1.yaml", {"hidden": 7}).params(
