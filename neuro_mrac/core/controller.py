@@ -48,6 +48,9 @@ only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
   clipped input by input; one unit NLMS step then moves NNC's output at x_c(k-1) toward
   it. The step no longer collapses where the plant's gain is small (a flat pump map,
   eq 35), and never asks for a command the actuator cannot give.
+- ``horizon`` h > 1: J(k-1) comes with the identifier's held-step rollout; the step
+  rule takes the least-squares held move over h samples in eq 11's place
+  (``core.horizon.HorizonTarget``: R for J, Q^T eps for eps).
 - ``input_delay`` d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
   and back-propagates at x_c(k-1-d); it is taken when the plant applied u(k-1-d).
 """
@@ -63,6 +66,7 @@ import numpy as np
 from neuro_mrac.core import kernel, seeds
 from neuro_mrac.core.arx import Probe
 from neuro_mrac.core.controller_core import ControllerCore, finite
+from neuro_mrac.core.horizon import HorizonTarget
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY
 from neuro_mrac.core.mlp import MLP
 from neuro_mrac.core.normalisation import (
@@ -144,6 +148,8 @@ class Controller:
         core = ControllerCore(p, n, r, self.net, self.x, scales)
         self.core = (kernel.compiled.ControllerCore(core)
                      if kernel.compiled is not None and self.net.compiled else core)
+        # h > 1: the step is the held move over the identifier's horizon (core.horizon).
+        self.horizon = HorizonTarget(n, r, self.delay) if p.horizon > 1 else None
         self.k = 0
         self.u_prev = [0.0] * r
         self.switch_k: int | None = None       # the first sample NNC drives the plant
@@ -249,6 +255,19 @@ class Controller:
         norm2 = float(np.dot(p, p))
         return not norm2 <= self.weight_limit * self.weight_limit   # NaN included
 
+    def _horizon(self, yd: Floats, y: Floats, ym: Floats | None, block: Floats | None
+                 ) -> tuple[Floats | None, Floats | None]:
+        """(R in J's place, the ym' of the held move) for this sample (``core.horizon``)."""
+        hz = self.horizon
+        hz.observe(yd)
+        if block is None:
+            return None, ym
+        if not finite(block):
+            return block[:self.n * self.r], ym       # sense() names it non-finite
+        J = hz.reduce(block)
+        target = hz.target(y, ym) if ym is not None else None
+        return J, target if target is not None else ym
+
     # ------------------------------------------------------------ one sample
     def step(self, k: int, y: Floats, r: Floats, yd: Floats, ym: Floats | None,
              jacobian: Floats | None, ym_terms: tuple[Floats, Floats] | None = None,
@@ -265,6 +284,9 @@ class Controller:
         if k != self.k:
             raise ValueError(f"controller sample {k} given, expected {self.k}")
         core, fresh = self.core, self._fresh or k == 0
+        ym_learn = ym
+        if self.horizon is not None:
+            jacobian, ym_learn = self._horizon(yd, y, ym, jacobian)
         e, inputs_ok, j_ok = core.sense(y, r, yd, ym, jacobian, ym_terms, self._fresh,
                                         not self.safe)
         if not self.safe and not inputs_ok:
@@ -292,7 +314,7 @@ class Controller:
                 row, u_cause, core.clipped = self._past[0]
                 x_learn = self._ring[row]
                 self.net.forward(x_learn)
-            core.learn(y, ym, e, jacobian, u_cause, x_learn, self.stability)
+            core.learn(y, ym_learn, e, jacobian, u_cause, x_learn, self.stability)
         self._fresh = False
         out = core.act(y, r, self.u_prev, fresh)
         if self.safe:

@@ -21,14 +21,27 @@ y(k) arrives the controller
 
 The reference is known one sample ahead (yd(k+1)); beyond it, ``extrapolate_reference``
 continues yd's last increment geometrically.
+
+``HorizonTarget`` is how the controller takes it (``horizon`` h > 1): the block J(k-1)
+arrives with (``split_block``) is reduced to an r x r factor R of the stacked S_j
+(``S = Q R``, R's rows signed as the summed S_j's diagonal), which the controller's J
+bookkeeping and step rule see in J's place (the floor and the switch-in sign act on R's
+singular values, those of the stacked S), and eps(k) to ``Q^T eps``: then
+``R^T Q^T eps = sum_j S_j^T eps_j`` (the gradient rule's step) and ``R^-1 Q^T eps`` is
+the held Gauss-Newton move, so every step rule of ``core.controller_core`` takes the
+horizon's step unchanged. Past the first point the target is yd itself (the decay of
+eq 4's error past one sample is not imposed).
 """
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Sequence
+
 import numpy as np
 
-__all__ = ["decayed_errors", "extrapolate_reference", "gauss_newton_move", "horizon_errors",
-           "horizon_gradient"]
+__all__ = ["HorizonTarget", "decayed_errors", "extrapolate_reference", "gauss_newton_move",
+           "horizon_errors", "horizon_gradient", "split_block"]
 
 
 def extrapolate_reference(yd_prev: np.ndarray, yd: np.ndarray, yd_next: np.ndarray,
@@ -136,3 +149,82 @@ def gauss_newton_move(S: np.ndarray, eps: np.ndarray, floor: float = 0.0) -> np.
     if not keep.any():
         return None
     return (Vt[keep].T / s[keep]) @ (U[:, keep].T @ eps.reshape(m * n))
+
+
+def split_block(block: Sequence[float], n: int, r: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(S (m, n, r), y_free (m, n), steps (m,)) of a sensitivity message's floats.
+
+    J(k) (n r floats, row-major) then ``core.rollout.horizon_block``'s
+    (m - 1)(n r + n + 1): the horizon's points after the first.
+
+    Raises
+    ------
+    ValueError
+        if the length is no such block's.
+    """
+    nr = n * r
+    extra, per = len(block) - nr, nr + n + 1
+    if extra < 0 or extra % per:
+        raise ValueError(f"sensitivity of {len(block)} floats is no horizon block of "
+                         f"n = {n}, r = {r} (n r + (m - 1)(n r + n + 1))")
+    m = 1 + extra // per
+    v = np.asarray(block, dtype=float)
+    S = v[:nr + (m - 1) * nr].reshape(m, n, r)
+    free = np.zeros((m, n))
+    free[1:] = v[m * nr:m * nr + (m - 1) * n].reshape(m - 1, n)
+    steps = np.ones(m, dtype=int)
+    steps[1:] = v[m * nr + (m - 1) * n:].astype(int)
+    return S, free, steps
+
+
+class HorizonTarget:
+    """The controller's side of the horizon: J(k-1)'s block in, (R, ym') for the step out.
+
+    ``reduce`` takes each block as it arrives (the J bookkeeping sees R); ``target``,
+    at a learning step of sample k, the ym' whose ``ym' - y(k)`` is ``Q^T eps`` for the
+    block of the command that caused eps(k) (``delay`` samples older with dead time).
+    """
+
+    def __init__(self, n: int, r: int, delay: int = 0) -> None:
+        if n < r:
+            raise ValueError(f"horizon > 1 needs n >= r (n = {n} outputs, r = {r} inputs)")
+        self.n, self.r = n, r
+        self._yd: deque[np.ndarray] = deque(maxlen=3)     # yd(k-2), yd(k-1), yd(k)
+        self._pending: deque[tuple] = deque(maxlen=delay + 1)
+        self.delay = delay
+
+    def observe(self, yd: Sequence[float]) -> None:
+        """yd(k), once per sample (before ``target``)."""
+        v = np.asarray(yd, dtype=float)
+        while len(self._yd) < 2:
+            self._yd.append(v)
+        self._yd.append(v)
+
+    def reduce(self, block: Sequence[float]) -> list[float]:
+        """R (n x r row-major, rows past r zero) of the block's stacked S; kept for ``target``."""
+        n, r = self.n, self.r
+        S, free, steps = split_block(block, n, r)
+        if len(steps) * n < r:
+            raise ValueError(f"{len(steps)} horizon points cannot span r = {r} inputs")
+        Q, R = np.linalg.qr(S.reshape(-1, r))
+        diag = S.sum(axis=0)[np.arange(r), np.arange(r)]
+        sign = np.where(diag < 0.0, -1.0, 1.0) * np.where(np.diag(R) < 0.0, -1.0, 1.0)
+        Q, R = Q * sign[None, :], R * sign[:, None]
+        self._pending.append((Q, free, steps))
+        J = np.zeros((n, r))
+        J[:r] = R
+        return J.ravel().tolist()
+
+    def target(self, y: Sequence[float], ym: Sequence[float]) -> list[float] | None:
+        """Ym' = y(k) + Q^T eps (n floats, past r: y itself), or None before a block came."""
+        if len(self._pending) <= self.delay:
+            return None
+        Q, free, steps = self._pending[0]
+        yv, ymv = np.asarray(y, dtype=float), np.asarray(ym, dtype=float)
+        yd2, yd1, yd0 = self._yd
+        targets = extrapolate_reference(yd2, yd1, yd0, steps + 1)   # yd(k-1+j)
+        eps = horizon_errors(yv, ymv, targets, free)
+        out = yv.copy()
+        out[:self.r] += Q.T @ eps.ravel()
+        return out.tolist()

@@ -169,6 +169,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
     """
     b = LoopBlocks.from_config(config)
     n, r = config.n_outputs, config.n_inputs
+    nr = n * r      # J(k) recorded; a horizon block (h > 1) follows it to the controller
     samples = config.samples
     pipelined = b.controller.params.pipelined   # the block that uses it
     ident, ctrl, sens, aug, ref, plant = (b.identifier, b.controller, b.sensitivity,
@@ -203,7 +204,7 @@ def run_loop(config: Config, *, record_weights: bool = True) -> Trajectory:
         cmd.append((*u,))
         status.append(ctrl.status)
         j = sens.jacobian(w, u, shapes)
-        sens_s.append((*j,))
+        sens_s.append((*j,) if len(j) == nr else tuple(j[:nr]))
         if failure is None and (ctrl.failure or ident.failure):
             failure = (f"controller: {ctrl.failure}" if ctrl.failure
                        else f"identifier: {ident.failure}")

@@ -283,6 +283,8 @@ class SensitivityParams(SectionParams):
         gate_timeout seconds have passed (gate_error_ratio 0: no gate).
     sample_time, mode, input_delay
         Shared values (``/**``).
+    horizon
+        Shared: h > 1 appends the identifier's held-step rollout to J (``core.rollout``).
     """
 
     SECTION: ClassVar[str] = "sensitivity"
@@ -293,6 +295,7 @@ class SensitivityParams(SectionParams):
     sample_time: float
     mode: str
     input_delay: int
+    horizon: int
 
 
 @dataclass(frozen=True)
@@ -335,8 +338,9 @@ class ControllerParams(SectionParams):
     stability_min_factor
         A rate heuristic on eq 13's Delta V (not eq 15, which is reported only).
     sample_time, seed, mode, pipelined, u_min, u_max, safe_command, y_min, y_max,
-    input_delay
-        Shared values (``/**``).
+    input_delay, horizon
+        Shared values (``/**``); h > 1: the step is the held move over the horizon
+        (``core.horizon``).
     """
 
     SECTION: ClassVar[str] = "controller"
@@ -393,6 +397,7 @@ class ControllerParams(SectionParams):
     y_min: Entries
     y_max: Entries
     input_delay: int
+    horizon: int
 
     def inputs(self, n: int = 1, r: int = 1) -> int:
         """NNC's input count for n outputs and r inputs (SISO: the 6 of Example 1's 6-8-1).

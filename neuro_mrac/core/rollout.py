@@ -27,7 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PayloadNetwork", "Rollout", "horizon_points", "rollout"]
+__all__ = ["HORIZON_POINTS", "PayloadNetwork", "Rollout", "horizon_block", "horizon_points",
+           "rollout"]
+
+# The horizon's coincidence points: the rollout runs every step to h, but the controller's
+# least squares sees this many of them (1, then spread evenly to h), so its cost per
+# sample is bounded whatever h is.
+HORIZON_POINTS = 8
 
 
 @dataclass(frozen=True)
@@ -194,3 +200,17 @@ def rollout(net: PayloadNetwork, u: np.ndarray, steps: np.ndarray) -> Rollout:
     y_free = net.y_scale * (out[pick] - out[0])
     S = net.y_scale[None, :, None] * dout[pick] / net.u_scale[None, None, :]
     return Rollout(steps, y_free, S)
+
+
+def horizon_block(net: PayloadNetwork, u: np.ndarray, h: int) -> list[float]:
+    """The floats the sensitivity block appends to J(k) for a horizon h > 1.
+
+    ``S_2 .. S_m`` (each n x r row-major), ``y_free_2 .. y_free_m`` (n each) and the
+    points ``j_2 .. j_m`` of ``horizon_points(h, HORIZON_POINTS)``: (m - 1)(n r + n + 1)
+    floats. J(k) itself (``S_1``, ``y_free_1 = 0``, ``j_1 = 1``) comes first, as h = 1
+    gives it; ``core.horizon.split_block`` reads the whole back.
+    """
+    steps = horizon_points(h, HORIZON_POINTS)
+    ro = rollout(net, u, steps)
+    return [*ro.S[1:].ravel().tolist(), *ro.y_free[1:].ravel().tolist(),
+            *(float(j) for j in steps[1:])]

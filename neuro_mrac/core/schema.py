@@ -75,6 +75,9 @@ SHARED: dict[str, Param] = {
                    shared=True, per_entry="n"),
     "y_max": Param(0.0, "expected upper end of the plant output (see y_min; per output)",
                    -1e9, 1e9, shared=True, per_entry="n"),
+    "horizon": Param(1, "samples h the controller learns over, through the identifier "
+                     "rolled forward with u held (1: eq 11's one step ahead)", 1, 2000,
+                     shared=True),
     "input_delay": Param(0, "known dead time in whole samples d: u(k) first reaches "
                          "y(k+1+d)", 0, 1000, shared=True),
     # Every node sizes its topic fields by these (topics.py); a simulated plant's own sizes
@@ -308,7 +311,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "gate_timeout": _p(2.0, "seconds after which the gate opens regardless, at least "
                            "TIMEOUT_MIN_SAMPLES samples (must equal the controller's "
                            "warmup_max, checked at load; 0: never)", 0.0, 1e6),
-        **{k: SHARED[k] for k in ("sample_time", "mode", "input_delay")},
+        **{k: SHARED[k] for k in ("sample_time", "mode", "input_delay", "horizon")},
     },
     "controller": {
         "hidden": _p(8, "hidden tanh units of NNC", 1, 1000),
@@ -399,7 +402,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "stability_min_factor": _p(0.1, "lowest rate factor (0: learning may pause)",
                                    0.0, 1.0),
         **{k: SHARED[k] for k in ("sample_time", "seed", "mode", "pipelined", "u_min", "u_max",
-                                  "safe_command", "y_min", "y_max", "input_delay")},
+                                  "safe_command", "y_min", "y_max", "input_delay", "horizon")},
     },
     "orchestrator": {
         "plant": _p("sim", "sim: start plant_sim; hardware: start plant_hw (its driver in the "

@@ -18,6 +18,7 @@ import numpy as np
 
 from neuro_mrac.core import kernel
 from neuro_mrac.core.params import SensitivityParams
+from neuro_mrac.core.rollout import HORIZON_POINTS, PayloadNetwork, horizon_block, horizon_points
 from neuro_mrac.core.schema import TIMEOUT_MIN_SAMPLES, samples_of_seconds
 
 __all__ = [
@@ -165,6 +166,12 @@ class Sensitivity:
         self.gate_timeout = samples_of_seconds(params.gate_timeout, params.sample_time,
                                                TIMEOUT_MIN_SAMPLES)
         self.gate_open = self.gate_ratio <= 0.0
+        # h > 1: J(k) is followed by the horizon block (core.rollout.horizon_block).
+        self.horizon = params.horizon
+        m = len(horizon_points(self.horizon, HORIZON_POINTS))
+        self._extra = (m - 1) * (n * r + n + 1)
+        self._net: PayloadNetwork | None = None
+        self._net_buf: np.ndarray | None = None
         self._forget = 1.0 / max(1, window)
         self._count = 0
         self._min_count = window
@@ -212,8 +219,9 @@ class Sensitivity:
                  shapes: Shapes) -> list[float]:
         """J(k) = dy_hat(k+1)/du(k) (n r floats, row-major) from a weights payload and u(k).
 
-        ``shapes`` are the payload's block shapes (W1, b1, W2, b2, x, u_slot), as the
-        weights message's layout carries them.
+        With ``horizon`` h > 1 the horizon block follows (``core.rollout.horizon_block``;
+        zeros while the gate is closed). ``shapes`` are the payload's block shapes (W1,
+        b1, W2, b2, x, u_slot), as the weights message's layout carries them.
 
         Raises
         ------
@@ -233,7 +241,13 @@ class Sensitivity:
             x_src = views[4]
             self._score([float(x_src[s]) for s in y_slots], pred)
             if not self.gate_open:
-                return [0.0] * (self.n * self.r)
+                return [0.0] * (self.n * self.r + self._extra)
+        if self.horizon > 1:
+            # The identifier rolled forward from x(k) with u(k) held (core.rollout).
+            if self._net is None or self._net_buf is not weights_payload:
+                self._net = PayloadNetwork.of(weights_payload, shapes)
+                self._net_buf = weights_payload
+            jac = jac + horizon_block(self._net, np.asarray(u, dtype=float), self.horizon)
         return jac
 
     def _score(self, yn: list[float], pred_next: list[float]) -> None:

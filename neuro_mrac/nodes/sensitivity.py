@@ -14,6 +14,7 @@ import numpy as np
 
 from neuro_mrac import topics
 from neuro_mrac.core.sensitivity import Sensitivity, u_slot_error, weights_shapes_error
+from neuro_mrac.errors import UsageError
 from neuro_mrac.nodes.codec import LayoutCodec
 from neuro_mrac.nodes.loop_node import LoopNode
 from neuro_mrac.nodes.process import run_node
@@ -30,6 +31,11 @@ class SensitivityNode(LoopNode):
     def setup(self) -> None:
         """Build the block; the weight shapes are taken from the first weights message."""
         n, r = self.n_outputs, self.n_inputs
+        if self.params["horizon"] > 1:
+            # The sensitivity topic's layout carries J(k) alone (n x r).
+            raise UsageError(f"horizon {self.params['horizon']}: a horizon > 1 runs in "
+                             "process only (neuro-mrac sim, sweep); the sensitivity topic "
+                             "carries J(k) alone")
         self.sens = Sensitivity.from_params(self.params, n, r)
         self.weights_codec = LayoutCodec(topics.IDENTIFIER_WEIGHTS.fields, matrices=("W1", "W2"),
                                          check_shapes=partial(weights_shapes_error, n=n, r=r),
