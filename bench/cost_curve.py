@@ -1,10 +1,13 @@
-"""How the cost of one sample grows with the work: network size and plant size.
+"""How the cost of one sample grows with the work: network size, plant size, horizon.
 
-Two sweeps, each measured side by side in one run:
+Three sweeps, each measured side by side in one run:
 
 - **hidden** = 5, 20, 50, 100 units in both networks (NNI and NNC), Example 1 (n = r = 1);
 - **n = r** = 1, 2, 4 on the synthetic ``decoupled`` plant (n first-order channels,
-  each its own output and input; the default 5 and 8 hidden units).
+  each its own output and input; the default 5 and 8 hidden units);
+- **horizon** h = 1, 10, 30, 100 on the oscillator sampled at 10 ms
+  (``config/suite/evidence/oscillator_10ms.yaml``; in process only: the sensitivity
+  node carries J(k) alone).
 
 For each point: process CPU microseconds per sample of the in-process loop
 (``core/loop.py``, best of ``--repeat``, as ``neuro-mrac sim`` runs it; the loop's
@@ -42,6 +45,8 @@ from neuro_mrac.core.loop import run_loop  # noqa: E402
 
 HIDDEN = (5, 20, 50, 100)
 SIZES = (1, 2, 4)
+HORIZONS = (1, 10, 30, 100)
+OSCILLATOR_10MS = ROOT / "config" / "suite" / "evidence" / "oscillator_10ms.yaml"
 
 
 def decoupled_config(n: int, folder: Path) -> Path:
@@ -110,6 +115,10 @@ def in_process_all(duration: float, repeat: int) -> dict[str, float]:
         for n in SIZES:
             out[f"n = r = {n}"] = in_process_us(decoupled_config(n, Path(tmp)),
                                                 {"duration": 20 * duration}, repeat)
+    for h in HORIZONS:
+        # 10 ms samples, most of them past the warm-up (the rollout runs once J is trusted)
+        out[f"h {h}"] = in_process_us(OSCILLATOR_10MS, {"duration": 10 * duration,
+                                                        "horizon": h}, repeat)
     return out
 
 
@@ -151,7 +160,9 @@ def main() -> None:
               for h in HIDDEN]),
             ("plant size, decoupled plant (n = r, Ts = 0.05 s; hidden 5 and 8)",
              [(f"n = r = {n}", decoupled_config(n, Path(tmp)), {}, 20 * args.graph_duration)
-              for n in SIZES]))
+              for n in SIZES]),
+            ("horizon, oscillator at Ts = 0.01 s (n = r = 1): in process only",
+             [(f"h {h}", OSCILLATOR_10MS, {"horizon": h}, None) for h in HORIZONS]))
         measured = []
         for title, points in sweeps:
             print(f"\n{title}\n{head}")
@@ -159,7 +170,8 @@ def main() -> None:
             measured.append((title, rows))
             first = None
             for label, path, params, gdur in points:
-                g = graph_cost(path, params, gdur, args.domain_id) if graph else None
+                g = (graph_cost(path, params, gdur, args.domain_id)
+                     if graph and gdur is not None else None)
                 now = (fast[label], ref["us"][label], g)
                 rows.append((label, now))
                 first = first or now
@@ -188,7 +200,8 @@ def plot(measured: list[tuple[str, list[tuple[str, tuple]]]], path: str) -> None
                     label="graph, CPU of every process (us)")
         ax.set_yscale("log")
         ax.set_xticks(x)
-        ax.set_xlabel("hidden units" if title.startswith("network") else "n = r")
+        ax.set_xlabel({"network": "hidden units", "plant": "n = r"}.get(title.split()[0],
+                                                                        "horizon h"))
         ax.set_ylabel("per sample")
         ax.set_title(title.split(":")[0], fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
