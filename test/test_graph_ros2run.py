@@ -145,3 +145,16 @@ def test_a_mimo_params_file_alone_sizes_every_node_or_it_refuses_in_one_line(dom
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert proc.returncode == 2 and len(lines) == 1, (case[0], out, err)
         assert lines[0].startswith(f"{case[0]}: error: ") and cases[case] in lines[0], lines
+
+
+def test_the_sensitivity_node_refuses_a_horizon_in_one_line(domain, tmp_path):
+    """horizon > 1 runs in process only: the sensitivity node says so in one line, exit 2,
+    rather than publishing a payload its topic's layout does not describe."""
+    exe = os.path.join(prefix(), "lib", "neuro_mrac", "sensitivity")
+    proc = subprocess.run([exe, "--ros-args", "-p", "horizon:=30"], cwd=tmp_path,
+                          env=installed_env(domain), capture_output=True, text=True,
+                          timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("sensitivity: error: horizon 30: a horizon > 1 runs in "
+                               "process only"), lines
