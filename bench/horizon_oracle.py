@@ -13,8 +13,9 @@ its ZOH model:
 
     .venv/bin/python bench/horizon_oracle.py CONFIG H [MODE ...] [-p NAME:=VALUE ...]
 
-Prints, per mode, the summary's rmse over the last third, the identifier's, and the
-mean |u(k) - u(k-1)| over the last third.
+Prints, per mode, the summary's rmse over the last third, the identifier's, the mean
+|u(k) - u(k-1)| over the last third, and the identifier's step response at the last
+sample (u held, rolled to ``STEP_POINTS[-1]``) beside the plant's.
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ import numpy as np
 from neuro_mrac.core import loop, plants, sensitivity
 from neuro_mrac.core.config import load_config, parse_param
 from neuro_mrac.core.horizon import split_block
-from neuro_mrac.core.rollout import HORIZON_POINTS, horizon_points
+from neuro_mrac.core.rollout import HORIZON_POINTS, PayloadNetwork, horizon_points, rollout
 
 MODES = ("plant", "free", "sens", "none")
+STEP_POINTS = (1, 10, 30, 100, 157, 300, 600)
 
 
 def plant_block(plant: plants.LTI, u: float, h: int) -> tuple[np.ndarray, np.ndarray]:
@@ -56,6 +58,7 @@ def run(config: str, h: int, mode: str, params: dict[str, Any]) -> dict[str, flo
     def replaced(self: sensitivity.Sensitivity, w: np.ndarray, u: list[float],
                  shapes: tuple) -> list[float]:
         out = jacobian(self, w, u, shapes)
+        held["last"] = (w.copy(), shapes, float(u[0]))
         if mode == "none" or not any(out):
             return out
         S, free, steps = split_block(out, 1, 1)
@@ -73,9 +76,18 @@ def run(config: str, h: int, mode: str, params: dict[str, Any]) -> dict[str, flo
     s = tr.summary()
     u = tr.u.ravel()
     last = u[2 * len(u) // 3:]
+    w, shapes, u_k = held["last"]
+    steps = np.array(STEP_POINTS)
+    ident = rollout(PayloadNetwork.of(w, shapes), np.array([u_k]), steps).S[:, 0, 0]
+    plant = held["plant"]
+    t, true = np.zeros_like(plant.x), []
+    for _ in range(steps[-1]):
+        t = plant.Ad @ t + plant.Bd
+        true.append(float(plant.C @ t))
     return {"rmse_last_third": s["rmse_last_third"],
             "identifier_rmse_last_third": s["identifier_rmse_last_third"],
-            "mean_du_last_third": float(np.abs(np.diff(last)).mean())}
+            "mean_du_last_third": float(np.abs(np.diff(last)).mean()),
+            "step": (ident, np.array(true)[steps - 1])}
 
 
 def main() -> None:
@@ -95,6 +107,10 @@ def main() -> None:
         r = run(args.config, args.h, mode, params)
         print(f"{mode:<6} {r['rmse_last_third']:>11.4g} {r['identifier_rmse_last_third']:>11.4g}"
               f" {r['mean_du_last_third']:>10.4g}", flush=True)
+        ident, true = r["step"]
+        print("  the identifier's step response at the last sample / the plant's, at j:")
+        print("  " + ", ".join(f"{j}: {a:.3g} / {b:.3g}"
+                               for j, a, b in zip(STEP_POINTS, ident, true, strict=True)))
 
 
 if __name__ == "__main__":
