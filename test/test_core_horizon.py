@@ -20,6 +20,8 @@ from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.rollout import PayloadNetwork, horizon_points, rollout
 from neuro_mrac.core.sensitivity import Sensitivity, controller_error_gradient
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 STEPS = np.array([1, 2, 3, 7, 20])
 
 

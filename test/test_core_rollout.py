@@ -8,6 +8,8 @@ from neuro_mrac.core.identifier import Identifier
 from neuro_mrac.core.rollout import PayloadNetwork, horizon_points, rollout
 from neuro_mrac.core.sensitivity import Sensitivity
 
+pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
+
 UNGATED = resolve("sensitivity", {"gate_error_ratio": 0.0})
 
 
