@@ -152,7 +152,9 @@ def test_rosout_false_keeps_the_log_lines_off_rosout(domain, tmp_path):
     """orchestrator rosout: false starts every node with --disable-rosout-logs."""
     listener = Listener(domain)
     try:
-        rc = Orchestrator([find_config("example1"), "--duration", 0.5, "--no-bag", "-p",
+        # 3 s of samples: longer than a /diagnostics period (1 s) on any host; a 0.5 s
+        # run could end before the controller's first report
+        rc = Orchestrator([find_config("example1"), "--duration", 3.0, "--no-bag", "-p",
                            "rosout:=false"], domain, tmp_path).wait(90)
         time.sleep(0.5)
     finally:

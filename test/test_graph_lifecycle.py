@@ -145,7 +145,8 @@ def test_a_plant_that_never_comes_ends_the_handshake_naming_it(domain, tmp_path)
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text(find_config("example1").read_text().replace("hidden: 5", "hiden: 5"))
+    bad.write_text(find_config("example1").read_text()
+                   + "identifier:\n  ros__parameters:\n    hiden: 5\n")
     r = subprocess.run([sys.executable, "-m", "neuro_mrac.cli", "run", str(bad)],
                        cwd=ROOT, env=ros_env(0), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
