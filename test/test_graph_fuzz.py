@@ -95,7 +95,9 @@ def test_u_slot_is_checked_in_the_core():
 def test_fuzzed_graph_survives_counts_every_drop_and_equals_sim(processes, domain, tmp_path):
     """one process per node, or every node in one (--compose): the same drops, the same run."""
     config = find_config("example1")
-    duration = 4.0     # switch-in at k ~ 334: the fuzz lands while the controller learns
+    # switch-in at k ~ 334: the fuzz lands while the controller learns; 8000 samples, as
+    # the injector's discovery on a busy host took until k ~ 2000 and the fuzz 1.8 s more
+    duration = 8.0
     traj = tmp_path / "traj.npz"
     # the injector first: it has discovered the graph by the time the run starts
     fuzz = subprocess.Popen([sys.executable, str(HERE / "fuzz_inject.py"), str(SEED),

@@ -66,10 +66,9 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
         before = max((st.get("watchdog_engagements", 0) for st in watch.statuses), default=0)
         os.kill(ctrl, signal.SIGSTOP)          # the controller hangs: no more commands
         t_stop = time.monotonic()
-        engaged = watch.wait_status(lambda st: st.get("watchdog")
+        watch.wait_status(lambda st: st.get("watchdog")
                                     and st.get("watchdog_engagements", 0) > before, 10,
                                     "the watchdog engaged")
-        ours = int(engaged["watchdog_engagements"]) - 1   # the engagement the stop caused
         # the hang lasts STOP_S at least (the gap the bag must show), and until engaged
         time.sleep(max(0.0, STOP_S - (time.monotonic() - t_stop)))
         os.kill(ctrl, signal.SIGCONT)
@@ -91,7 +90,12 @@ def test_stalled_controller_engages_the_watchdog(safety_domain, tmp_path, mode):
         assert any(r.startswith("watchdog engaged") for r in s["reasons"]), s["reasons"]
         assert s["watchdog"]["released"] >= 1 and not s["watchdog"]["engaged_at_end"]
     assert wd["engagements"] >= 1, wd
-    first = wd["latency_s"][ours]
+    # ours is the first engagement at or after the stop (CLOCK_MONOTONIC is the host's,
+    # the plant's too): a busy host can starve the controller past the timeout before it,
+    # an engagement the plant rightly made, released by the next command
+    ours = [i for i, ev in enumerate(wd["events"]) if ev["engaged_t"] >= t_stop]
+    assert ours, wd
+    first = wd["latency_s"][ours[0]]
     print(f"{mode}: last command -> watchdog engaged (plant clock): {first:.3f} s")
     assert WATCHDOG <= first <= WATCHDOG + 0.05, wd
     assert plant["safe_stop"]["u_applied"] == SAFE
