@@ -57,6 +57,7 @@ controller:
   ros__parameters:
     limit_reexcite: 0.0          # no return to the warm-up at a limit
     feedback_detection: false    # NNC's first layer as drawn
+    noise_detection: false       # no dead zone of adaptation: every eps is learned from
     step_rule: gradient          # eq 8 with the eq 11 gradient, as printed
     hidden: 5
     y_taps: 2

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-__all__ = ["PROBE_SAMPLES", "Probe", "arx_fit"]
+__all__ = ["PROBE_SAMPLES", "Probe", "arx_fit", "arx_residual"]
 
 # Samples of the warm-up each block observes before it chooses.
 PROBE_SAMPLES = 100
@@ -40,20 +40,69 @@ def arx_fit(y: np.ndarray, u: np.ndarray, delay: int = 0) -> tuple[tuple[float, 
         ``z^2 - a1 z - a2``). Zeros when the probe is too short, NaN when the fit is
         not finite.
     """
-    n, r = y.shape[1], u.shape[1]
-    # Rows k = d+2 .. N-1: target y(k), regressors y(k-1), y(k-2), u(k-1-d), u(k-2-d).
-    k = np.arange(delay + 2, len(y))
-    if len(k) <= 2 * (n + r) + 1:
+    n = y.shape[1]
+    fitted = _least_squares(y, u, delay)
+    if fitted is None:
         return (0.0,) * n, 0.0
-    rows = np.column_stack([y[k - 1], y[k - 2], u[k - delay], u[k - delay - 1],
-                            np.ones(len(k))])
-    coef = np.linalg.lstsq(rows, y[k], rcond=None)[0]      # (2n + 2r + 1, n)
+    coef = fitted[0]
     if not np.all(np.isfinite(coef)):
         return (math.nan,) * n, math.nan
     a1, a2 = coef[:n].T, coef[n:2 * n].T
     companion = np.block([[a1, a2], [np.eye(n), np.zeros((n, n))]])
     radius = float(np.max(np.abs(np.linalg.eigvals(companion))))
     return tuple(float(a1[i, i] + a2[i, i]) for i in range(n)), radius
+
+
+def _least_squares(y: np.ndarray, u: np.ndarray, delay: int
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(coefficients (2n + 2r + 1, n), residuals (rows, n)) of the ARX(2, 2) fit, or None.
+
+    Rows k = d+2 .. N-1: target y(k), regressors y(k-1), y(k-2), u(k-1-d), u(k-2-d), 1.
+    None when there are no more rows than coefficients.
+    """
+    n, r = y.shape[1], u.shape[1]
+    k = np.arange(delay + 2, len(y))
+    if len(k) <= 2 * (n + r) + 1:
+        return None
+    rows = np.column_stack([y[k - 1], y[k - 2], u[k - delay], u[k - delay - 1],
+                            np.ones(len(k))])
+    coef = np.linalg.lstsq(rows, y[k], rcond=None)[0]
+    return coef, y[k] - rows @ coef
+
+
+def arx_residual(y: np.ndarray, u: np.ndarray, delay: int = 0
+                 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(RMS, largest magnitude) of the residual of each output's ARX(2, 2) fit.
+
+    The least-squares fit of ``arx_fit``'s model.
+
+    What of y(k) a linear model of its own last two outputs and inputs leaves
+    unexplained: on a noise-free loop tracking smoothly, the rounding of the fit (the
+    plant is locally linear over a short window); with noise, the noise's innovation.
+    Zeros when the window is too short, NaN when the fit is not finite.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.uniform(-1, 1, (200, 1)); y = np.zeros((200, 1))
+    >>> for k in range(1, 200): y[k] = 0.9 * y[k - 1] + 0.2 * u[k]
+    >>> arx_residual(y, u)[0][0] < 1e-12
+    True
+    >>> w = rng.normal(0, 0.01, 200)
+    >>> for k in range(1, 200): y[k] = 0.9 * y[k - 1] + 0.2 * u[k] + w[k]
+    >>> rms, peak = arx_residual(y, u)
+    >>> 0.008 < rms[0] < 0.012 and 0.02 < peak[0] < 0.04
+    True
+    """
+    n = y.shape[1]
+    fitted = _least_squares(y, u, delay)
+    if fitted is None:
+        return (0.0,) * n, (0.0,) * n
+    res = fitted[1]
+    if not np.all(np.isfinite(res)):
+        return (math.nan,) * n, (math.nan,) * n
+    return (tuple(float(v) for v in np.sqrt(np.mean(res * res, axis=0))),
+            tuple(float(v) for v in np.max(np.abs(res), axis=0)))
 
 
 class Probe:

@@ -55,6 +55,12 @@ only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
 - ``horizon`` h > 1: J(k-1) comes with the identifier's held-step rollout; the step
   rule takes the least-squares held move over h samples in eq 11's place
   (``core.horizon.HorizonTarget``: R for J, Q^T eps for eps).
+- the dead zone of adaptation (``core.noise``): no learning step while every |eps_i(k)|
+  is within its output's zone (an output inside its zone is learned from as eps_i = 0),
+  so the part of eps that noise causes is not learned from and the weights (and with
+  them the command) do not follow the noise sample by sample. Chosen
+  (``noise_detection``) from ARX residuals of the first windows after switch-in: none
+  where no noise is seen; or stated (``adaptation_dead_zone``).
 - ``input_delay`` d: eps(k) was caused by u(k-1-d), so the step pairs it with J(k-1-d)
   and back-propagates at x_c(k-1-d); it is taken when the plant applied u(k-1-d).
 """
@@ -74,6 +80,7 @@ from neuro_mrac.core.controller_core import ControllerCore, finite
 from neuro_mrac.core.horizon import HorizonTarget
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY
 from neuro_mrac.core.mlp import MLP
+from neuro_mrac.core.noise import NoiseProbe, dead_zone_eps
 from neuro_mrac.core.normalisation import (
     actuator_normalisation,
     output_normalisation,
@@ -135,6 +142,18 @@ class Controller:
         self.detect_feedback = p.feedback_detection
         self._probe = Probe()
         self.choices: dict[str, str] = {}
+        # The dead zone of adaptation (core.noise): stated, or chosen from the noise the
+        # first windows after switch-in show (noise_detection).
+        self.dead_zone = per_entry(p.adaptation_dead_zone, n)
+        self._noise = None
+        if any(self.dead_zone):
+            zone = (f"{self.dead_zone[0]:g}" if n == 1
+                    else f"{[round(v, 9) for v in self.dead_zone]}")
+            self.choices["dead_zone"] = (f"no learning step while |eps| <= {zone} "
+                                         "(adaptation_dead_zone, stated)")
+        elif p.noise_detection:
+            self._noise = NoiseProbe(output_normalisation(p, n)[1], p.input_delay)
+        self.dead_zone_skips = 0   # learning steps the dead zone left out
         # The branch of a non-monotonic input map (core.branch): J is seen with the command
         # it belongs to, u(k-1) (u(k-2) pipelined), from the warm-up on.
         self.branch = (BranchKeeper(self.u_min, self.u_max, n) if p.branch_keeping
@@ -205,6 +224,8 @@ class Controller:
         self.k = k
         self.u_prev = list(u_applied)
         self._fresh = True
+        if self._noise is not None:
+            self._noise.interrupt()
         self.core.clipped = [0.0] * self.r
         self.learn_from = learn_from + self.delay
         self._past.clear()
@@ -250,6 +271,8 @@ class Controller:
         """Back to the warm-up from sample k+1: an input's command sat at a limit too long."""
         why = self.warmup.restart(k)
         self.switch_k = None
+        if self._noise is not None:
+            self._noise.interrupt()
         if self.branch is not None:
             # the plant is identified afresh, and so is its branch (a J that pointed the
             # wrong way before the limit would have bounded it on the wrong side)
@@ -257,6 +280,33 @@ class Controller:
         self.core.clipped = [0.0] * self.r
         held = f"{u[0]:g}" if self.r == 1 else f"{[round(v, 6) for v in u]}"
         self.choices[f"reexcite{self.warmup.restarts}"] = f"at sample {k}: u {held} {why}"
+
+    # ------------------------------------------------------------ the dead zone
+    def _dead_zone(self, y: Floats, ym: Floats, ym_learn: Floats) -> Floats | None:
+        """The ym(k) the step learns from, or None: every |eps_i(k)| is in its dead zone.
+
+        With a horizon the target is the horizon's: the step is only left out or taken.
+        """
+        if not any(self.dead_zone):
+            return ym_learn
+        kept = dead_zone_eps(y, ym, self.dead_zone)
+        if kept is None:
+            self.dead_zone_skips += 1
+            return None
+        return ym_learn if self.horizon is not None else kept
+
+    def _observe_noise(self, y: Floats) -> None:
+        """One sample of y(k), u(k-1) for the noise probe; the choice once it is due."""
+        noise = self._noise
+        if not noise.add(y, self.u_prev):
+            return
+        if "dead_zone" in self.choices:
+            self.dead_zone = noise.zone()       # a noisy loop's zone, from every window
+            return
+        self.dead_zone, why = noise.choose()
+        self.choices["dead_zone"] = f"at sample {self.k}: {why}"
+        if not any(self.dead_zone):
+            self._noise = None                  # no noise seen: nothing more to measure
 
     # ------------------------------------------------------------ the branch
     def _observe_branch(self, jacobian: Floats | None) -> None:
@@ -347,7 +397,8 @@ class Controller:
                 self._j_past.append(jacobian)
             jacobian = self._j_past[0] if len(self._j_past) > self.delay else None
         if (not self.safe and ym is not None and jacobian is not None and switched
-                and k > self.switch_k + self.delay and k >= self.learn_from and self._applied[0]):
+                and k > self.switch_k + self.delay and k >= self.learn_from and self._applied[0]
+                and (ym_learn := self._dead_zone(y, ym, ym_learn)) is not None):
             x_learn = self.x
             if self.delay:
                 # Replay x_c(k-1-d) through NNC: the step is taken at that input.
@@ -355,6 +406,8 @@ class Controller:
                 x_learn = self._ring[row]
                 self.net.forward(x_learn)
             core.learn(y, ym_learn, e, jacobian, u_cause, x_learn, self.stability)
+        if self._noise is not None and switched and not self.safe and finite(y):
+            self._observe_noise(y)
         self._fresh = False
         out = core.act(y, r, self.u_prev, fresh)
         if self.safe:

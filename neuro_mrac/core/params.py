@@ -336,6 +336,9 @@ class ControllerParams(SectionParams):
         Controller steps per plant sample (Example 1's 0.1 ms controller: 10).
     anti_windup : bool
         No step past the limit u(k-1) was clipped at.
+    adaptation_dead_zone, noise_detection : Entries, bool
+        The dead zone of adaptation (``core.noise``), stated per output, or chosen from
+        the noise seen after switch-in.
     stability_check, stability_dead_zone, stability_shrink, stability_recover,
     stability_min_factor
         A rate heuristic on eq 13's Delta V (not eq 15, which is reported only).
@@ -385,6 +388,8 @@ class ControllerParams(SectionParams):
     jacobian_min: float
     updates_per_sample: int
     anti_windup: bool
+    adaptation_dead_zone: Entries
+    noise_detection: bool
     stability_check: bool
     stability_dead_zone: float
     stability_shrink: float

@@ -392,6 +392,19 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                  "last one, u(k)", 1, 1000),
         "anti_windup": _p(True, "skip a learning step that would push NNC's output further "
                           "past the actuator limit u(k-1) was clipped at"),
+        "adaptation_dead_zone": _p(0.0, "a stated dead zone of adaptation: no learning step "
+                                   "of NNC while every output's |eps(k)| = |ym(k) - y(k)| "
+                                   "is within this (y's units, per output; an output within "
+                                   "it is learned from as eps = 0); > 0 wins over "
+                                   "noise_detection (0: as noise_detection chooses)",
+                                   0.0, 1e9, per_entry="n"),
+        "noise_detection": _p(True, "choose the dead zone of adaptation from the noise the "
+                              "loop shows after switch-in (core.noise): least-squares "
+                              "ARX(2, 2) fits of y on u over 5 windows of 200 samples; an "
+                              "output whose smallest residual is 1e-6 of its scale or more "
+                              "is noisy, its zone the median of the windows' largest "
+                              "residuals (of the last 100 windows from then on); none where no "
+                              "noise is seen; logged"),
         "stability_check": _p(False, "a heuristic, not in the paper (eq 13-15 prescribe no "
                               "rate rule): when |e| grew (e(k)^2 > e(k-1)^2) with |e(k)| "
                               "above stability_dead_zone, the rate is multiplied by "
