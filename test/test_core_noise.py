@@ -14,6 +14,7 @@ from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.metrics import command_smoothness
 from neuro_mrac.core.noise import (
     NOISE_RATIO,
+    NOISE_SHARE,
     NOISE_WINDOW,
     NOISE_WINDOWS,
     NoiseProbe,
@@ -25,7 +26,9 @@ CONFIGS = Path(__file__).resolve().parent.parent / "config"
 
 def first_order_loop(samples: int, noise: float, seed: int = 0, moves: float = 0.05
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """y(k+1) = 0.9 y(k) + 0.2 u(k) + w(k) under a small, smooth command: (y, u(k-1))."""
+    """y(k+1) = 0.9 y(k) + 0.2 u(k) + w(k) under a small, smooth command: (y, u(k-1)).
+
+    The same seed draws the same w (``innovation``)."""
     rng = np.random.default_rng(seed)
     u = moves * np.sin(0.01 * np.arange(samples))
     w = rng.normal(0.0, noise, samples) if noise else np.zeros(samples)
@@ -36,10 +39,21 @@ def first_order_loop(samples: int, noise: float, seed: int = 0, moves: float = 0
     return y, u_prev
 
 
-def fed(probe: NoiseProbe, y: np.ndarray, u_prev: np.ndarray) -> bool:
+def innovation(samples: int, noise: float, seed: int = 0) -> np.ndarray:
+    """w(k-1), the part of y(k) that y(k-1) and u(k-1) do not tell (first_order_loop's)."""
+    w = np.random.default_rng(seed).normal(0.0, noise, samples)
+    return np.concatenate([[0.0], w[:-1]])
+
+
+def fed(probe: NoiseProbe, y: np.ndarray, u_prev: np.ndarray, noise: float = 0.0,
+        eps: float | None = None) -> bool:
+    """Every sample into the probe; eps(k) = -w(k-1), the noise's innovation (all of the
+    error the noise's, as where NNC tracks), or the constant ``eps``."""
+    w = innovation(len(y), noise) if noise else np.zeros(len(y))
     due = False
-    for yk, uk in zip(y, u_prev, strict=True):
-        due = probe.add([float(yk)], [float(uk)]) or due
+    for k, (yk, uk) in enumerate(zip(y, u_prev, strict=True)):
+        e = float(-w[k]) if eps is None else eps
+        due = probe.add([float(yk)], [float(uk)], [e]) or due
     return due
 
 
@@ -60,7 +74,7 @@ def test_no_noise_no_dead_zone():
     probe = NoiseProbe([1.0])
     y, u = first_order_loop(NOISE_WINDOWS * NOISE_WINDOW, 0.0)
     assert not fed(probe, y[:-1], u[:-1])          # one sample short of the last window
-    assert probe.add([float(y[-1])], [float(u[-1])])
+    assert probe.add([float(y[-1])], [float(u[-1])], [0.0])
     zone, why = probe.choose()
     assert zone == (0.0,)
     assert why.startswith("none: ") and f"< {NOISE_RATIO:g} (no noise seen)" in why
@@ -71,10 +85,22 @@ def test_noise_gives_a_dead_zone_of_the_largest_residual():
     2-4.5 x the std, and the log line names it."""
     probe = NoiseProbe([1.0])
     y, u = first_order_loop(NOISE_WINDOWS * NOISE_WINDOW, 0.01)
-    assert fed(probe, y, u)
+    assert fed(probe, y, u, 0.01)
     zone, why = probe.choose()
     assert 0.02 < zone[0] < 0.045
     assert f"|eps| <= {zone[0]:.4g}" in why and "(noise)" in why
+
+
+def test_a_residual_that_is_a_small_part_of_the_error_is_not_noise():
+    """the same residual beside an error 100 times its size (what a plant of higher order
+    than the fit leaves while the loop is far off): no dead zone, and why."""
+    probe = NoiseProbe([1.0])
+    y, u = first_order_loop(NOISE_WINDOWS * NOISE_WINDOW, 0.01)
+    assert fed(probe, y, u, 0.01, eps=1.0)
+    zone, why = probe.choose()
+    assert zone == (0.0,)
+    assert why.startswith("none: ") and f"< {NOISE_SHARE:g} (the error is not the noise's)" \
+        in why
 
 
 def test_the_zone_of_each_output_is_its_own():
@@ -82,8 +108,10 @@ def test_the_zone_of_each_output_is_its_own():
     probe = NoiseProbe([1.0, 1.0])
     y1, u = first_order_loop(NOISE_WINDOWS * NOISE_WINDOW, 0.01)
     y2, _ = first_order_loop(NOISE_WINDOWS * NOISE_WINDOW, 0.0)
+    w = innovation(len(u), 0.01)
     for k in range(len(u)):
-        probe.add([float(y1[k]), float(y2[k])], [float(u[k]), float(u[k])])
+        probe.add([float(y1[k]), float(y2[k])], [float(u[k]), float(u[k])],
+                  [float(-w[k]), 0.0])
     zone, why = probe.choose()
     assert zone[0] > 0.02 and zone[1] == 0.0
     assert "no learning step while |eps| <= [" in why

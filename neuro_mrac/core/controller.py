@@ -295,10 +295,10 @@ class Controller:
             return None
         return ym_learn if self.horizon is not None else kept
 
-    def _observe_noise(self, y: Floats) -> None:
-        """One sample of y(k), u(k-1) for the noise probe; the choice once it is due."""
+    def _observe_noise(self, y: Floats, ym: Floats) -> None:
+        """One sample of y(k), u(k-1), eps(k) for the noise probe; the choice once due."""
         noise = self._noise
-        if not noise.add(y, self.u_prev):
+        if not noise.add(y, self.u_prev, [ym[i] - y[i] for i in range(self.n)]):
             return
         if "dead_zone" in self.choices:
             self.dead_zone = noise.zone()       # a noisy loop's zone, from every window
@@ -406,8 +406,9 @@ class Controller:
                 x_learn = self._ring[row]
                 self.net.forward(x_learn)
             core.learn(y, ym_learn, e, jacobian, u_cause, x_learn, self.stability)
-        if self._noise is not None and switched and not self.safe and finite(y):
-            self._observe_noise(y)
+        if (self._noise is not None and switched and not self.safe and finite(y)
+                and ym is not None):
+            self._observe_noise(y, ym)
         self._fresh = False
         out = core.act(y, r, self.u_prev, fresh)
         if self.safe:
