@@ -402,7 +402,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                               "loop shows after switch-in (core.noise): least-squares "
                               "ARX(2, 2) fits of y on u over 5 windows of 200 samples; an "
                               "output whose smallest residual is 1e-6 of its scale or more "
-                              "and at least half of eps's RMS (median) is noisy, its zone "
+                              "and at least 0.2 of eps's RMS (median) is noisy, its zone "
                               "the median of the windows' largest "
                               "residuals (of the last 100 windows from then on); none where no "
                               "noise is seen; logged"),
