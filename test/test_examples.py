@@ -59,7 +59,8 @@ def test_example3_command_is_within_five_times_what_its_disturbed_reference_need
 # Control activity in the last third, V/s: two saturated steps (about 20 V each) make
 # ~4 V/s; +-10 V bang-bang on even 1 % of the samples would add 200 V/s. Measured on
 # seeds 0-19: at most 22 (noise-free) and 90 (noisy: the controller rejects the D2
-# random walk, u moving within about -0.4..1 V).
+# random walk, u moving within about -0.4..1 V), before the dead zone of adaptation
+# (core.noise); with it, noisy 28-45 on seeds 0-9.
 TV_LIMIT = {"example5": 30.0, "example5_noisy": 150.0}
 
 

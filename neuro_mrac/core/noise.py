@@ -17,11 +17,11 @@ least-squares ARX(2, 2) fit (``core.arx.arx_residual``) over NOISE_WINDOW sample
 what noise adds: at most 5e-9 of y's scale on every noise-free config of ``config/``,
 4e-4 to 7e-4 on Example 5 noisy. It is also what a second-order model misses of a
 plant of higher order, or of a nonlinearity the loop moves across; then, unlike noise,
-it is a small part of the error the controller sees: the residual's RMS is 0.83-0.92
+it is a small part of the error the controller sees: the residual's RMS is 0.83-0.95
 of eps's on Example 5 noisy and the rig at 1 ms, 0.43-0.74 on the rig at 4 ms
-(``config/example5_modbus.yaml``, seeds 0-4), 0.03-0.06 on the holdout's third-order
+(``config/example5_modbus.yaml``, seeds 0-4), 0.03-0.07 on the holdout's third-order
 lag and Wiener plant (which a first form of this rule, without the share, took for
-noisy). NOISE_SHARE lies between, near the geometric middle of 0.06 and 0.43.
+noisy). NOISE_SHARE lies between, near the geometric middle of 0.07 and 0.43.
 
 After NOISE_WINDOWS windows the controller chooses. An output is noisy when its
 smallest window RMS residual is NOISE_RATIO of its scale or more and the residual's
