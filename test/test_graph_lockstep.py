@@ -71,7 +71,11 @@ EQUIVALENCE_RUNS = [
                  ("example5", False, "separate") else [])
     for processes in ("separate", "composed")
     for pipelined, mode in ((False, "lockstep"), (True, "pipelined"))
-    for stem, duration in (("example1", 2.4), ("example5", 2.9), ("example4", 4.5))]
+    for stem, duration in (("example1", 2.4), ("example5", 2.9), ("example4", 4.5))] + [
+    # the dead zone of adaptation, chosen by the controller node from the noise it sees
+    # after switch-in (at sample ~1800) and applied from then on
+    pytest.param("example5_noisy", 2.9, False, "separate",
+                 id="example5_noisy-2.9-lockstep-separate")]
 
 
 @pytest.mark.parametrize("stem, duration, pipelined, processes", EQUIVALENCE_RUNS)
@@ -91,13 +95,15 @@ def test_graph_equals_in_process_loop_past_switch_in(stem, duration, pipelined, 
     cfg = load_config(config, {"duration": duration})
     assert cfg.params("controller")["pipelined"] is pipelined
     ref = run_loop(cfg, record_weights=False)
-    if stem in ("example4", "example5"):
+    if stem in ("example4", "example5", "example5_noisy"):
         assert cfg.params("controller")["step_rule"] == "gauss_newton"
         assert ref.choices["identifier.predict_increment"].startswith("on"), ref.choices
+    if stem == "example5_noisy":
+        assert "(noise)" in ref.choices["controller.dead_zone"], ref.choices
     # eq 4's A, chosen by the augmented-output block from the reference at sample 101
     # (before the controller learns): the graph's block must choose it alike (Example 5's
     # yd = r moves at its steps only: A stays at the floor, 0.6, nothing is chosen)
-    if stem == "example5":
+    if stem.startswith("example5"):
         assert "augmented_output.A" not in ref.choices, ref.choices
     else:
         assert ref.choices["augmented_output.A"].startswith("= 0.6 I, B = 0 at sample 101"), \
