@@ -141,6 +141,7 @@ def run(path: Path, **overrides):
     return run_loop(cfg, record_weights=False)
 
 
+@pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
 def test_example5_noisy_chooses_a_dead_zone_and_its_command_is_smooth():
     """Example 5 noisy (eq 37-38), seed 0, full 30 s: the controller sees the noise in its
     first windows after switch-in, chooses a zone of 0.01-0.05 gal, and its command is
