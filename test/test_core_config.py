@@ -11,8 +11,8 @@ CONFIGS = sorted(Path(__file__).resolve().parent.parent.joinpath("config").rglob
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(p.parents[1])))
 def test_every_shipped_config_loads(path, monkeypatch):
-    """every config in config/ validates (config/holdout/'s user plants with their directory
-    on the import path, as its README runs them)."""
+    """every config in config/ validates (the user plants of config/holdout/ and
+    config/holdout2/ with their directory on the import path, as their READMEs run them)."""
     monkeypatch.syspath_prepend(str(path.parent))
     cfg = load_config(path)
     assert cfg.samples >= 1
