@@ -40,7 +40,7 @@ from typing import Any
 
 from neuro_mrac import registry
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.loop_node import ACK_WAIT_S, LoopNode
+from neuro_mrac.nodes.loop_node import ACK_WAIT_S, LoopNode, prime_numpy
 from neuro_mrac.nodes.process import NodeProcess, print_stats, run_node
 from neuro_mrac.nodes.spinner import WaitSetSpinner
 
@@ -138,7 +138,8 @@ class Container:
         """Spin every node until a stop, or until one of them stops by itself."""
         from rclpy.executors import SingleThreadedExecutor
 
-        gc.collect()   # as a node process does: the start-up heap out of the collector's way
+        prime_numpy()  # as a node process does (LoopNode.spin): numpy's lazy first uses,
+        gc.collect()   # the start-up heap out of the collector's way
         gc.freeze()
         for node in self.loop_nodes:   # and the first log line's lookup (LoopNode.spin)
             node.prime_logging()

@@ -68,7 +68,7 @@ from neuro_mrac.nodes.tuning import Tuning
 from neuro_mrac.topics import Topic
 from neuro_mrac.wire import DropCounter, WireError, topic_codec
 
-__all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode"]
+__all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode", "prime_numpy"]
 
 ACK_WAIT_S = 0.5   # at exit, how long to wait for the readers to acknowledge everything
 
@@ -81,6 +81,21 @@ def _start_error(data: dict[str, Any]) -> str | None:
 CONTROL_CHECKS: dict[str, Callable[[dict[str, Any]], str | None]] = {
     topics.GRAPH_START: _start_error}
 
+
+
+def prime_numpy() -> None:
+    """Pay numpy's lazy first-use costs now, before sample 0.
+
+    numpy imports ``numpy.ma`` on the first ``np.median`` or ``np.percentile`` (8-16 ms
+    here, 14 ms inside a controller process): the controller's dead-zone choice
+    (``core.noise``, a few seconds after switch-in) and the first /diagnostics report's
+    latency percentiles paid it mid-run, a stall of 3-4 samples at Ts = 4 ms. LAPACK's
+    first least-squares solve (the warm-up's and the noise probe's ARX fits) costs
+    0.5 ms more than the next.
+    """
+    import numpy.ma  # noqa: F401  (the import np.median and np.percentile make)
+
+    np.linalg.lstsq(np.eye(3), np.ones(3), rcond=None)
 
 class LoopNode(Tuning, Readiness):
     """Base of the loop nodes: wiring, alignment, handshake, spin and stats.
@@ -405,6 +420,7 @@ class LoopNode(Tuning, Readiness):
         # Everything built so far (rclpy, numpy, the blocks) lives for the whole run:
         # out of the collector's sight, a full collection no longer walks it (a pause of
         # several ms, a missed deadline at Ts = 4 ms).
+        prime_numpy()
         gc.collect()
         gc.freeze()
         self.prime_logging()
