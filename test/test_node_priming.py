@@ -10,7 +10,7 @@ import sys
 CHECK = """
 import sys
 import numpy as np
-from neuro_mrac.nodes.loop_node import prime_numpy
+from neuro_mrac.nodes.priming import prime_numpy
 before_prime = 'numpy.ma' in sys.modules
 prime_numpy()
 loaded = set(sys.modules)

@@ -40,7 +40,8 @@ from typing import Any
 
 from neuro_mrac import registry
 from neuro_mrac.errors import UsageError
-from neuro_mrac.nodes.loop_node import ACK_WAIT_S, LoopNode, prime_numpy
+from neuro_mrac.nodes.loop_node import ACK_WAIT_S, LoopNode
+from neuro_mrac.nodes.priming import prime_numpy
 from neuro_mrac.nodes.process import NodeProcess, print_stats, run_node
 from neuro_mrac.nodes.spinner import WaitSetSpinner
 

@@ -51,6 +51,7 @@ from neuro_mrac.nodes.parameters import (
     node_sizes,
     node_speedup,
 )
+from neuro_mrac.nodes.priming import prime_numpy
 from neuro_mrac.nodes.process import destroyed_on_error, print_stats
 from neuro_mrac.nodes.qos import qos_profile
 from neuro_mrac.nodes.readiness import Readiness
@@ -68,7 +69,7 @@ from neuro_mrac.nodes.tuning import Tuning
 from neuro_mrac.topics import Topic
 from neuro_mrac.wire import DropCounter, WireError, topic_codec
 
-__all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode", "prime_numpy"]
+__all__ = ["ACK_WAIT_S", "CONTROL_CHECKS", "LoopNode"]
 
 ACK_WAIT_S = 0.5   # at exit, how long to wait for the readers to acknowledge everything
 
@@ -82,20 +83,6 @@ CONTROL_CHECKS: dict[str, Callable[[dict[str, Any]], str | None]] = {
     topics.GRAPH_START: _start_error}
 
 
-
-def prime_numpy() -> None:
-    """Pay numpy's lazy first-use costs now, before sample 0.
-
-    numpy imports ``numpy.ma`` on the first ``np.median`` or ``np.percentile`` (8-16 ms
-    here, 14 ms inside a controller process): the controller's dead-zone choice
-    (``core.noise``, a few seconds after switch-in) and the first /diagnostics report's
-    latency percentiles paid it mid-run, a stall of 3-4 samples at Ts = 4 ms. LAPACK's
-    first least-squares solve (the warm-up's and the noise probe's ARX fits) costs
-    0.5 ms more than the next.
-    """
-    import numpy.ma  # noqa: F401  (the import np.median and np.percentile make)
-
-    np.linalg.lstsq(np.eye(3), np.ones(3), rcond=None)
 
 class LoopNode(Tuning, Readiness):
     """Base of the loop nodes: wiring, alignment, handshake, spin and stats.
