@@ -54,7 +54,8 @@ only this block's inputs y(k), r(k), yd(k), ym(k), J(k-1):
   non-monotonic input map into the branch where the plant answers the other way.
 - ``horizon`` h > 1: J(k-1) comes with the identifier's held-step rollout; the step
   rule takes the least-squares held move over h samples in eq 11's place
-  (``core.horizon.HorizonTarget``: R for J, Q^T eps for eps).
+  (``core.horizon.HorizonTarget``: R for J, Q^T eps for eps), the free response from
+  a linear model fitted online (``horizon_free``, ``core.free_response``).
 - the dead zone of adaptation (``core.noise``): no learning step while every |eps_i(k)|
   is within its output's zone (an output inside its zone is learned from as eps_i = 0),
   so the part of eps that noise causes is not learned from and the weights (and with
@@ -77,6 +78,7 @@ from neuro_mrac.core import kernel, seeds
 from neuro_mrac.core.arx import Probe
 from neuro_mrac.core.branch import BranchKeeper
 from neuro_mrac.core.controller_core import ControllerCore, finite
+from neuro_mrac.core.free_response import LinearFreeResponse
 from neuro_mrac.core.horizon import HorizonTarget
 from neuro_mrac.core.identifier import NORM_CHECK_EVERY
 from neuro_mrac.core.mlp import MLP
@@ -178,7 +180,13 @@ class Controller:
         self.core = (kernel.compiled.ControllerCore(core)
                      if kernel.compiled is not None and self.net.compiled else core)
         # h > 1: the step is the held move over the identifier's horizon (core.horizon).
-        self.horizon = HorizonTarget(n, r, self.delay) if p.horizon > 1 else None
+        # Its free response from a linear model of y and u fitted online (core.free_response),
+        # or from the identifier's own rollout (horizon_free: identifier).
+        self.horizon = None
+        if p.horizon > 1:
+            free = (LinearFreeResponse(n, r, self.y_offset, self.y_scale, self.u_offset,
+                                       self.u_scale) if p.horizon_free == "linear" else None)
+            self.horizon = HorizonTarget(n, r, self.delay, free)
         self.k = 0
         self.u_prev = [0.0] * r
         self.switch_k: int | None = None       # the first sample NNC drives the plant
@@ -347,7 +355,7 @@ class Controller:
                  ) -> tuple[Floats | None, Floats | None]:
         """(R in J's place, the ym' of the held move) for this sample (``core.horizon``)."""
         hz = self.horizon
-        hz.observe(yd)
+        hz.observe(yd, y, self.u_prev)
         if block is None:
             return None, ym
         if not finite(block):

@@ -40,6 +40,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from neuro_mrac.core.free_response import LinearFreeResponse
+
 __all__ = ["HorizonTarget", "decayed_errors", "extrapolate_reference", "gauss_newton_move",
            "horizon_errors", "horizon_gradient", "split_block"]
 
@@ -186,16 +188,24 @@ class HorizonTarget:
     block of the command that caused eps(k) (``delay`` samples older with dead time).
     """
 
-    def __init__(self, n: int, r: int, delay: int = 0) -> None:
+    def __init__(self, n: int, r: int, delay: int = 0,
+                 free_model: LinearFreeResponse | None = None) -> None:
         if n < r:
             raise ValueError(f"horizon > 1 needs n >= r (n = {n} outputs, r = {r} inputs)")
+        if free_model is not None and delay:
+            raise ValueError(f"horizon_free linear needs input_delay 0 (it is {delay}); "
+                             "horizon_free: identifier takes a dead time")
         self.n, self.r = n, r
+        self.free_model = free_model
         self._yd: deque[np.ndarray] = deque(maxlen=3)     # yd(k-2), yd(k-1), yd(k)
         self._pending: deque[tuple] = deque(maxlen=delay + 1)
         self.delay = delay
 
-    def observe(self, yd: Sequence[float]) -> None:
-        """yd(k), once per sample (before ``target``)."""
+    def observe(self, yd: Sequence[float], y: Sequence[float] | None = None,
+                u_prev: Sequence[float] | None = None) -> None:
+        """yd(k), once per sample (before ``target``); y(k) and u(k-1) for the free model."""
+        if self.free_model is not None and y is not None and u_prev is not None:
+            self.free_model.observe(y, u_prev)
         v = np.asarray(yd, dtype=float)
         while len(self._yd) < 2:
             self._yd.append(v)
@@ -224,6 +234,8 @@ class HorizonTarget:
         yv, ymv = np.asarray(y, dtype=float), np.asarray(ym, dtype=float)
         yd2, yd1, yd0 = self._yd
         targets = extrapolate_reference(yd2, yd1, yd0, steps + 1)   # yd(k-1+j)
+        if self.free_model is not None:
+            free = self.free_model.free(steps)
         eps = horizon_errors(yv, ymv, targets, free)
         out = yv.copy()
         out[:self.r] += Q.T @ eps.ravel()

@@ -346,6 +346,9 @@ class ControllerParams(SectionParams):
     input_delay, horizon
         Shared values (``/**``); h > 1: the step is the held move over the horizon
         (``core.horizon``).
+    horizon_free : str
+        h > 1: the horizon's free response from ``linear`` (``core.free_response``) or
+        the ``identifier``'s own rollout.
     """
 
     SECTION: ClassVar[str] = "controller"
@@ -386,6 +389,7 @@ class ControllerParams(SectionParams):
     jacobian_floor_window: float
     step_rule: str
     jacobian_min: float
+    horizon_free: str
     updates_per_sample: int
     anti_windup: bool
     adaptation_dead_zone: Entries

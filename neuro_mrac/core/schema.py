@@ -384,6 +384,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
                         choices=("gradient", "gauss_newton")),
         "jacobian_min": _p(0.0, "gauss_newton: floor on |J| (output units per command unit)",
                            0.0, 1e9),
+        "horizon_free": _p("linear", "horizon > 1: the free response (y with u(k-1) held) "
+                           "the held move is taken against: linear = an ARX(2, 2) in "
+                           "increment form fitted online by RLS to y and u, run from the "
+                           "measured y(k) (core.free_response); identifier = NNI rolled "
+                           "forward on its own predictions, corrected by its one-step error",
+                           choices=("linear", "identifier")),
         "updates_per_sample": _p(1, "controller steps per plant sample (a controller "
                                  "sampled this many times faster than y, Example 1: 10): "
                                  "y, r, ym and J hold over the sample, so each step is one "
