@@ -13,6 +13,9 @@ from neuro_mrac.core.plants import zoh_discretize
 pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
 
 STEPS = np.array([1, 2, 5, 30, 100])
+# A coupled, stable 2 x 2 ARX(2, 2): A1, A2, B1, B2
+COUPLED = (np.array([[1.5, 0.1], [-0.05, 1.2]]), np.array([[-0.6, 0.0], [0.02, -0.3]]),
+           np.array([[0.5, 0.1], [0.0, 0.3]]), np.array([[0.2, 0.0], [0.1, -0.1]]))
 
 
 def arx_run(A1, A2, B1, B2, u, y0=None):
@@ -37,10 +40,7 @@ def test_rls_finds_a_two_by_two_arx_in_increment_form():
     """dy(k) = -A2 dy(k-1) + (A1 + A2 - I) y(k-1) + B1 u(k-1) + B2 u(k-2), from
     noise-free data of a coupled 2 x 2 ARX(2, 2) under random commands."""
     rng = np.random.default_rng(0)
-    A1 = np.array([[1.5, 0.1], [-0.05, 1.2]])
-    A2 = np.array([[-0.6, 0.0], [0.02, -0.3]])
-    B1 = np.array([[0.5, 0.1], [0.0, 0.3]])
-    B2 = np.array([[0.2, 0.0], [0.1, -0.1]])
+    A1, A2, B1, B2 = COUPLED
     u = rng.normal(size=(600, 2))
     f = learned(arx_run(A1, A2, B1, B2, u), u, forgetting=1.0)
     want = np.vstack([-A2.T, (A1 + A2 - np.eye(2)).T, B1.T, B2.T, np.zeros((1, 2))])
@@ -63,6 +63,27 @@ def test_the_free_run_is_the_models_own_with_u_held():
         run.append(A1 @ run[-1] + A2 @ run[-2] + (B1 + B2) @ held)
     want = np.array([run[j] for j in STEPS]) - yk
     np.testing.assert_allclose(f.free(STEPS), want, rtol=1e-6, atol=1e-8)
+
+
+def test_the_step_response_is_the_arxs_own():
+    """S_j = dy(k-1+j)/du(k-1), u held: the identified 2 x 2 model's against the ARX's
+    response from rest to a unit step of each input at k-1, in plant units (scales
+    2 and 5 on y, 0.5 and 4 on u)."""
+    rng = np.random.default_rng(4)
+    A1, A2, B1, B2 = COUPLED
+    u = rng.normal(size=(800, 2))
+    y = arx_run(A1, A2, B1, B2, u)
+    f = LinearFreeResponse(2, 2, [0.0, 1.0], [2.0, 5.0], [0.1, 0.0], [0.5, 4.0],
+                           forgetting=1.0)
+    for k in range(1, len(y)):
+        f.observe(y[k], u[k - 1])
+    want = np.empty((len(STEPS), 2, 2))
+    for col in range(2):
+        step = np.zeros((int(STEPS[-1]) + 2, 2))
+        step[1:, col] = 1.0                              # u(k-1) = 1 from index 1 = k-1
+        resp = arx_run(A1, A2, B1, B2, step)             # resp[1 + j] = y(k-1+j)
+        want[:, :, col] = resp[1 + STEPS]
+    np.testing.assert_allclose(f.step_response(STEPS), want, rtol=1e-4, atol=1e-6)
 
 
 def test_the_oscillators_free_response_at_10_ms_is_its_own():

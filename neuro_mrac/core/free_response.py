@@ -101,6 +101,33 @@ class LinearFreeResponse:
         self.theta, self.P = theta, 0.5 * (P + P.T)
         self.updates += 1
 
+    def step_response(self, steps: np.ndarray) -> np.ndarray:
+        """The model's ``S_j = dy(k-1+j)/du(k-1)`` (m, n, r, plant units), u(k-1) held.
+
+        ``S_1 = b1``; then the increment form's tangent: ``dS(i+1) = a dS(i) + c S(i) +
+        b1 + b2``, ``S(i+1) = S(i) + dS(i+1)``.
+
+        Examples
+        --------
+        >>> f = LinearFreeResponse(1, 1, [0.0], [1.0], [0.0], [1.0])
+        >>> f.theta[:, 0] = [0.5, 0.0, 1.0, 0.0, 0.0]     # dy(k) = 0.5 dy(k-1) + u(k-1)
+        >>> f.step_response(np.array([1, 2, 3])).ravel().tolist()
+        [1.0, 2.5, 4.25]
+        """
+        steps = np.maximum(np.asarray(steps, dtype=int), 1)
+        n, r = self.n, self.r
+        a, c = self.theta[:n].T, self.theta[n:2 * n].T
+        b1 = self.theta[2 * n:2 * n + r].T
+        b = b1 + self.theta[2 * n + r:2 * n + 2 * r].T
+        run = np.empty((int(steps.max()), n, r))
+        dS = S = b1
+        run[0] = S
+        for i in range(1, len(run)):
+            dS = a @ dS + c @ S + b
+            S = S + dS
+            run[i] = S
+        return run[steps - 1] * self.y_scale[:, None] / self.u_scale[None, :]
+
     def free(self, steps: np.ndarray) -> np.ndarray:
         """``y(k-1+j) - y(k)`` (m, n, plant units) at the points j, u held at u(k-1).
 
