@@ -101,6 +101,44 @@ class LinearFreeResponse:
         self.theta, self.P = theta, 0.5 * (P + P.T)
         self.updates += 1
 
+    def _transition(self, held: np.ndarray) -> np.ndarray:
+        """M of the model with u held: ``z(i+1) = M z(i)``, z = [y, dy, 1, I_r] (rows).
+
+        ``dy(i+1) = a dy(i) + c y(i) + (b1 + b2) u + e``, ``y(i+1) = y(i) + dy(i+1)``; the
+        constant row carries the held command's term, the I_r rows the tangent's
+        ``b1 + b2`` per input.
+        """
+        n, r = self.n, self.r
+        th = self.theta
+        a, c = th[:n].T, th[n:2 * n].T
+        b = th[2 * n:2 * n + r].T + th[2 * n + r:2 * n + 2 * r].T
+        const = b @ held + th[-1]
+        M = np.zeros((2 * n + 1 + r, 2 * n + 1 + r))
+        dy_row = np.hstack([c, a, const[:, None], b])
+        M[:n] = dy_row
+        M[:n, :n] += np.eye(n)                 # y(i+1) = y(i) + dy(i+1)
+        M[n:2 * n] = dy_row
+        M[2 * n:, 2 * n:] = np.eye(1 + r)
+        return M
+
+    def _run(self, z0: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """``M^(j-1) z0`` at the points j (m, rows of z0, columns of z0), by powers of M.
+
+        Cost in matrix products about log2 of each gap between points, whatever h is.
+        """
+        steps = np.maximum(np.asarray(steps, dtype=int), 1)
+        M = self._transition(self._u[-1] if self._u else np.zeros(self.r))
+        out = np.empty((len(steps), *z0.shape))
+        order = np.argsort(steps, kind="stable")
+        z, at = z0, 1
+        for p in order:
+            j = int(steps[p])
+            if j > at:
+                z = np.linalg.matrix_power(M, j - at) @ z
+                at = j
+            out[p] = z
+        return out
+
     def step_response(self, steps: np.ndarray) -> np.ndarray:
         """The model's ``S_j = dy(k-1+j)/du(k-1)`` (m, n, r, plant units), u(k-1) held.
 
@@ -114,19 +152,11 @@ class LinearFreeResponse:
         >>> f.step_response(np.array([1, 2, 3])).ravel().tolist()
         [1.0, 2.5, 4.25]
         """
-        steps = np.maximum(np.asarray(steps, dtype=int), 1)
         n, r = self.n, self.r
-        a, c = self.theta[:n].T, self.theta[n:2 * n].T
         b1 = self.theta[2 * n:2 * n + r].T
-        b = b1 + self.theta[2 * n + r:2 * n + 2 * r].T
-        run = np.empty((int(steps.max()), n, r))
-        dS = S = b1
-        run[0] = S
-        for i in range(1, len(run)):
-            dS = a @ dS + c @ S + b
-            S = S + dS
-            run[i] = S
-        return run[steps - 1] * self.y_scale[:, None] / self.u_scale[None, :]
+        T1 = np.vstack([b1, b1, np.zeros((1, r)), np.eye(r)])   # S_1 = dS_1 = b1
+        S = self._run(T1, steps)[:, :n]
+        return S * self.y_scale[:, None] / self.u_scale[None, :]
 
     def free(self, steps: np.ndarray) -> np.ndarray:
         """``y(k-1+j) - y(k)`` (m, n, plant units) at the points j, u held at u(k-1).
@@ -142,24 +172,12 @@ class LinearFreeResponse:
         >>> f.free(np.array([1, 2, 3])).ravel().tolist()
         [0.0, 0.5, 0.75]
         """
-        # (a block of zeros, the gate still closed, carries points 0: they are j = 1)
-        steps = np.maximum(np.asarray(steps, dtype=int), 1)
         out = np.zeros((len(steps), self.n))
         if len(self._y) < 2 or not self._u:
             return out
-        y, dy = self._y[-1].copy(), self._y[-1] - self._y[-2]
-        u = self._u[-1]
-        a, c = self.theta[:self.n].T, self.theta[self.n:2 * self.n].T
-        b = (self.theta[2 * self.n:2 * self.n + self.r].T
-             + self.theta[2 * self.n + self.r:2 * self.n + 2 * self.r].T) @ u
-        b = b + self.theta[-1]
-        run = np.empty((int(steps.max()), self.n))
-        run[0] = y
-        for i in range(1, len(run)):
-            dy = a @ dy + c @ y + b
-            y = y + dy
-            run[i] = y
-        free = (run[steps - 1] - run[0]) * self.y_scale
+        y = self._y[-1]
+        z0 = np.concatenate([y, y - self._y[-2], [1.0], np.zeros(self.r)])
+        free = (self._run(z0, steps)[:, :self.n] - y) * self.y_scale
         if np.all(np.isfinite(free)):
             out[:] = free
         return out
