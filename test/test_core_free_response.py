@@ -112,8 +112,9 @@ def test_the_oscillators_free_response_at_10_ms_is_its_own():
 
 
 def test_a_bad_sample_is_skipped_and_the_covariance_stays_bounded():
-    """A NaN y restarts the taps without touching the model; with no excitation at all
-    (a constant y and u, forgetting 0.99) P's trace never exceeds its start's."""
+    """A NaN y restarts the taps without touching the model (as ``restart`` does after a
+    gap); with no excitation at all (a constant y and u, forgetting 0.99) P's trace
+    never exceeds its start's."""
     f = LinearFreeResponse(1, 1, [0.0], [1.0], [0.0], [1.0], forgetting=0.99)
     for k in range(5):
         f.observe([0.1 * k], [1.0])
@@ -126,6 +127,8 @@ def test_a_bad_sample_is_skipped_and_the_covariance_stays_bounded():
     assert np.all(np.isfinite(f.theta))
     assert np.trace(f.P) <= P0 * 5 * (1 + 1e-12)
     assert np.all(np.isfinite(f.free(STEPS)))
+    f.restart()                       # after a gap: the taps again, the model kept
+    assert not f.free(STEPS).any() and f.updates > updates
     with pytest.raises(ValueError, match="forgetting"):
         LinearFreeResponse(1, 1, [0.0], [1.0], [0.0], [1.0], forgetting=0.0)
 

@@ -240,6 +240,8 @@ class Controller:
         self._j_past.clear()
         self._applied.clear()
         self._u_sent.clear()
+        if self.horizon is not None and self.horizon.free_model is not None:
+            self.horizon.free_model.restart()    # no regression across the gap
 
     @property
     def status(self) -> tuple[float, float, float, float, float]:

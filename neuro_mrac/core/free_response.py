@@ -72,6 +72,11 @@ class LinearFreeResponse:
                    ) -> np.ndarray:
         return np.concatenate([dy, y, u1, u2, [1.0]])
 
+    def restart(self) -> None:
+        """Forget the taps (the model is kept): the next samples follow a gap."""
+        self._y.clear()
+        self._u.clear()
+
     def observe(self, y: Sequence[float], u_prev: Sequence[float]) -> None:
         """y(k) and u(k-1), the command the plant held over [k-1, k); one RLS step.
 
@@ -80,8 +85,7 @@ class LinearFreeResponse:
         yv = (np.asarray(y, float) - self.y_offset) / self.y_scale
         uv = (np.asarray(u_prev, float) - self.u_offset) / self.u_scale
         if not (np.all(np.isfinite(yv)) and np.all(np.isfinite(uv))):
-            self._y.clear()
-            self._u.clear()
+            self.restart()
             return
         self._y.append(yv)
         self._u.append(uv)
