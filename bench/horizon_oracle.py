@@ -11,6 +11,9 @@ its ZOH model:
 - ``sens``: the plant's S_j, the identifier's free response;
 - ``none``: the identifier's block as the loop computes it.
 
+The controller takes the block's free response (``horizon_free: identifier``) unless
+``-p horizon_free:=linear`` is given (then only the S_j replaced matter).
+
     .venv/bin/python bench/horizon_oracle.py CONFIG H [MODE ...] [-p NAME:=VALUE ...]
 
 Prints, per mode, the summary's rmse over the last third, the identifier's, the mean
@@ -69,7 +72,9 @@ def run(config: str, h: int, mode: str, params: dict[str, Any]) -> dict[str, flo
 
     plants.LTI.reset, sensitivity.Sensitivity.jacobian = keep, replaced
     try:
-        tr = loop.run_loop(load_config(config, {**params, "horizon": h}),
+        # the block's free response is the one replaced: the controller must use it
+        tr = loop.run_loop(load_config(config, {"horizon_free": "identifier", **params,
+                                                "horizon": h}),
                            record_weights=False)
     finally:
         plants.LTI.reset, sensitivity.Sensitivity.jacobian = reset, jacobian
