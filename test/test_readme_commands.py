@@ -77,6 +77,7 @@ RULES: tuple[Rule, ...] = (
     Rule(r"bench/cost_curve\.py", add="--duration 0.05 --repeat 1 --no-graph",
          note="~4 min with the graph runs"),
     Rule(r"bench/horizon_oracle\.py", add="-p duration:=0.5", note="four 60 s runs"),
+    Rule(r"bench/horizon_free\.py", add="--duration 0.5", note="three 60 s runs"),
     Rule(r"bench/graph_bench\.py", add="--help", note="~30 s even at --duration 0.3"),
     Rule(r"bench/graph_cost\.py", add="--help",
          note="minutes: builds the baseline commit, alternates 10 s runs"),
