@@ -9,6 +9,7 @@ from neuro_mrac.core.free_response import P0, LinearFreeResponse
 from neuro_mrac.core.horizon import HorizonTarget, extrapolate_reference, horizon_errors
 from neuro_mrac.core.loop import run_loop
 from neuro_mrac.core.plants import zoh_discretize
+from neuro_mrac.core.schema import ConfigError
 
 pytestmark = pytest.mark.kernel   # the CI's numpy pass runs it too (test_numpy_pass.py)
 
@@ -154,6 +155,16 @@ def test_the_horizon_target_takes_the_models_free_response():
     assert J[0] == pytest.approx(np.linalg.norm(S), rel=1e-12)
     with pytest.raises(ValueError, match="horizon_free linear needs input_delay 0"):
         HorizonTarget(1, 1, 2, model)
+
+
+def test_a_dead_time_with_the_linear_free_response_is_a_config_error():
+    """The config is refused at load, in one line naming both parameters; with the
+    identifier's free response, or h = 1, it loads."""
+    path = ROOT / "config/example6_delay.yaml"
+    with pytest.raises(ConfigError, match="'horizon_free' linear needs 'input_delay' 0"):
+        load_config(path, {"horizon": 30})
+    load_config(path, {"horizon": 30, "horizon_free": "identifier"})
+    load_config(path)
 
 
 def test_the_oscillator_at_10_ms_tracks_with_the_linear_free_response():

@@ -167,6 +167,11 @@ def _check_cross(where: str, p: dict[str, Any]) -> None:
             raise ConfigError(f"{where}: {exc}") from None
     if p.get("signal") == "steps" and not p["levels"]:
         raise ConfigError(f"{where}: signal 'steps' needs at least one entry in 'levels'")
+    if p.get("horizon", 1) > 1 and p.get("horizon_free") == "linear" and p["input_delay"]:
+        # core.free_response's model regresses on u(k-1), u(k-2): no dead time yet
+        raise ConfigError(f"{where}: 'horizon_free' linear needs 'input_delay' 0 with a "
+                          f"horizon > 1 (input_delay = {p['input_delay']}; horizon_free: "
+                          "identifier takes a dead time)")
 
 
 def _check_limits(where: str, p: dict[str, Any]) -> None:
